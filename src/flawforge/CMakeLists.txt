@@ -1,0 +1,32 @@
+# The flawforge library: every module's .cc except tests and the executable.
+file(GLOB_RECURSE FF_LIB_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
+list(FILTER FF_LIB_SRCS EXCLUDE REGEX "_test\\.cc$")
+list(FILTER FF_LIB_SRCS EXCLUDE REGEX "/exe/")
+
+configure_file(version.h.in ${PROJECT_BINARY_DIR}/src/flawforge/version.h @ONLY)
+
+ff_library(flawforge_lib
+  SRCS ${FF_LIB_SRCS}
+  DEPS ${OpenCV_LIBS} yaml-cpp nlohmann_json::nlohmann_json SQLite::SQLite3 OpenSSL::Crypto
+       Threads::Threads)
+
+# Generators, defect models and writers register themselves from static
+# initialisers, so the whole archive must be linked.
+add_library(flawforge::lib INTERFACE IMPORTED GLOBAL)
+target_link_libraries(flawforge::lib INTERFACE "$<LINK_LIBRARY:WHOLE_ARCHIVE,flawforge_lib>")
+
+file(GLOB FF_EXE_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/exe/*.cc)
+list(FILTER FF_EXE_SRCS EXCLUDE REGEX "_test\\.cc$")
+add_executable(flawforge ${FF_EXE_SRCS})
+ff_target_defaults(flawforge)
+target_link_libraries(flawforge PRIVATE flawforge::lib CLI11::CLI11)
+
+# One test target per *_test.cc.
+file(GLOB_RECURSE FF_TEST_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cc)
+foreach(test_src ${FF_TEST_SRCS})
+  get_filename_component(test_name ${test_src} NAME_WE)
+  ff_test(${test_name} SRCS ${test_src} DEPS flawforge::lib)
+  if(TARGET ${test_name})
+    add_dependencies(${test_name} flawforge)
+  endif()
+endforeach()

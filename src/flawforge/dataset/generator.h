@@ -1,0 +1,58 @@
+// The generator interface every route implements, and its registry.
+//
+// A generator turns a sample index into a Sample as a pure function of
+// (recipe, index): that one rule gives reproducibility, resume, any thread
+// count and sharding. A new generator is one file plus one registration line:
+//
+//   FF_REGISTER_GENERATOR("surface", MakeSurfaceGenerator);
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "flawforge/dataset/sample.h"
+#include "flawforge/recipe/dict.h"
+#include "flawforge/surface/input.h"
+
+namespace flawforge::dataset {
+
+class Generator {
+ public:
+  virtual ~Generator() = default;
+  // Makes sample `index`. Thread-safe (const) and deterministic. Throws
+  // flawforge::Error for bad input (e.g. a corrupt base image).
+  virtual Sample Generate(int64_t index) const = 0;
+};
+
+// What a generator factory gets besides its own recipe section.
+struct GeneratorContext {
+  // The recipe seed.
+  uint64_t seed = 0;
+  // Folder of the recipe file (relative paths resolve against it).
+  std::string base_dir;
+  // Base images (photos or the built-in surface); shared by all generators.
+  std::shared_ptr<const surface::InputSource> input;
+};
+
+// Builds a generator from its recipe section (`surface:`, `draem:`, ...).
+// Reads every key it uses from `section`; unread keys become errors later.
+using GeneratorFactory =
+    std::function<std::unique_ptr<Generator>(const recipe::Dict& section, const GeneratorContext&)>;
+
+bool RegisterGenerator(const std::string& name, GeneratorFactory factory);
+// Throws flawforge::Error (with the nearest known name) for an unknown generator.
+std::unique_ptr<Generator> MakeGenerator(const std::string& name, const recipe::Dict& section,
+                                         const GeneratorContext& context);
+std::vector<std::string> GeneratorNames();
+
+}  // namespace flawforge::dataset
+
+#define FF_REGISTER_GENERATOR_CONCAT2(a, b) a##b
+#define FF_REGISTER_GENERATOR_CONCAT(a, b) FF_REGISTER_GENERATOR_CONCAT2(a, b)
+#define FF_REGISTER_GENERATOR(name, factory)                                    \
+  [[maybe_unused]] static const bool FF_REGISTER_GENERATOR_CONCAT(ff_generator_registered_, \
+                                                                  __LINE__) =   \
+      ::flawforge::dataset::RegisterGenerator(name, factory)

@@ -1,0 +1,86 @@
+#include "flawforge/dataset/sample.h"
+
+#include <cmath>
+
+#include "flawforge/util/error.h"
+
+namespace flawforge::dataset {
+
+DefectRecord MakeDefectRecord(int instance, const std::string& type, const cv::Mat& mask,
+                              const cv::Mat& depth_um, double pixel_size_um,
+                              nlohmann::json params) {
+  FF_CHECK(mask.type() == CV_8UC1);
+  DefectRecord r;
+  r.instance = instance;
+  r.type = type;
+  r.params = std::move(params);
+  int x0 = mask.cols, y0 = mask.rows, x1 = -1, y1 = -1;
+  double sum = 0.0, mx = 0.0;
+  const bool has_depth = !depth_um.empty();
+  for (int y = 0; y < mask.rows; ++y) {
+    const uint8_t* m = mask.ptr<uint8_t>(y);
+    const float* d = has_depth ? depth_um.ptr<float>(y) : nullptr;
+    for (int x = 0; x < mask.cols; ++x) {
+      if (m[x] == 0) continue;
+      ++r.area_px;
+      x0 = std::min(x0, x);
+      x1 = std::max(x1, x);
+      y0 = std::min(y0, y);
+      y1 = std::max(y1, y);
+      if (d != nullptr) {
+        sum += d[x];
+        mx = std::max(mx, static_cast<double>(d[x]));
+      }
+    }
+  }
+  if (r.area_px > 0) r.bbox = cv::Rect(x0, y0, x1 - x0 + 1, y1 - y0 + 1);
+  const double px_mm = pixel_size_um * 1e-3;
+  r.area_mm2 = static_cast<double>(r.area_px) * px_mm * px_mm;
+  if (has_depth) {
+    r.max_depth_um = mx;
+    r.mean_depth_um = r.area_px > 0 ? sum / static_cast<double>(r.area_px) : 0.0;
+  }
+  return r;
+}
+
+cv::Mat UnionMask(const Sample& sample) {
+  cv::Mat out = cv::Mat::zeros(sample.image.size(), CV_8UC1);
+  for (const auto& m : sample.masks) out |= m;
+  return out;
+}
+
+namespace {
+nlohmann::json NumberOrNull(double v) {
+  return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
+}
+double NumberOrNaN(const nlohmann::json& j) {
+  return j.is_number() ? j.get<double>() : std::numeric_limits<double>::quiet_NaN();
+}
+}  // namespace
+
+nlohmann::json ToJson(const DefectRecord& r) {
+  return {{"instance", r.instance},
+          {"type", r.type},
+          {"max_depth_um", NumberOrNull(r.max_depth_um)},
+          {"mean_depth_um", NumberOrNull(r.mean_depth_um)},
+          {"area_px", r.area_px},
+          {"area_mm2", r.area_mm2},
+          {"bbox", {r.bbox.x, r.bbox.y, r.bbox.width, r.bbox.height}},
+          {"params", r.params}};
+}
+
+DefectRecord DefectRecordFromJson(const nlohmann::json& j) {
+  DefectRecord r;
+  r.instance = j.at("instance").get<int>();
+  r.type = j.at("type").get<std::string>();
+  r.max_depth_um = NumberOrNaN(j.at("max_depth_um"));
+  r.mean_depth_um = NumberOrNaN(j.at("mean_depth_um"));
+  r.area_px = j.at("area_px").get<int64_t>();
+  r.area_mm2 = j.at("area_mm2").get<double>();
+  const auto& b = j.at("bbox");
+  r.bbox = cv::Rect(b[0].get<int>(), b[1].get<int>(), b[2].get<int>(), b[3].get<int>());
+  r.params = j.value("params", nlohmann::json::object());
+  return r;
+}
+
+}  // namespace flawforge::dataset

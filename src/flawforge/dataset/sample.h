@@ -1,0 +1,68 @@
+// One generated sample: its layers, its defects, and where it came from.
+#pragma once
+
+#include <cstdint>
+#include <limits>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "flawforge/image/io.h"
+
+namespace flawforge::dataset {
+
+// One defect instance of a sample, with exact ground truth.
+struct DefectRecord {
+  // 0-based instance number within the sample (matches masks[instance]).
+  int instance = 0;
+  // Defect type: "corrosion", "pit", "scratch", "crack", "draem", "cutpaste_patch", ...
+  std::string type;
+  // Deepest point below the undamaged surface, µm; NaN where depth is not modelled.
+  double max_depth_um = std::numeric_limits<double>::quiet_NaN();
+  // Mean depth over the instance mask, µm; NaN where depth is not modelled.
+  double mean_depth_um = std::numeric_limits<double>::quiet_NaN();
+  // Mask area in pixels and in mm².
+  int64_t area_px = 0;
+  double area_mm2 = 0.0;
+  // Tight bounding box of the mask, pixels.
+  cv::Rect bbox;
+  // The parameters drawn for this instance (for provenance and analysis).
+  nlohmann::json params = nlohmann::json::object();
+};
+
+struct Sample {
+  // Sample index within the recipe (0-based).
+  int64_t index = 0;
+  // The image: linear float in [0, 1], CV_32FC1 or CV_32FC3 (BGR).
+  cv::Mat image;
+  // One binary mask (0 / 255, CV_8UC1, image size) per defect instance.
+  std::vector<cv::Mat> masks;
+  // Depth below the undamaged surface in µm (CV_32FC1, image size); empty where not modelled.
+  cv::Mat depth_um;
+  // Defect records, one per mask.
+  std::vector<DefectRecord> defects;
+  // Physical size of one pixel, µm.
+  double pixel_size_um = 0.0;
+  // Where the base image came from: an input path or "builtin:<finish>".
+  std::string source;
+  // How the image is encoded when written.
+  image::ColorSpace encoding = image::ColorSpace::kSrgb;
+  int bit_depth = 8;
+  // Sample-level parameters drawn by the generator (lights, finish, ...).
+  nlohmann::json params = nlohmann::json::object();
+};
+
+// Builds the record of one instance from its mask (and depth, if any).
+DefectRecord MakeDefectRecord(int instance, const std::string& type, const cv::Mat& mask,
+                              const cv::Mat& depth_um, double pixel_size_um,
+                              nlohmann::json params = nlohmann::json::object());
+
+// The union of all instance masks (0 / 255).
+cv::Mat UnionMask(const Sample& sample);
+
+// JSON of a record (NaN depths become null).
+nlohmann::json ToJson(const DefectRecord& record);
+DefectRecord DefectRecordFromJson(const nlohmann::json& j);
+
+}  // namespace flawforge::dataset
