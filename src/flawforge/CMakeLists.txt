@@ -2,6 +2,11 @@
 file(GLOB_RECURSE FF_LIB_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 list(FILTER FF_LIB_SRCS EXCLUDE REGEX "_test\\.cc$")
 list(FILTER FF_LIB_SRCS EXCLUDE REGEX "/exe/")
+# Developer aid: leave out sources matching a regex (e.g. work in progress).
+set(FF_EXCLUDE_SRCS "" CACHE STRING "Regex of sources to leave out of the build")
+if(FF_EXCLUDE_SRCS)
+  list(FILTER FF_LIB_SRCS EXCLUDE REGEX "${FF_EXCLUDE_SRCS}")
+endif()
 
 configure_file(version.h.in ${PROJECT_BINARY_DIR}/src/flawforge/version.h @ONLY)
 
@@ -23,6 +28,9 @@ target_link_libraries(flawforge PRIVATE flawforge::lib CLI11::CLI11)
 
 # One test target per *_test.cc.
 file(GLOB_RECURSE FF_TEST_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cc)
+if(FF_EXCLUDE_SRCS)
+  list(FILTER FF_TEST_SRCS EXCLUDE REGEX "${FF_EXCLUDE_SRCS}")
+endif()
 foreach(test_src ${FF_TEST_SRCS})
   get_filename_component(test_name ${test_src} NAME_WE)
   ff_test(${test_name} SRCS ${test_src} DEPS flawforge::lib)

@@ -1,1 +1,47 @@
-int main() { return 0; }
+// flawforge: synthetic defect images for visual-inspection AI.
+//
+// Exit codes: 0 success, 2 user error (bad recipe, input, arguments), 1 internal error.
+#include <cstdio>
+#include <exception>
+
+#include "flawforge/exe/commands.h"
+#include "flawforge/util/error.h"
+#include "flawforge/util/log.h"
+#include "flawforge/version.h"
+
+int main(int argc, char** argv) {
+  CLI::App app{"flawforge " FLAWFORGE_VERSION
+               ": synthetic images of defective parts for visual-inspection AI"};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", FLAWFORGE_VERSION);
+  bool quiet = false, verbose = false;
+  app.add_flag("-q,--quiet", quiet, "Print only warnings and errors");
+  app.add_flag("-v,--verbose", verbose, "Print debug messages");
+  app.fallthrough();
+  flawforge::exe::AddGenerateCommand(app);
+  flawforge::exe::AddMergeCommand(app);
+  flawforge::exe::AddValidateCommand(app);
+  flawforge::exe::AddInfoCommand(app);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    app.exit(e);
+    return 2;
+  } catch (const flawforge::Error& e) {
+    std::fprintf(stderr, "%s\n", e.Format().c_str());
+    return 2;
+  } catch (const flawforge::InternalError& e) {
+    std::fprintf(stderr, "internal error (please report it): %s\n", e.what());
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "internal error (please report it): %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}

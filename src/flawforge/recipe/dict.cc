@@ -66,6 +66,8 @@ bool Dict::Has(const std::string& key) const {
   return v.IsDefined() && !v.IsNull();
 }
 
+bool Dict::Contains(const std::string& key) const { return Value(key).IsDefined(); }
+
 std::vector<std::string> Dict::Keys() const {
   std::vector<std::string> keys;
   for (const auto& kv : state_->node) keys.push_back(kv.first.as<std::string>());

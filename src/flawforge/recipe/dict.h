@@ -28,6 +28,8 @@ class Dict {
 
   // Whether `key` is present (counts as reading it).
   bool Has(const std::string& key) const;
+  // Whether `key` is present at all, even with an empty (null) value; counts as reading it.
+  bool Contains(const std::string& key) const;
   // Keys present, in file order.
   std::vector<std::string> Keys() const;
 

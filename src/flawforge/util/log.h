@@ -29,7 +29,8 @@ class LogMessage {
 
 }  // namespace flawforge
 
-#define FF_LOG(level)                                                             \
-  if (::flawforge::LogLevel::k##level < ::flawforge::GetLogLevel()) {             \
-  } else                                                                          \
-    ::flawforge::internal::LogMessage(::flawforge::LogLevel::k##level).stream()
+// Usage: FF_LOG(Info) << "text"; (safe inside an unbraced if).
+#define FF_LOG(level)                                                                  \
+  for (bool ff_log_once_ = ::flawforge::LogLevel::k##level >= ::flawforge::GetLogLevel(); \
+       ff_log_once_; ff_log_once_ = false)                                             \
+  ::flawforge::internal::LogMessage(::flawforge::LogLevel::k##level).stream()

@@ -1,0 +1,64 @@
+// MVTec AD layout (anomalib's MVTec / Folder datamodules):
+//   mvtec/train/good/<stem>.png                 defect-free items of the train split
+//   mvtec/test/good/<stem>.png                  defect-free items of the val and test splits
+//   mvtec/test/<defect>/<stem>.png              every defective item
+//   mvtec/ground_truth/<defect>/<stem>_mask.png
+// <defect> is the defect type, or "combined" when an item holds several types.
+#include <set>
+
+#include "flawforge/dataset/writer.h"
+
+namespace flawforge::dataset {
+namespace {
+
+struct MvtecOptions {
+  // "patch": one item per labelled patch; "sample": one per full sample.
+  std::string unit = "patch";
+};
+
+class MvtecWriter : public Writer {
+ public:
+  explicit MvtecWriter(MvtecOptions o) : options_(std::move(o)) {}
+  std::string name() const override { return "mvtec"; }
+
+  void WriteSample(const fs::path& root, const SampleView& view, SampleRecord* record) const override {
+    if (options_.unit == "sample") {
+      std::set<std::string> types;
+      for (const auto& d : record->defects) types.insert(d.type);
+      const std::string category =
+          types.empty() ? "good" : (types.size() == 1 ? *types.begin() : "combined");
+      WriteItem(root, SampleStem(record->index), category, view.image_fixed, view.union_mask, record);
+      return;
+    }
+    for (const auto& p : record->patches) {
+      WriteItem(root, PatchStem(record->index, p.index), p.Category(), view.image_fixed(p.rect),
+                view.union_mask(p.rect), record);
+    }
+  }
+
+ private:
+  void WriteItem(const fs::path& root, const std::string& stem, const std::string& category,
+                 const cv::Mat& image, const cv::Mat& mask, SampleRecord* record) const {
+    if (category == "good") {
+      const std::string split = record->split == "train" ? "train" : "test";
+      WriteImageFile(root, "mvtec/" + split + "/good/" + stem + ".png", image, record);
+      return;
+    }
+    WriteImageFile(root, "mvtec/test/" + category + "/" + stem + ".png", image, record);
+    WriteImageFile(root, "mvtec/ground_truth/" + category + "/" + stem + "_mask.png", mask, record);
+  }
+
+  MvtecOptions options_;
+};
+
+std::unique_ptr<Writer> MakeMvtecWriter(const recipe::Dict& d) {
+  MvtecOptions o;
+  o.unit = d.GetEnum("unit", o.unit, {"patch", "sample"});
+  return std::make_unique<MvtecWriter>(o);
+}
+
+}  // namespace
+
+FF_REGISTER_WRITER("mvtec", MakeMvtecWriter);
+
+}  // namespace flawforge::dataset

@@ -1,0 +1,76 @@
+// Dataset writers: each lays the samples out the way one family of training
+// tools reads them. A writer is one file plus one registration line:
+//
+//   FF_REGISTER_WRITER("mvtec", MakeMvtecWriter);
+//
+// Per-sample files are written as each sample finishes (atomically, named by
+// sample and patch index so that threads and shards never collide); aggregate
+// files (COCO's annotations.json) are written once, from all records, sorted
+// by sample index, when the dataset is finalised.
+#pragma once
+
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "flawforge/dataset/options.h"
+#include "flawforge/dataset/record.h"
+#include "flawforge/dataset/sample.h"
+#include "flawforge/recipe/dict.h"
+
+namespace flawforge::dataset {
+
+namespace fs = std::filesystem;
+
+// What a writer sees of one sample.
+struct SampleView {
+  const Sample& sample;
+  // The image as it is written: 8/16-bit with the sample's encoding.
+  const cv::Mat& image_fixed;
+  // Union of instance masks, 0/255.
+  const cv::Mat& union_mask;
+};
+
+// Writes one file under `root` (path relative to it) and adds it to `record`.
+void WriteImageFile(const fs::path& root, const std::string& relative_path, const cv::Mat& image,
+                    SampleRecord* record);
+// Writes bytes under `root` atomically and returns the file's record.
+FileRecord WriteBytesFile(const fs::path& root, const std::string& relative_path,
+                          const std::string& bytes);
+
+// "00000042": the file stem of a sample.
+std::string SampleStem(int64_t index);
+// "00000042_p003": the file stem of a patch.
+std::string PatchStem(int64_t index, int patch);
+
+class Writer {
+ public:
+  virtual ~Writer() = default;
+  // The writer's name, which is also its output folder.
+  virtual std::string name() const = 0;
+  // Writes the per-sample files of one sample. Thread-safe (const).
+  virtual void WriteSample(const fs::path& root, const SampleView& view, SampleRecord* record) const = 0;
+  // Writes aggregate files from every record (sorted by index); appends them to `files`.
+  virtual void Finalize(const fs::path& root, const std::vector<SampleRecord>& records,
+                        std::vector<FileRecord>* files) const {
+    (void)root, (void)records, (void)files;
+  }
+};
+
+using WriterFactory = std::function<std::unique_ptr<Writer>(const recipe::Dict& section)>;
+bool RegisterWriter(const std::string& name, WriterFactory factory);
+std::vector<std::string> WriterNames();
+
+// The writers a recipe names in `writers:` (all registered writers with
+// defaults when the section is absent), in name order.
+std::vector<std::unique_ptr<Writer>> MakeWriters(const recipe::Dict& root);
+
+}  // namespace flawforge::dataset
+
+#define FF_REGISTER_WRITER_CONCAT2(a, b) a##b
+#define FF_REGISTER_WRITER_CONCAT(a, b) FF_REGISTER_WRITER_CONCAT2(a, b)
+#define FF_REGISTER_WRITER(name, factory)                                                    \
+  [[maybe_unused]] static const bool FF_REGISTER_WRITER_CONCAT(ff_writer_registered_, __LINE__) = \
+      ::flawforge::dataset::RegisterWriter(name, factory)

@@ -1,0 +1,15 @@
+// The subcommands of the flawforge executable. Each RunX parses its
+// arguments, then calls the library function that tests call directly.
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+namespace flawforge::exe {
+
+// Adds a subcommand to `app`; `run` is set to the function to call after parsing.
+void AddGenerateCommand(CLI::App& app);
+void AddMergeCommand(CLI::App& app);
+void AddValidateCommand(CLI::App& app);
+void AddInfoCommand(CLI::App& app);
+
+}  // namespace flawforge::exe

@@ -1,0 +1,115 @@
+#include <cstdio>
+#include <iostream>
+
+#include "flawforge/exe/commands.h"
+#include "flawforge/pipeline/generate.h"
+#include "flawforge/pipeline/info.h"
+#include "flawforge/util/error.h"
+#include "flawforge/util/log.h"
+#include "flawforge/util/thread_pool.h"
+
+namespace flawforge::exe {
+namespace {
+
+// Parses "k/n".
+void ParseShard(const std::string& text, int* index, int* count) {
+  const auto slash = text.find('/');
+  try {
+    if (slash == std::string::npos) throw std::invalid_argument("no slash");
+    size_t used = 0;
+    *index = std::stoi(text.substr(0, slash), &used);
+    if (used != slash) throw std::invalid_argument("junk");
+    *count = std::stoi(text.substr(slash + 1), &used);
+    if (used != text.size() - slash - 1) throw std::invalid_argument("junk");
+  } catch (const std::exception&) {
+    throw Error("--shard must be k/n, e.g. 0/4, got '" + text + "'", {},
+                "write --shard k/n with 0 <= k < n");
+  }
+}
+
+}  // namespace
+
+void AddGenerateCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand("generate", "Generate a synthetic defect dataset from a recipe");
+  auto opts = std::make_shared<pipeline::GenerateOptions>();
+  auto shard = std::make_shared<std::string>();
+  auto count = std::make_shared<int64_t>(0);
+  auto seed = std::make_shared<int64_t>(-1);
+  cmd->add_option("recipe", opts->recipe_path, "Recipe file (YAML)")->required();
+  cmd->add_option("-o,--output", opts->output_dir, "Output folder (new or empty, or the one to resume)")
+      ->required();
+  cmd->add_option("--count", *count, "Number of samples (overrides the recipe's count)");
+  cmd->add_option("--seed", *seed, "Random seed (overrides the recipe's seed)");
+  cmd->add_option("--threads", opts->threads, "Worker threads (default: all cores)");
+  cmd->add_option("--shard", *shard, "Make only shard k of n (k/n); join shards with merge");
+  cmd->add_flag("--resume", opts->resume, "Continue an interrupted run in the output folder");
+  cmd->add_flag("--no-progress", [opts](int64_t) { opts->progress = false; }, "Hide the progress bar");
+  cmd->callback([opts, shard, count, seed, cmd] {
+    if (cmd->count("--count")) opts->count = *count;
+    if (cmd->count("--seed")) {
+      if (*seed < 0) throw Error("--seed must be >= 0", {}, "use a non-negative integer");
+      opts->seed = static_cast<uint64_t>(*seed);
+    }
+    if (!shard->empty()) ParseShard(*shard, &opts->shard_index, &opts->shard_count);
+    const auto r = pipeline::RunGenerate(*opts);
+    if (r.already_complete) {
+      std::printf("%s is already complete (%lld samples); nothing to do\n", opts->output_dir.c_str(),
+                  static_cast<long long>(r.total));
+      return;
+    }
+    std::printf("wrote %lld sample(s) to %s", static_cast<long long>(r.generated),
+                opts->output_dir.c_str());
+    if (r.reused) std::printf(" (%lld were already done)", static_cast<long long>(r.reused));
+    std::printf("\nsee what it holds: flawforge info %s\n", opts->output_dir.c_str());
+  });
+}
+
+void AddMergeCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand("merge", "Merge the shard folders of one run into one dataset");
+  auto shards = std::make_shared<std::vector<std::string>>();
+  auto out = std::make_shared<std::string>();
+  cmd->add_option("shards", *shards, "Shard folders (made with generate --shard k/n)")->required();
+  cmd->add_option("-o,--output", *out, "Output folder (new or empty)")->required();
+  cmd->callback([shards, out] {
+    const auto r = pipeline::RunMerge(*shards, *out);
+    std::printf("merged %lld sample(s), %lld file(s) into %s\n", static_cast<long long>(r.samples),
+                static_cast<long long>(r.files), out->c_str());
+  });
+}
+
+void AddValidateCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand("validate", "Check a recipe without generating anything");
+  auto path = std::make_shared<std::string>();
+  cmd->add_option("recipe", *path, "Recipe file (YAML)")->required();
+  cmd->callback([path] {
+    const pipeline::Plan plan = pipeline::BuildPlan(recipe::LoadRecipe(*path));
+    const auto& r = plan.recipe;
+    std::string writers;
+    for (const auto& w : plan.writers) writers += (writers.empty() ? "" : ", ") + w->name();
+    std::printf("%s is valid: generator %s, %lld samples, seed %llu, input %s, writers: %s\n",
+                path->c_str(), r.generator.c_str(), static_cast<long long>(r.count),
+                static_cast<unsigned long long>(r.seed),
+                plan.input->builtin()
+                    ? ("built-in " + plan.input->options().builtin.finish + " surface").c_str()
+                    : (std::to_string(plan.input->files().size()) + " image(s)").c_str(),
+                writers.empty() ? "none" : writers.c_str());
+  });
+}
+
+void AddInfoCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand("info", "Show what a dataset holds (counts per class, type, depth bin)");
+  auto path = std::make_shared<std::string>();
+  auto json = std::make_shared<bool>(false);
+  cmd->add_option("dataset", *path, "Dataset folder")->required();
+  cmd->add_flag("--json", *json, "Print JSON");
+  cmd->callback([path, json] {
+    const auto info = pipeline::ReadDatasetInfo(*path);
+    if (*json) {
+      std::cout << pipeline::InfoToJson(info).dump(2) << "\n";
+    } else {
+      std::cout << pipeline::FormatInfo(info);
+    }
+  });
+}
+
+}  // namespace flawforge::exe

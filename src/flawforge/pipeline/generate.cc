@@ -1,0 +1,372 @@
+#include "flawforge/pipeline/generate.h"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cstdio>
+#include <map>
+#include <set>
+
+#include "flawforge/dataset/patcher.h"
+#include "flawforge/dataset/rle.h"
+#include "flawforge/util/error.h"
+#include "flawforge/util/file.h"
+#include "flawforge/util/log.h"
+#include "flawforge/util/progress.h"
+#include "flawforge/util/strings.h"
+#include "flawforge/util/thread_pool.h"
+#include "flawforge/version.h"
+
+namespace flawforge::pipeline {
+namespace {
+
+using dataset::DatasetMeta;
+using dataset::Journal;
+using dataset::SampleRecord;
+
+std::string Bucket(int64_t index) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%05lld", static_cast<long long>(index / 1000));
+  return buf;
+}
+
+bool FolderIsEmpty(const fs::path& p) {
+  std::error_code ec;
+  return !fs::exists(p, ec) || (fs::is_directory(p, ec) && fs::is_empty(p, ec));
+}
+
+// Removes temporary files left by a killed run.
+int RemoveTempFiles(const fs::path& root) {
+  int removed = 0;
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(root, ec); !ec && it != fs::end(it);
+       it.increment(ec)) {
+    if (it->is_regular_file(ec) && IsTempFileName(it->path().filename().string())) {
+      fs::remove(it->path(), ec);
+      ++removed;
+    }
+  }
+  return removed;
+}
+
+// Whether every file of a committed record is present with its size.
+bool FilesPresent(const fs::path& root, const SampleRecord& r) {
+  std::error_code ec;
+  for (const auto& f : r.files) {
+    const auto size = fs::file_size(root / f.path, ec);
+    if (ec || static_cast<int64_t>(size) != f.bytes) return false;
+  }
+  return true;
+}
+
+void CheckSameRun(const DatasetMeta& have, const DatasetMeta& want, const fs::path& root) {
+  auto mismatch = [&](const std::string& what, const std::string& a, const std::string& b) {
+    throw Error("cannot resume: the run in this folder used " + what + " " + a + ", this one " + b,
+                root.string(),
+                "resume with the same recipe, --seed, --count and --shard, or write to a new folder");
+  };
+  if (have.recipe_sha256 != want.recipe_sha256) {
+    mismatch("a recipe with SHA-256", have.recipe_sha256.substr(0, 12), want.recipe_sha256.substr(0, 12));
+  }
+  if (have.seed != want.seed) mismatch("seed", std::to_string(have.seed), std::to_string(want.seed));
+  if (have.count != want.count) {
+    mismatch("count", std::to_string(have.count), std::to_string(want.count));
+  }
+  if (have.shard_index != want.shard_index || have.shard_count != want.shard_count) {
+    mismatch("shard", std::to_string(have.shard_index) + "/" + std::to_string(have.shard_count),
+             std::to_string(want.shard_index) + "/" + std::to_string(want.shard_count));
+  }
+}
+
+}  // namespace
+
+std::string SplitOf(uint64_t seed, int64_t index, const dataset::SplitOptions& options) {
+  Rng rng(seed, static_cast<uint64_t>(index), Stream::kSplit);
+  const double u = rng.Uniform();
+  if (u < options.test_fraction) return "test";
+  if (u < options.test_fraction + options.val_fraction) return "val";
+  return "train";
+}
+
+Plan BuildPlan(recipe::Recipe recipe) {
+  Plan plan;
+  const recipe::Dict& root = recipe.root;
+  const auto input_options = surface::ParseInputOptions(root.Child("input"), recipe.base_dir);
+  plan.input = std::make_shared<surface::InputSource>(input_options, recipe.seed);
+  dataset::GeneratorContext context;
+  context.seed = recipe.seed;
+  context.base_dir = recipe.base_dir;
+  context.input = plan.input;
+  const auto names = dataset::GeneratorNames();
+  if (std::find(names.begin(), names.end(), recipe.generator) == names.end()) {
+    const std::string near = NearestWord(recipe.generator, names);
+    root.Fail("generator",
+              "unknown generator '" + recipe.generator + "'" +
+                  (near.empty() ? "" : " (did you mean '" + near + "'?)"),
+              "use one of " + JoinOr(names));
+  }
+  plan.generator = dataset::MakeGenerator(recipe.generator, root.Child(recipe.generator), context);
+  plan.dataset = dataset::ParseDatasetOptions(root);
+  plan.writers = dataset::MakeWriters(root);
+  root.ReportUnused();
+  plan.recipe = std::move(recipe);
+  return plan;
+}
+
+void GenerateOptions::Check() const {
+  FF_CHECK_OPTION(!recipe_path.empty(), "recipe", "give the recipe file");
+  FF_CHECK_OPTION(!output_dir.empty(), "output", "give the output folder with -o");
+  FF_CHECK_OPTION(threads >= 0 && threads <= 1024, "threads", "use --threads 1..1024 (0 = all)");
+  FF_CHECK_OPTION(shard_count >= 1 && shard_index >= 0 && shard_index < shard_count, "shard",
+                  "write --shard k/n with 0 <= k < n");
+  FF_CHECK_OPTION(!count || (*count >= 1 && *count <= 1'000'000'000), "count",
+                  "use --count between 1 and 1e9");
+}
+
+dataset::SampleRecord WriteSample(const fs::path& root, const Plan& plan,
+                                  const dataset::Sample& sample) {
+  SampleRecord r;
+  r.index = sample.index;
+  r.split = SplitOf(plan.recipe.seed, sample.index, plan.dataset.split);
+  r.source = sample.source;
+  r.width = sample.image.cols;
+  r.height = sample.image.rows;
+  r.channels = sample.image.channels();
+  r.bit_depth = sample.bit_depth;
+  r.pixel_size_um = sample.pixel_size_um;
+  r.defects = sample.defects;
+  r.params = sample.params;
+  FF_CHECK_MSG(sample.masks.size() == sample.defects.size(), "one mask per defect record");
+
+  const cv::Mat image_fixed = image::ToFixed(sample.image, sample.bit_depth, sample.encoding);
+  const cv::Mat union_mask = dataset::UnionMask(sample);
+  const std::string stem = "samples/" + Bucket(sample.index) + "/" + dataset::SampleStem(sample.index);
+  r.image_path = stem + "_image.png";
+  dataset::WriteImageFile(root, r.image_path, image_fixed, &r);
+  for (size_t k = 0; k < sample.masks.size(); ++k) {
+    char suffix[32];
+    std::snprintf(suffix, sizeof(suffix), "_mask_%02zu.png", k);
+    dataset::WriteImageFile(root, stem + suffix, sample.masks[k], &r);
+    r.rle.push_back(dataset::RleToString(dataset::RleCounts(sample.masks[k])));
+  }
+  if (!sample.depth_um.empty()) dataset::WriteImageFile(root, stem + "_depth.exr", sample.depth_um, &r);
+
+  r.patches = dataset::CutPatches(sample, plan.dataset.patches, plan.recipe.seed);
+  const dataset::SampleView view{sample, image_fixed, union_mask};
+  for (const auto& w : plan.writers) w->WriteSample(root, view, &r);
+  std::sort(r.files.begin(), r.files.end(),
+            [](const FileRecord& a, const FileRecord& b) { return a.path < b.path; });
+  return r;
+}
+
+void FinalizeDataset(const fs::path& root, const DatasetMeta& meta,
+                     const std::vector<SampleRecord>& records,
+                     const std::vector<std::unique_ptr<dataset::Writer>>& writers) {
+  std::vector<FileRecord> extra;
+  for (const auto& w : writers) w->Finalize(root, records, &extra);
+  dataset::WriteManifest(root, meta, records, extra);
+}
+
+GenerateResult RunGenerate(const GenerateOptions& options) {
+  options.Check();
+  recipe::Recipe recipe = recipe::LoadRecipe(options.recipe_path);
+  if (options.count) recipe.count = *options.count;
+  if (options.seed) recipe.seed = *options.seed;
+  Plan plan = BuildPlan(std::move(recipe));
+  const recipe::Recipe& rc = plan.recipe;
+
+  DatasetMeta meta;
+  meta.flawforge_version = FLAWFORGE_VERSION;
+  meta.recipe_name = fs::path(rc.path).filename().string();
+  meta.recipe_text = rc.text;
+  meta.recipe_sha256 = rc.sha256;
+  meta.generator = rc.generator;
+  meta.seed = rc.seed;
+  meta.count = rc.count;
+  meta.shard_index = options.shard_index;
+  meta.shard_count = options.shard_count;
+
+  const fs::path root(options.output_dir);
+  GenerateResult result;
+  result.total = meta.ShardSize();
+  std::error_code ec;
+  const bool has_journal = fs::exists(dataset::JournalPath(root), ec);
+  const bool has_manifest = fs::exists(dataset::ManifestPath(root), ec);
+  if (fs::exists(root, ec) && !fs::is_directory(root, ec)) {
+    throw Error("the output path exists and is not a folder", root.string(),
+                "choose a folder for -o");
+  }
+  std::unique_ptr<Journal> journal;
+  if (options.resume) {
+    if (!has_journal && has_manifest) {
+      CheckSameRun(dataset::ReadManifestMeta(dataset::ManifestPath(root)), meta, root);
+      result.already_complete = true;
+      result.reused = result.total;
+      return result;
+    }
+    if (!has_journal) {
+      if (!FolderIsEmpty(root)) {
+        throw Error("cannot resume: the folder holds no flawforge run", root.string(),
+                    "give the folder of the interrupted run, or an empty folder");
+      }
+      journal = Journal::Create(root, meta);
+    } else {
+      journal = Journal::Open(root);
+      CheckSameRun(journal->meta(), meta, root);
+      const int removed = RemoveTempFiles(root);
+      if (removed > 0) FF_LOG(Info) << "removed " << removed << " partial file(s) of the interrupted run";
+    }
+  } else {
+    if (has_journal) {
+      throw Error("the output folder holds an unfinished run", root.string(),
+                  "add --resume to continue it, or choose another folder");
+    }
+    if (has_manifest) {
+      throw Error("the output folder already holds a dataset", root.string(),
+                  "choose another folder (-o), or delete this one first");
+    }
+    if (!FolderIsEmpty(root)) {
+      throw Error("the output folder is not empty", root.string(),
+                  "choose a new or empty folder for -o so that nothing in it is overwritten");
+    }
+    fs::create_directories(root, ec);
+    if (ec || ::access(root.c_str(), W_OK) != 0) {
+      throw Error("cannot write to the output folder: " +
+                      (ec ? ec.message() : std::string("permission denied")),
+                  root.string(), "choose an output folder you can write to (-o)");
+    }
+    journal = Journal::Create(root, meta);
+  }
+
+  // What is left to make.
+  std::set<int64_t> committed = journal->Committed();
+  if (!committed.empty()) {
+    for (const auto& r : journal->Records()) {
+      if (!FilesPresent(root, r)) {
+        FF_LOG(Warning) << "sample " << r.index << " lost a file since it was committed; remaking it";
+        journal->Forget(r.index);
+        committed.erase(r.index);
+      }
+    }
+  }
+  std::vector<int64_t> todo;
+  for (int64_t i = options.shard_index; i < rc.count; i += options.shard_count) {
+    if (!committed.count(i)) todo.push_back(i);
+  }
+  result.reused = result.total - static_cast<int64_t>(todo.size());
+  if (result.reused > 0) FF_LOG(Info) << "resuming: " << result.reused << " sample(s) already done";
+
+  ThreadPool pool(options.threads);
+  std::atomic<int64_t> done{0};
+  {
+    std::unique_ptr<Progress> progress;
+    if (options.progress) progress = std::make_unique<Progress>("samples", result.total);
+    if (progress && result.reused) progress->Add(result.reused);
+    try {
+      ParallelFor(pool, 0, static_cast<int64_t>(todo.size()), [&](int64_t k) {
+        const dataset::Sample sample = plan.generator->Generate(todo[static_cast<size_t>(k)]);
+        FF_CHECK_MSG(sample.index == todo[static_cast<size_t>(k)], "generator returned the wrong index");
+        journal->Commit(WriteSample(root, plan, sample));
+        done.fetch_add(1);
+        if (progress) progress->Add(1);
+      });
+    } catch (const Error& e) {
+      if (progress) progress->Finish();
+      const int64_t kept = result.reused + done.load();
+      throw Error(e.what_text(), e.where(),
+                  (e.fix().empty() ? std::string() : e.fix() + "; ") + "the " + std::to_string(kept) +
+                      " sample(s) already written in " + root.string() +
+                      " are kept, and --resume continues from them");
+    }
+  }
+  result.generated = done.load();
+
+  FinalizeDataset(root, meta, journal->Records(), plan.writers);
+  journal.reset();
+  fs::remove_all(root / ".flawforge", ec);
+  return result;
+}
+
+MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::string& output_dir) {
+  if (shard_dirs.empty()) throw Error("no shard folders given", {}, "list the shard folders to merge");
+  const fs::path out(output_dir);
+  if (!FolderIsEmpty(out)) {
+    throw Error("the merge output folder is not empty", out.string(), "choose a new or empty folder");
+  }
+  std::vector<DatasetMeta> metas;
+  for (const auto& dir : shard_dirs) {
+    std::error_code ec;
+    if (fs::exists(dataset::JournalPath(dir), ec)) {
+      throw Error("this shard is unfinished", dir, "finish it with flawforge generate --resume first");
+    }
+    if (!fs::exists(dataset::ManifestPath(dir), ec)) {
+      throw Error("not a flawforge dataset (no manifest.sqlite)", dir, "give the shards' output folders");
+    }
+    metas.push_back(dataset::ReadManifestMeta(dataset::ManifestPath(dir)));
+  }
+  DatasetMeta merged = metas[0];
+  std::set<int> shard_ids;
+  for (size_t i = 0; i < metas.size(); ++i) {
+    const auto& m = metas[i];
+    if (m.recipe_sha256 != merged.recipe_sha256 || m.seed != merged.seed || m.count != merged.count ||
+        m.shard_count != merged.shard_count) {
+      throw Error("this shard comes from a different run (recipe, seed, count or shard count differ)",
+                  shard_dirs[i], "merge only shards generated with the same recipe and options");
+    }
+    if (!shard_ids.insert(m.shard_index).second) {
+      throw Error("shard " + std::to_string(m.shard_index) + " is given twice", shard_dirs[i],
+                  "give each shard once");
+    }
+  }
+  if (static_cast<int>(shard_ids.size()) != merged.shard_count) {
+    std::string missing;
+    for (int k = 0; k < merged.shard_count; ++k) {
+      if (!shard_ids.count(k)) missing += (missing.empty() ? "" : ", ") + std::to_string(k);
+    }
+    throw Error("shards " + missing + " of " + std::to_string(merged.shard_count) + " are missing",
+                {}, "generate them with --shard k/" + std::to_string(merged.shard_count) + " and list them");
+  }
+  merged.shard_index = 0;
+  merged.shard_count = 1;
+
+  std::vector<SampleRecord> records;
+  MergeResult result;
+  std::error_code ec;
+  fs::create_directories(out, ec);
+  if (ec) throw Error("cannot create the merge output folder: " + ec.message(), out.string(), "check permissions");
+  for (const auto& dir : shard_dirs) {
+    for (auto& r : dataset::ReadManifestRecords(dataset::ManifestPath(dir))) {
+      for (const auto& f : r.files) {
+        const std::string bytes = ReadFile(fs::path(dir) / f.path);
+        if (Sha256Hex(bytes) != f.sha256) {
+          throw Error("file does not match its checksum in the manifest", (fs::path(dir) / f.path).string(),
+                      "the shard is damaged; regenerate it");
+        }
+        WriteFileAtomic(out / f.path, bytes);
+        ++result.files;
+      }
+      records.push_back(std::move(r));
+    }
+  }
+  std::sort(records.begin(), records.end(),
+            [](const SampleRecord& a, const SampleRecord& b) { return a.index < b.index; });
+  for (size_t i = 1; i < records.size(); ++i) {
+    if (records[i].index == records[i - 1].index) {
+      throw Error("sample " + std::to_string(records[i].index) + " appears in two shards", {},
+                  "merge shards of one run");
+    }
+  }
+  if (static_cast<int64_t>(records.size()) != merged.count) {
+    throw Error("the shards hold " + std::to_string(records.size()) + " samples, expected " +
+                    std::to_string(merged.count),
+                {}, "regenerate the incomplete shard with --resume");
+  }
+  const recipe::Recipe recipe = recipe::ParseRecipe(merged.recipe_text, merged.recipe_name, "");
+  const auto writers = dataset::MakeWriters(recipe.root);
+  FinalizeDataset(out, merged, records, writers);
+  result.samples = static_cast<int64_t>(records.size());
+  return result;
+}
+
+}  // namespace flawforge::pipeline

@@ -1,0 +1,89 @@
+// `flawforge generate`: recipe -> samples -> writers and manifest, in
+// parallel, resumable, shardable; and `flawforge merge` of shards.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "flawforge/dataset/generator.h"
+#include "flawforge/dataset/manifest.h"
+#include "flawforge/dataset/options.h"
+#include "flawforge/dataset/writer.h"
+#include "flawforge/recipe/recipe.h"
+
+namespace flawforge::pipeline {
+
+namespace fs = std::filesystem;
+
+// Everything a recipe implies, built and checked (what `validate` reports).
+struct Plan {
+  recipe::Recipe recipe;
+  dataset::DatasetOptions dataset;
+  std::shared_ptr<const surface::InputSource> input;
+  std::unique_ptr<dataset::Generator> generator;
+  std::vector<std::unique_ptr<dataset::Writer>> writers;
+};
+
+// Builds the plan of a recipe (seed and count as given); every key of the
+// recipe must have been read, else flawforge::Error with file:line:column.
+Plan BuildPlan(recipe::Recipe recipe);
+
+struct GenerateOptions {
+  // Recipe file.
+  std::string recipe_path;
+  // Output folder (created; must be empty unless resuming).
+  std::string output_dir;
+  // Overrides of the recipe's count and seed.
+  std::optional<int64_t> count;
+  std::optional<uint64_t> seed;
+  // Worker threads (0 = all hardware threads).
+  int threads = 0;
+  // This run makes samples i with i % shard_count == shard_index.
+  int shard_index = 0;
+  int shard_count = 1;
+  // Continue an interrupted run in output_dir.
+  bool resume = false;
+  // Show progress on stderr.
+  bool progress = true;
+  void Check() const;
+};
+
+struct GenerateResult {
+  int64_t generated = 0;  // made by this run
+  int64_t reused = 0;     // already committed by an earlier run (resume)
+  int64_t total = 0;      // samples in this shard
+  bool already_complete = false;
+};
+
+// Runs a generation. On a flawforge::Error mid-run, the samples committed so
+// far stay intact and `--resume` continues from them.
+GenerateResult RunGenerate(const GenerateOptions& options);
+
+// Writes the per-sample files of one sample (full-size layers, patches,
+// writer items) under `root` and returns its record; a pure function of
+// (plan, sample).
+dataset::SampleRecord WriteSample(const fs::path& root, const Plan& plan,
+                                  const dataset::Sample& sample);
+
+// Writes the aggregate files and the manifest from all records.
+void FinalizeDataset(const fs::path& root, const dataset::DatasetMeta& meta,
+                     const std::vector<dataset::SampleRecord>& records,
+                     const std::vector<std::unique_ptr<dataset::Writer>>& writers);
+
+// Merges finished shard folders into one dataset at `output_dir`, byte-identical
+// to the unsharded run. Throws flawforge::Error if the shards disagree (recipe,
+// seed, count), overlap, or leave samples missing.
+struct MergeResult {
+  int64_t samples = 0;
+  int64_t files = 0;
+};
+MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::string& output_dir);
+
+// "train", "val" or "test" for a sample.
+std::string SplitOf(uint64_t seed, int64_t index, const dataset::SplitOptions& options);
+
+}  // namespace flawforge::pipeline

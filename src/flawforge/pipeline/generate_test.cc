@@ -1,0 +1,288 @@
+#include "flawforge/pipeline/generate.h"
+
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <fstream>
+#include <thread>
+
+#include "flawforge/dataset/manifest.h"
+#include "flawforge/dataset/rle.h"
+#include "flawforge/image/io.h"
+#include "flawforge/pipeline/info.h"
+#include "flawforge/testing/disc_generator.h"
+#include "flawforge/testing/test_util.h"
+
+namespace flawforge::pipeline {
+namespace {
+
+FF_REGISTER_GENERATOR("test_discs", testing::MakeDiscGenerator);
+
+using testing::ScratchDir;
+using testing::TreeHashes;
+
+std::string WriteRecipe(const ScratchDir& dir, const std::string& body, const std::string& name = "r.yaml") {
+  const auto path = dir / name;
+  std::ofstream(path) << body;
+  return path.string();
+}
+
+const char* kRecipe =
+    "version: 1\n"
+    "seed: 11\n"
+    "count: 24\n"
+    "input:\n"
+    "  builtin: {finish: brushed, width: 96, height: 64}\n"
+    "  pixel_size_um: 20\n"
+    "generator: test_discs\n"
+    "test_discs: {discs: {choice: [0, 1, 2]}, radius_px: {uniform: [4, 12]}}\n"
+    "patches: {size: 32, stride: 32, ng_min_pixels: 10, ng_min_depth_um: 5}\n"
+    "split: {val_fraction: 0.25, test_fraction: 0.25}\n";
+
+GenerateOptions Options(const std::string& recipe, const fs::path& out, int threads = 1) {
+  GenerateOptions o;
+  o.recipe_path = recipe;
+  o.output_dir = out.string();
+  o.threads = threads;
+  o.progress = false;
+  return o;
+}
+
+TEST(Generate, WritesEveryLayoutAndManifest) {
+  ScratchDir dir;
+  const auto out = dir / "out";
+  const auto r = RunGenerate(Options(WriteRecipe(dir, kRecipe), out));
+  EXPECT_EQ(r.generated, 24);
+  EXPECT_TRUE(fs::exists(out / "manifest.sqlite"));
+  EXPECT_TRUE(fs::exists(out / "manifest.jsonl"));
+  EXPECT_TRUE(fs::exists(out / "coco" / "annotations.json"));
+  EXPECT_TRUE(fs::exists(out / "imagefolder" / "train"));
+  EXPECT_TRUE(fs::exists(out / "mvtec" / "train" / "good"));
+  EXPECT_FALSE(fs::exists(out / ".flawforge"));
+
+  const auto records = dataset::ReadManifestRecords(out / "manifest.sqlite");
+  ASSERT_EQ(records.size(), 24u);
+  int64_t ng = 0;
+  for (const auto& rec : records) {
+    // Every file listed exists with its checksum.
+    for (const auto& f : rec.files) {
+      ASSERT_EQ(Sha256Hex(ReadFile(out / f.path)), f.sha256) << f.path;
+    }
+    // Masks on disk match the RLE and the records.
+    for (size_t k = 0; k < rec.defects.size(); ++k) {
+      char name[32];
+      std::snprintf(name, sizeof(name), "_mask_%02zu.png", k);
+      const std::string stem = rec.image_path.substr(0, rec.image_path.size() - std::string("_image.png").size());
+      const cv::Mat mask = image::Read((out / (stem + name)).string());
+      const cv::Mat decoded = dataset::RleDecode(dataset::RleFromString(rec.rle[k]), rec.height, rec.width);
+      EXPECT_EQ(cv::countNonZero(mask != decoded), 0);
+      EXPECT_EQ(cv::countNonZero(mask), rec.defects[k].area_px);
+    }
+    for (const auto& p : rec.patches) {
+      if (p.label == "NG") {
+        ++ng;
+        EXPECT_TRUE(fs::exists(out / "mvtec" / "test" / p.Category() /
+                               (dataset::PatchStem(rec.index, p.index) + ".png")));
+        EXPECT_TRUE(fs::exists(out / "mvtec" / "ground_truth" / p.Category() /
+                               (dataset::PatchStem(rec.index, p.index) + "_mask.png")));
+        EXPECT_TRUE(fs::exists(out / "imagefolder" / rec.split / "NG" /
+                               (dataset::PatchStem(rec.index, p.index) + ".png")));
+      }
+    }
+  }
+  EXPECT_GT(ng, 0);
+  const auto meta = dataset::ReadManifestMeta(out / "manifest.sqlite");
+  EXPECT_EQ(meta.recipe_name, "r.yaml");
+  EXPECT_EQ(meta.seed, 11u);
+  EXPECT_EQ(meta.recipe_text, std::string(kRecipe));
+
+  const auto info = ReadDatasetInfo(out);
+  EXPECT_TRUE(info.complete);
+  EXPECT_EQ(info.samples, 24);
+  EXPECT_EQ(info.patches_by_label.at("NG"), ng);
+}
+
+TEST(Generate, SameBytesOnOneOrTwoThreads) {
+  ScratchDir dir;
+  const auto recipe = WriteRecipe(dir, kRecipe);
+  RunGenerate(Options(recipe, dir / "t1", 1));
+  RunGenerate(Options(recipe, dir / "t2", 2));
+  const auto a = TreeHashes(dir / "t1"), b = TreeHashes(dir / "t2");
+  EXPECT_GT(a.size(), 50u);
+  EXPECT_EQ(a, b);
+}
+
+TEST(Generate, ShardsMergeToTheSameBytes) {
+  ScratchDir dir;
+  const auto recipe = WriteRecipe(dir, kRecipe);
+  RunGenerate(Options(recipe, dir / "full", 2));
+  for (int k = 0; k < 2; ++k) {
+    auto o = Options(recipe, dir / ("shard" + std::to_string(k)), 1);
+    o.shard_index = k;
+    o.shard_count = 2;
+    const auto r = RunGenerate(o);
+    EXPECT_EQ(r.generated, 12);
+  }
+  // Merging an incomplete set of shards is refused.
+  EXPECT_THROW(RunMerge({(dir / "shard0").string()}, (dir / "partial").string()), Error);
+  const auto m = RunMerge({(dir / "shard1").string(), (dir / "shard0").string()}, (dir / "merged").string());
+  EXPECT_EQ(m.samples, 24);
+  EXPECT_EQ(TreeHashes(dir / "full"), TreeHashes(dir / "merged"));
+}
+
+TEST(Generate, SeedChangesOutput) {
+  ScratchDir dir;
+  const auto recipe = WriteRecipe(dir, kRecipe);
+  RunGenerate(Options(recipe, dir / "a"));
+  auto o = Options(recipe, dir / "b");
+  o.seed = 12;
+  RunGenerate(o);
+  EXPECT_NE(TreeHashes(dir / "a"), TreeHashes(dir / "b"));
+}
+
+TEST(Generate, RefusesToOverwrite) {
+  ScratchDir dir;
+  const auto recipe = WriteRecipe(dir, kRecipe);
+  RunGenerate(Options(recipe, dir / "out"));
+  EXPECT_THROW(RunGenerate(Options(recipe, dir / "out")), Error);
+  fs::create_directories(dir / "other");
+  std::ofstream(dir / "other" / "keep.txt") << "mine";
+  EXPECT_THROW(RunGenerate(Options(recipe, dir / "other")), Error);
+  EXPECT_EQ(ReadFile(dir / "other" / "keep.txt"), "mine");
+  // Resuming a finished dataset is a no-op; with another seed it is refused.
+  auto resume = Options(recipe, dir / "out");
+  resume.resume = true;
+  EXPECT_TRUE(RunGenerate(resume).already_complete);
+  resume.seed = 99;
+  EXPECT_THROW(RunGenerate(resume), Error);
+}
+
+TEST(Generate, OutputUnderAFileIsAClearError) {
+  ScratchDir dir;
+  std::ofstream(dir / "file") << "x";
+  try {
+    RunGenerate(Options(WriteRecipe(dir, kRecipe), dir / "file" / "out"));
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_FALSE(e.fix().empty());
+  }
+}
+
+TEST(Generate, UnknownKeyIsReportedWithLocation) {
+  ScratchDir dir;
+  std::string text = kRecipe;
+  text += "patchez: {size: 3}\n";
+  try {
+    RunGenerate(Options(WriteRecipe(dir, text), dir / "out"));
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(e.where().find("r.yaml:11:1"), std::string::npos) << e.Format();
+    EXPECT_NE(e.fix().find("patches"), std::string::npos) << e.Format();
+  }
+  EXPECT_FALSE(fs::exists(dir / "out"));
+}
+
+// A full disk mid-run: a clear error, committed samples intact, and --resume
+// afterwards gives exactly the bytes of an uninterrupted run.
+TEST(Generate, FullDiskKeepsCommittedSamplesAndResumes) {
+  ScratchDir dir;
+  const auto recipe = WriteRecipe(dir, kRecipe);
+  RunGenerate(Options(recipe, dir / "clean"));
+  SetWriteFaultAfterBytes(60000);
+  try {
+    RunGenerate(Options(recipe, dir / "out"));
+    SetWriteFaultAfterBytes(-1);
+    FAIL() << "expected ENOSPC";
+  } catch (const Error& e) {
+    SetWriteFaultAfterBytes(-1);
+    EXPECT_NE(e.what_text().find("No space left on device"), std::string::npos) << e.Format();
+    EXPECT_NE(e.fix().find("--resume"), std::string::npos) << e.Format();
+  }
+  {
+    auto journal = dataset::Journal::Open(dir / "out");
+    const auto records = journal->Records();
+    EXPECT_GT(records.size(), 0u);
+    EXPECT_LT(records.size(), 24u);
+    for (const auto& rec : records) {
+      for (const auto& f : rec.files) {
+        ASSERT_EQ(Sha256Hex(ReadFile(dir / "out" / f.path)), f.sha256) << f.path;
+      }
+    }
+  }
+  auto resume = Options(recipe, dir / "out", 2);
+  resume.resume = true;
+  const auto r = RunGenerate(resume);
+  EXPECT_GT(r.reused, 0);
+  EXPECT_EQ(r.reused + r.generated, 24);
+  EXPECT_EQ(TreeHashes(dir / "clean"), TreeHashes(dir / "out"));
+}
+
+// SIGKILL mid-run (in a child process), then --resume: complete, no duplicate,
+// missing or corrupt file.
+TEST(Generate, KilledRunResumesToIdenticalOutput) {
+  ScratchDir dir;
+  std::string text = kRecipe;
+  text.replace(text.find("test_discs: {"), 13, "test_discs: {sleep_ms: 40, ");
+  const auto recipe = WriteRecipe(dir, text);
+  RunGenerate(Options(recipe, dir / "clean", 2));
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    try {
+      RunGenerate(Options(recipe, dir / "out", 2));
+    } catch (...) {
+    }
+    _exit(0);
+  }
+  // Kill it once a few samples are committed.
+  for (int i = 0; i < 500; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    std::error_code ec;
+    if (!fs::exists(dataset::JournalPath(dir / "out"), ec)) continue;
+    try {
+      if (dataset::Journal::Open(dir / "out")->Committed().size() >= 5) break;
+    } catch (const Error&) {
+    }
+  }
+  kill(child, SIGKILL);
+  int status = 0;
+  waitpid(child, &status, 0);
+  ASSERT_TRUE(WIFSIGNALED(status));
+  ASSERT_TRUE(fs::exists(dataset::JournalPath(dir / "out")));
+  auto resume = Options(recipe, dir / "out", 1);
+  resume.resume = true;
+  const auto r = RunGenerate(resume);
+  EXPECT_GE(r.reused, 5);
+  EXPECT_LT(r.reused, 24);
+  EXPECT_EQ(TreeHashes(dir / "clean"), TreeHashes(dir / "out"));
+}
+
+TEST(Generate, CorruptInputImageIsNamedAndWorkKept) {
+  ScratchDir dir;
+  fs::create_directories(dir / "photos");
+  for (int i = 0; i < 3; ++i) {
+    cv::Mat img(64, 96, CV_8UC1, cv::Scalar(100 + 20 * i));
+    image::Write((dir / ("photos/good" + std::to_string(i) + ".png")).string(), img);
+  }
+  std::ofstream(dir / "photos" / "good3.png") << "not a png at all";
+  std::string text = kRecipe;
+  text.replace(text.find("  builtin: {finish: brushed, width: 96, height: 64}\n"),
+               std::string("  builtin: {finish: brushed, width: 96, height: 64}\n").size(),
+               "  images: photos\n");
+  const auto recipe = WriteRecipe(dir, text);
+  try {
+    RunGenerate(Options(recipe, dir / "out"));
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(e.where().find("good3.png"), std::string::npos) << e.Format();
+    EXPECT_NE(e.fix().find("--resume"), std::string::npos) << e.Format();
+  }
+  auto journal = dataset::Journal::Open(dir / "out");
+  EXPECT_EQ(journal->Committed().size(), 3u);  // samples 0..2 (1 thread, in order)
+}
+
+}  // namespace
+}  // namespace flawforge::pipeline

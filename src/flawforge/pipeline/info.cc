@@ -1,0 +1,136 @@
+#include "flawforge/pipeline/info.h"
+
+#include <sstream>
+
+#include "flawforge/dataset/manifest.h"
+#include "flawforge/dataset/options.h"
+#include "flawforge/recipe/recipe.h"
+#include "flawforge/util/error.h"
+
+namespace flawforge::pipeline {
+
+std::string DatasetInfo::BinLabel(int bin) const {
+  auto num = [](double v) {
+    std::ostringstream os;
+    os << v;
+    return os.str();
+  };
+  if (depth_bins_um.empty()) return "all";
+  if (bin <= 0) return "<" + num(depth_bins_um.front()) + " um";
+  if (bin >= static_cast<int>(depth_bins_um.size())) return ">=" + num(depth_bins_um.back()) + " um";
+  return num(depth_bins_um[bin - 1]) + "-" + num(depth_bins_um[bin]) + " um";
+}
+
+DatasetInfo ReadDatasetInfo(const std::filesystem::path& root) {
+  DatasetInfo info;
+  info.root = root.string();
+  std::error_code ec;
+  std::vector<dataset::SampleRecord> records;
+  dataset::DatasetMeta meta;
+  if (std::filesystem::exists(dataset::JournalPath(root), ec)) {
+    auto journal = dataset::Journal::Open(root);
+    meta = journal->meta();
+    records = journal->Records();
+    info.complete = false;
+  } else if (std::filesystem::exists(dataset::ManifestPath(root), ec)) {
+    meta = dataset::ReadManifestMeta(dataset::ManifestPath(root));
+    records = dataset::ReadManifestRecords(dataset::ManifestPath(root));
+    info.complete = true;
+  } else {
+    throw Error("not a flawforge dataset (no manifest.sqlite)", root.string(),
+                "give the folder written by flawforge generate -o");
+  }
+  info.generator = meta.generator;
+  info.recipe_name = meta.recipe_name;
+  info.recipe_sha256 = meta.recipe_sha256;
+  info.flawforge_version = meta.flawforge_version;
+  info.seed = meta.seed;
+  info.count = meta.ShardSize();
+  info.shard = std::to_string(meta.shard_index) + "/" + std::to_string(meta.shard_count);
+  info.samples = static_cast<int64_t>(records.size());
+  try {
+    const auto recipe = recipe::ParseRecipe(meta.recipe_text, meta.recipe_name, "");
+    info.depth_bins_um = dataset::ParseDatasetOptions(recipe.root).patches.depth_bins_um;
+  } catch (const Error&) {
+    // The recipe of an older build may not parse here; bins are then unlabelled.
+  }
+  for (const auto& r : records) {
+    ++info.samples_by_split[r.split];
+    for (const auto& d : r.defects) ++info.defects_by_type[d.type];
+    for (const auto& p : r.patches) {
+      ++info.patches_by_label[p.label];
+      ++info.patches_by_split[r.split][p.label];
+      if (p.label == "NG") {
+        ++info.ng_patches_by_type[p.Category()];
+        ++info.ng_patches_by_depth_bin[p.depth_bin];
+      }
+    }
+    for (const auto& f : r.files) {
+      ++info.files;
+      info.bytes += f.bytes;
+    }
+  }
+  return info;
+}
+
+std::string FormatInfo(const DatasetInfo& info) {
+  std::ostringstream os;
+  os << "dataset " << info.root << (info.complete ? "" : "  (UNFINISHED run: resume it with --resume)")
+     << "\n";
+  os << "  recipe " << info.recipe_name << " (sha256 " << info.recipe_sha256.substr(0, 12)
+     << "), generator " << info.generator << ", seed " << info.seed << ", shard " << info.shard
+     << ", flawforge " << info.flawforge_version << "\n";
+  os << "  samples " << info.samples << " of " << info.count;
+  for (const auto& [split, n] : info.samples_by_split) os << "  " << split << " " << n;
+  os << "\n  defects";
+  if (info.defects_by_type.empty()) os << " none";
+  for (const auto& [type, n] : info.defects_by_type) os << "  " << type << " " << n;
+  os << "\n  patches";
+  if (info.patches_by_label.empty()) os << " none";
+  for (const auto& [label, n] : info.patches_by_label) os << "  " << label << " " << n;
+  os << "\n";
+  for (const auto& [split, labels] : info.patches_by_split) {
+    os << "    " << split << ":";
+    for (const auto& [label, n] : labels) os << "  " << label << " " << n;
+    os << "\n";
+  }
+  if (!info.ng_patches_by_type.empty()) {
+    os << "  NG patches by type";
+    for (const auto& [type, n] : info.ng_patches_by_type) os << "  " << type << " " << n;
+    os << "\n  NG patches by depth bin (max depth)";
+    for (const auto& [bin, n] : info.ng_patches_by_depth_bin) {
+      os << "  [" << bin << "] " << (bin < 0 ? "no depth" : info.BinLabel(bin)) << ": " << n;
+    }
+    os << "\n";
+  }
+  os << "  files " << info.files << " (" << (info.bytes / 1024) << " KiB)\n";
+  return os.str();
+}
+
+nlohmann::json InfoToJson(const DatasetInfo& info) {
+  nlohmann::json bins = nlohmann::json::array();
+  for (const auto& [bin, n] : info.ng_patches_by_depth_bin) {
+    bins.push_back({{"bin", bin}, {"label", bin < 0 ? "no depth" : info.BinLabel(bin)}, {"ng_patches", n}});
+  }
+  return {{"root", info.root},
+          {"complete", info.complete},
+          {"generator", info.generator},
+          {"recipe", info.recipe_name},
+          {"recipe_sha256", info.recipe_sha256},
+          {"flawforge_version", info.flawforge_version},
+          {"seed", info.seed},
+          {"shard", info.shard},
+          {"count", info.count},
+          {"samples", info.samples},
+          {"samples_by_split", info.samples_by_split},
+          {"defects_by_type", info.defects_by_type},
+          {"patches_by_label", info.patches_by_label},
+          {"patches_by_split", info.patches_by_split},
+          {"ng_patches_by_type", info.ng_patches_by_type},
+          {"ng_patches_by_depth_bin", bins},
+          {"depth_bins_um", info.depth_bins_um},
+          {"files", info.files},
+          {"bytes", info.bytes}};
+}
+
+}  // namespace flawforge::pipeline

@@ -1,0 +1,39 @@
+// `flawforge info`: what a dataset holds.
+#pragma once
+
+#include <filesystem>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+
+namespace flawforge::pipeline {
+
+// Summary of a dataset folder (finished, or an unfinished run's journal).
+struct DatasetInfo {
+  std::string root;
+  bool complete = false;
+  std::string generator, recipe_name, recipe_sha256, flawforge_version;
+  uint64_t seed = 0;
+  int64_t count = 0;           // samples the run makes (this shard)
+  int64_t samples = 0;         // samples present
+  std::string shard;           // "k/n"
+  std::map<std::string, int64_t> samples_by_split;
+  std::map<std::string, int64_t> defects_by_type;
+  std::map<std::string, int64_t> patches_by_label;                 // OK / NG
+  std::map<std::string, std::map<std::string, int64_t>> patches_by_split;  // split -> label -> n
+  std::map<std::string, int64_t> ng_patches_by_type;               // MVTec category
+  std::map<int, int64_t> ng_patches_by_depth_bin;
+  std::vector<double> depth_bins_um;                                // edges, from the recipe
+  int64_t files = 0;
+  int64_t bytes = 0;
+  // Label of a bin: "<10 µm", "10-25 µm", ">=100 µm".
+  std::string BinLabel(int bin) const;
+};
+
+// Reads a dataset folder; throws flawforge::Error if it is not one.
+DatasetInfo ReadDatasetInfo(const std::filesystem::path& root);
+// Human-readable report.
+std::string FormatInfo(const DatasetInfo& info);
+nlohmann::json InfoToJson(const DatasetInfo& info);
+
+}  // namespace flawforge::pipeline

@@ -1,0 +1,61 @@
+// Helpers shared by tests: scratch folders and folder comparison.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <map>
+#include <string>
+
+#include "flawforge/util/file.h"
+
+namespace flawforge::testing {
+
+namespace fs = std::filesystem;
+
+// A fresh folder for one test, removed at the end.
+class ScratchDir {
+ public:
+  ScratchDir() {
+    const char* base = std::getenv("FF_TEST_TMP");
+    fs::path root = base != nullptr ? fs::path(base) : fs::temp_directory_path() / "flawforge_test";
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    std::string name = info ? std::string(info->test_suite_name()) + "." + info->name() : "test";
+    for (char& c : name) {
+      if (c == '/') c = '_';
+    }
+    path_ = root / name;
+    fs::remove_all(path_);
+    fs::create_directories(path_);
+  }
+  ~ScratchDir() {
+    if (std::getenv("FF_KEEP_TEST_FILES") == nullptr) {
+      std::error_code ec;
+      fs::remove_all(path_, ec);
+    }
+  }
+  const fs::path& path() const { return path_; }
+  fs::path operator/(const std::string& p) const { return path_ / p; }
+
+ private:
+  fs::path path_;
+};
+
+// Relative path -> SHA-256 of every regular file under `root`.
+inline std::map<std::string, std::string> TreeHashes(const fs::path& root) {
+  std::map<std::string, std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(root)) {
+    if (!e.is_regular_file()) continue;
+    out[fs::relative(e.path(), root).string()] = Sha256Hex(ReadFile(e.path()));
+  }
+  return out;
+}
+
+// The source tree root (set by CTest), for example recipes.
+inline fs::path SourceDir() {
+  const char* s = std::getenv("FF_SOURCE_DIR");
+  return s != nullptr ? fs::path(s) : fs::current_path();
+}
+
+}  // namespace flawforge::testing
