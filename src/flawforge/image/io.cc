@@ -43,7 +43,7 @@ float SrgbToLinear(float v) {
 
 float LinearToSrgb(float v) {
   v = std::clamp(v, 0.0f, 1.0f);
-  return v <= 0.0031308f ? v * 12.92f : 1.055f * std::pow(v, 1.0f / 2.4f) - 0.055f;
+  return v <= 0.0031308f ? v * 12.92f : std::min(1.0f, 1.055f * std::pow(v, 1.0f / 2.4f) - 0.055f);
 }
 
 cv::Mat Read(const std::string& path) {

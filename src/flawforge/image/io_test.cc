@@ -1,0 +1,114 @@
+#include "flawforge/image/io.h"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+#include "flawforge/testing/test_util.h"
+#include "flawforge/util/error.h"
+#include "flawforge/util/rng.h"
+
+namespace flawforge::image {
+namespace {
+
+using testing::ScratchDir;
+
+cv::Mat RandomImage(int type, int w, int h) {
+  cv::Mat m(h, w, type);
+  Rng rng(1, static_cast<uint64_t>(type), Stream::kUser);
+  const int n = w * m.channels();
+  for (int y = 0; y < h; ++y) {
+    for (int i = 0; i < n; ++i) {
+      switch (m.depth()) {
+        case CV_8U: m.ptr<uint8_t>(y)[i] = static_cast<uint8_t>(rng.NextU32()); break;
+        case CV_16U: m.ptr<uint16_t>(y)[i] = static_cast<uint16_t>(rng.NextU32()); break;
+        default: m.ptr<float>(y)[i] = static_cast<float>(rng.Normal(10, 50)); break;
+      }
+    }
+  }
+  return m;
+}
+
+struct Case {
+  int type;
+  const char* ext;
+};
+
+class LosslessRoundTrip : public ::testing::TestWithParam<Case> {};
+
+TEST_P(LosslessRoundTrip, WriteThenReadIsExact) {
+  ScratchDir dir;
+  const cv::Mat m = RandomImage(GetParam().type, 37, 23);
+  const std::string path = (dir / (std::string("img") + GetParam().ext)).string();
+  const auto w = Write(path, m);
+  EXPECT_EQ(w.sha256.size(), 64u);
+  const cv::Mat back = Read(path);
+  ASSERT_EQ(back.type(), m.type());
+  ASSERT_EQ(back.size(), m.size());
+  EXPECT_EQ(cv::norm(back, m, cv::NORM_INF), 0.0);
+}
+
+INSTANTIATE_TEST_SUITE_P(Formats, LosslessRoundTrip,
+                         ::testing::Values(Case{CV_8UC1, ".png"}, Case{CV_8UC3, ".png"},
+                                           Case{CV_16UC1, ".png"}, Case{CV_16UC3, ".png"},
+                                           Case{CV_8UC1, ".tif"}, Case{CV_16UC3, ".tif"},
+                                           Case{CV_32FC1, ".exr"}, Case{CV_32FC3, ".exr"},
+                                           Case{CV_32FC1, ".tif"}));
+
+TEST(ImageIo, JpegReads) {
+  ScratchDir dir;
+  cv::Mat m(32, 32, CV_8UC3, cv::Scalar(10, 128, 240));
+  std::ofstream(dir / "a.jpg", std::ios::binary) << Encode(m, ".jpg");
+  const cv::Mat back = Read((dir / "a.jpg").string());
+  EXPECT_LT(cv::norm(back, m, cv::NORM_INF), 4.0);
+}
+
+TEST(ImageIo, CorruptAndMissingFilesAreNamed) {
+  ScratchDir dir;
+  std::ofstream(dir / "bad.png") << "\x89PNG garbage";
+  try {
+    Read((dir / "bad.png").string());
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(e.where().find("bad.png"), std::string::npos);
+  }
+  EXPECT_THROW(Read((dir / "none.png").string()), Error);
+}
+
+class LinearConversion : public ::testing::TestWithParam<int> {};
+
+TEST_P(LinearConversion, SrgbRoundTripIsExact) {
+  const int depth = GetParam();
+  const cv::Mat fixed = RandomImage(CV_MAKETYPE(depth, 3), 64, 8);
+  const int bits = depth == CV_8U ? 8 : 16;
+  for (auto cs : {ColorSpace::kSrgb, ColorSpace::kLinear}) {
+    const cv::Mat lin = ToLinear(fixed, cs);
+    ASSERT_EQ(lin.depth(), CV_32F);
+    const cv::Mat back = ToFixed(lin, bits, cs);
+    EXPECT_EQ(cv::norm(back, fixed, cv::NORM_INF), 0.0) << "bits " << bits;
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Depths, LinearConversion, ::testing::Values(CV_8U, CV_16U));
+
+TEST(ImageIo, SrgbCurve) {
+  EXPECT_NEAR(SrgbToLinear(0.5f), 0.214f, 1e-3);
+  EXPECT_NEAR(LinearToSrgb(SrgbToLinear(0.3f)), 0.3f, 1e-6);
+  EXPECT_NEAR(LinearToSrgb(2.0f), 1.0f, 1e-6f);
+  EXPECT_LE(LinearToSrgb(2.0f), 1.0f);
+}
+
+TEST(ImageIo, ReadLinearDropsAlphaAndKeepsGrey) {
+  ScratchDir dir;
+  cv::Mat rgba(8, 8, CV_8UC4, cv::Scalar(255, 0, 0, 128));
+  Write((dir / "a.png").string(), rgba);
+  const cv::Mat lin = ReadLinear((dir / "a.png").string(), ColorSpace::kSrgb);
+  EXPECT_EQ(lin.channels(), 3);
+  EXPECT_FLOAT_EQ(lin.at<cv::Vec3f>(0, 0)[0], 1.0f);
+  cv::Mat grey(8, 8, CV_16UC1, cv::Scalar(65535));
+  Write((dir / "g.png").string(), grey);
+  EXPECT_EQ(ReadLinear((dir / "g.png").string(), ColorSpace::kLinear).channels(), 1);
+}
+
+}  // namespace
+}  // namespace flawforge::image
