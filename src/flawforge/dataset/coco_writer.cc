@@ -61,18 +61,20 @@ class CocoWriter : public Writer {
                {"area_mm2", d.area_mm2}}}});
       }
     }
-    nlohmann::json doc = {{"info",
-                           {{"description", "flawforge synthetic defect dataset"},
-                            {"version", FLAWFORGE_VERSION}}},
-                          {"licenses", nlohmann::json::array()},
-                          {"images", images},
-                          {"annotations", annotations},
-                          {"categories", categories}};
+    nlohmann::json doc = {
+        {"info",
+         {{"description", "flawforge synthetic defect dataset"}, {"version", FLAWFORGE_VERSION}}},
+        {"licenses", nlohmann::json::array()},
+        {"images", images},
+        {"annotations", annotations},
+        {"categories", categories}};
     files->push_back(WriteBytesFile(root, "coco/annotations.json", doc.dump(1) + "\n"));
   }
 };
 
-std::unique_ptr<Writer> MakeCocoWriter(const recipe::Dict&) { return std::make_unique<CocoWriter>(); }
+std::unique_ptr<Writer> MakeCocoWriter(const recipe::Dict&) {
+  return std::make_unique<CocoWriter>();
+}
 
 }  // namespace
 

@@ -52,7 +52,6 @@ std::vector<std::string> GeneratorNames();
 
 #define FF_REGISTER_GENERATOR_CONCAT2(a, b) a##b
 #define FF_REGISTER_GENERATOR_CONCAT(a, b) FF_REGISTER_GENERATOR_CONCAT2(a, b)
-#define FF_REGISTER_GENERATOR(name, factory)                                    \
-  [[maybe_unused]] static const bool FF_REGISTER_GENERATOR_CONCAT(ff_generator_registered_, \
-                                                                  __LINE__) =   \
-      ::flawforge::dataset::RegisterGenerator(name, factory)
+#define FF_REGISTER_GENERATOR(name, factory)                       \
+  [[maybe_unused]] static const bool FF_REGISTER_GENERATOR_CONCAT( \
+      ff_generator_registered_, __LINE__) = ::flawforge::dataset::RegisterGenerator(name, factory)

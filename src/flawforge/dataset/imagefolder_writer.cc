@@ -15,17 +15,19 @@ class ImageFolderWriter : public Writer {
   explicit ImageFolderWriter(ImageFolderOptions o) : options_(std::move(o)) {}
   std::string name() const override { return "imagefolder"; }
 
-  void WriteSample(const fs::path& root, const SampleView& view, SampleRecord* record) const override {
+  void WriteSample(const fs::path& root, const SampleView& view,
+                   SampleRecord* record) const override {
     const std::string base = "imagefolder/" + record->split + "/";
     if (options_.unit == "sample") {
       const std::string label = record->defects.empty() ? "OK" : "NG";
-      WriteImageFile(root, base + label + "/" + SampleStem(record->index) + ".png", view.image_fixed,
-                     record);
+      WriteImageFile(root, base + label + "/" + SampleStem(record->index) + ".png",
+                     view.image_fixed, record);
       return;
     }
-    for (const auto& p : record->patches) {
-      WriteImageFile(root, base + p.label + "/" + PatchStem(record->index, p.index) + ".png",
-                     view.image_fixed(p.rect), record);
+    for (size_t i = 0; i < record->patches.size(); ++i) {
+      const auto& p = record->patches[i];
+      WriteEncodedFile(root, base + p.label + "/" + PatchStem(record->index, p.index) + ".png",
+                       view.PatchPng(i, p.rect), record);
     }
   }
 

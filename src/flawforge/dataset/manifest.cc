@@ -112,7 +112,8 @@ std::set<int64_t> Journal::Committed() {
 void Journal::Commit(const SampleRecord& record) {
   const std::string text = ToJson(record).dump();
   std::lock_guard<std::mutex> lock(mu_);
-  SqliteStatement insert(*db_, "INSERT OR REPLACE INTO records(sample_index, record) VALUES (?, ?)");
+  SqliteStatement insert(*db_,
+                         "INSERT OR REPLACE INTO records(sample_index, record) VALUES (?, ?)");
   insert.Bind(1, record.index).Bind(2, text);
   insert.Run();
 }
@@ -178,12 +179,15 @@ void WriteManifest(const fs::path& root, const DatasetMeta& meta,
       double max_depth = std::numeric_limits<double>::quiet_NaN();
       for (const auto& d : r.defects) {
         if (std::isfinite(d.max_depth_um)) {
-          max_depth = std::isfinite(max_depth) ? std::max(max_depth, d.max_depth_um) : d.max_depth_um;
+          max_depth =
+              std::isfinite(max_depth) ? std::max(max_depth, d.max_depth_um) : d.max_depth_um;
         }
       }
       if (r.defects.empty()) max_depth = 0.0;
       ins_sample.Bind(1, r.index).Bind(2, r.split).Bind(3, r.source).Bind(4, int64_t{r.width});
-      ins_sample.Bind(5, int64_t{r.height}).Bind(6, int64_t{r.channels}).Bind(7, int64_t{r.bit_depth});
+      ins_sample.Bind(5, int64_t{r.height})
+          .Bind(6, int64_t{r.channels})
+          .Bind(7, int64_t{r.bit_depth});
       ins_sample.Bind(8, r.pixel_size_um).Bind(9, r.image_path);
       ins_sample.Bind(10, static_cast<int64_t>(r.defects.size())).Bind(11, max_depth);
       ins_sample.Bind(12, ToJson(r).dump());

@@ -7,6 +7,7 @@
 #include <set>
 
 #include "flawforge/dataset/writer.h"
+#include "flawforge/image/io.h"
 
 namespace flawforge::dataset {
 namespace {
@@ -21,31 +22,40 @@ class MvtecWriter : public Writer {
   explicit MvtecWriter(MvtecOptions o) : options_(std::move(o)) {}
   std::string name() const override { return "mvtec"; }
 
-  void WriteSample(const fs::path& root, const SampleView& view, SampleRecord* record) const override {
+  void WriteSample(const fs::path& root, const SampleView& view,
+                   SampleRecord* record) const override {
     if (options_.unit == "sample") {
       std::set<std::string> types;
       for (const auto& d : record->defects) types.insert(d.type);
       const std::string category =
           types.empty() ? "good" : (types.size() == 1 ? *types.begin() : "combined");
-      WriteItem(root, SampleStem(record->index), category, view.image_fixed, view.union_mask, record);
+      WriteItem(
+          root, SampleStem(record->index), category,
+          [&] { return image::Encode(view.image_fixed, ".png"); },
+          [&] { return image::Encode(view.union_mask, ".png"); }, record);
       return;
     }
-    for (const auto& p : record->patches) {
-      WriteItem(root, PatchStem(record->index, p.index), p.Category(), view.image_fixed(p.rect),
-                view.union_mask(p.rect), record);
+    for (size_t i = 0; i < record->patches.size(); ++i) {
+      const auto& p = record->patches[i];
+      WriteItem(
+          root, PatchStem(record->index, p.index), p.Category(),
+          [&] { return view.PatchPng(i, p.rect); }, [&] { return view.PatchMaskPng(i, p.rect); },
+          record);
     }
   }
 
  private:
+  template <typename ImageBytes, typename MaskBytes>
   void WriteItem(const fs::path& root, const std::string& stem, const std::string& category,
-                 const cv::Mat& image, const cv::Mat& mask, SampleRecord* record) const {
+                 ImageBytes image_png, MaskBytes mask_png, SampleRecord* record) const {
     if (category == "good") {
       const std::string split = record->split == "train" ? "train" : "test";
-      WriteImageFile(root, "mvtec/" + split + "/good/" + stem + ".png", image, record);
+      WriteEncodedFile(root, "mvtec/" + split + "/good/" + stem + ".png", image_png(), record);
       return;
     }
-    WriteImageFile(root, "mvtec/test/" + category + "/" + stem + ".png", image, record);
-    WriteImageFile(root, "mvtec/ground_truth/" + category + "/" + stem + "_mask.png", mask, record);
+    WriteEncodedFile(root, "mvtec/test/" + category + "/" + stem + ".png", image_png(), record);
+    WriteEncodedFile(root, "mvtec/ground_truth/" + category + "/" + stem + "_mask.png", mask_png(),
+                     record);
   }
 
   MvtecOptions options_;

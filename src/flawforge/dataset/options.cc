@@ -12,14 +12,15 @@ void PatchOptions::Check() const {
   FF_CHECK_OPTION(ng_min_pixels >= 1, "ng_min_pixels", "use at least 1 pixel");
   FF_CHECK_OPTION(ng_min_depth_um >= 0, "ng_min_depth_um", "use a depth >= 0 µm");
   FF_CHECK_OPTION(keep_ok >= 0 && keep_ok <= 1, "keep_ok", "use a fraction in [0, 1]");
-  FF_CHECK_OPTION(std::is_sorted(depth_bins_um.begin(), depth_bins_um.end()) &&
-                      std::adjacent_find(depth_bins_um.begin(), depth_bins_um.end()) ==
-                          depth_bins_um.end(),
-                  "depth_bins_um", "list strictly increasing bin edges in µm, e.g. [10, 25, 50]");
+  FF_CHECK_OPTION(
+      std::is_sorted(depth_bins_um.begin(), depth_bins_um.end()) &&
+          std::adjacent_find(depth_bins_um.begin(), depth_bins_um.end()) == depth_bins_um.end(),
+      "depth_bins_um", "list strictly increasing bin edges in µm, e.g. [10, 25, 50]");
 }
 
 void SplitOptions::Check() const {
-  FF_CHECK_OPTION(val_fraction >= 0 && val_fraction < 1, "val_fraction", "use a fraction in [0, 1)");
+  FF_CHECK_OPTION(val_fraction >= 0 && val_fraction < 1, "val_fraction",
+                  "use a fraction in [0, 1)");
   FF_CHECK_OPTION(test_fraction >= 0 && test_fraction < 1, "test_fraction",
                   "use a fraction in [0, 1)");
   FF_CHECK_OPTION(val_fraction + test_fraction < 1, "val_fraction",

@@ -40,9 +40,9 @@ TEST(Patcher, DepthBins) {
 
 TEST(Patcher, LabelsOkNgAndSkipsInBetween) {
   Sample s = MakeSample(400, 400);
-  AddDefect(&s, cv::Rect(10, 10, 10, 10), 40.f, "pit");         // patch 0: 100 px at 40 µm -> NG
-  AddDefect(&s, cv::Rect(210, 10, 2, 2), 40.f, "pit");          // patch 1: 4 px -> skipped
-  AddDefect(&s, cv::Rect(10, 210, 10, 10), 2.f, "scratch");     // patch 2: shallow -> skipped
+  AddDefect(&s, cv::Rect(10, 10, 10, 10), 40.f, "pit");      // patch 0: 100 px at 40 µm -> NG
+  AddDefect(&s, cv::Rect(210, 10, 2, 2), 40.f, "pit");       // patch 1: 4 px -> skipped
+  AddDefect(&s, cv::Rect(10, 210, 10, 10), 2.f, "scratch");  // patch 2: shallow -> skipped
   PatchOptions o;
   o.size = 200;
   o.ng_min_pixels = 20;

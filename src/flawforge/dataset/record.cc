@@ -19,14 +19,10 @@ std::string PatchRecord::Category() const {
 }
 
 nlohmann::json ToJson(const PatchRecord& p) {
-  return {{"index", p.index},
-          {"rect", {p.rect.x, p.rect.y, p.rect.width, p.rect.height}},
-          {"label", p.label},
-          {"max_depth_um", NumberOrNull(p.max_depth_um)},
-          {"depth_bin", p.depth_bin},
-          {"defect_px", p.defect_px},
-          {"ng_px", p.ng_px},
-          {"types", p.types}};
+  return {{"index", p.index},         {"rect", {p.rect.x, p.rect.y, p.rect.width, p.rect.height}},
+          {"label", p.label},         {"max_depth_um", NumberOrNull(p.max_depth_um)},
+          {"depth_bin", p.depth_bin}, {"defect_px", p.defect_px},
+          {"ng_px", p.ng_px},         {"types", p.types}};
 }
 
 PatchRecord PatchRecordFromJson(const nlohmann::json& j) {
@@ -49,7 +45,8 @@ nlohmann::json ToJson(const SampleRecord& r) {
   nlohmann::json patches = nlohmann::json::array();
   for (const auto& p : r.patches) patches.push_back(ToJson(p));
   nlohmann::json files = nlohmann::json::array();
-  for (const auto& f : r.files) files.push_back({{"path", f.path}, {"sha256", f.sha256}, {"bytes", f.bytes}});
+  for (const auto& f : r.files)
+    files.push_back({{"path", f.path}, {"sha256", f.sha256}, {"bytes", f.bytes}});
   return {{"index", r.index},
           {"split", r.split},
           {"source", r.source},

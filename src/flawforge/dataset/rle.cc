@@ -50,7 +50,8 @@ std::vector<uint32_t> RleFromString(const std::string& s) {
     int k = 0;
     bool more = true;
     while (more) {
-      if (p >= s.size() || k > 12) throw Error("malformed RLE string", {}, "regenerate the annotations");
+      if (p >= s.size() || k > 12)
+        throw Error("malformed RLE string", {}, "regenerate the annotations");
       const int64_t c = static_cast<int64_t>(s[p]) - 48;
       if (c < 0 || c > 63) throw Error("malformed RLE string", {}, "regenerate the annotations");
       x |= (c & 0x1f) << (5 * k);

@@ -27,7 +27,8 @@ TEST(Rle, StringOfSmallCounts) {
 TEST(Rle, RoundTripRandomMasks) {
   Rng rng(1, 0, Stream::kUser);
   for (int t = 0; t < 50; ++t) {
-    const int h = 1 + static_cast<int>(rng.UniformInt(60)), w = 1 + static_cast<int>(rng.UniformInt(60));
+    const int h = 1 + static_cast<int>(rng.UniformInt(60)),
+              w = 1 + static_cast<int>(rng.UniformInt(60));
     cv::Mat m(h, w, CV_8UC1);
     const double p = rng.Uniform();
     for (int y = 0; y < h; ++y) {

@@ -68,6 +68,21 @@ FileRecord WriteBytesFile(const fs::path& root, const std::string& relative_path
   return {relative_path, Sha256Hex(bytes), static_cast<int64_t>(bytes.size())};
 }
 
+const std::string& SampleView::PatchPng(size_t i, const cv::Rect& rect) const {
+  if (patch_png_.at(i).empty()) patch_png_[i] = image::Encode(image_fixed(rect), ".png");
+  return patch_png_[i];
+}
+
+const std::string& SampleView::PatchMaskPng(size_t i, const cv::Rect& rect) const {
+  if (mask_png_.at(i).empty()) mask_png_[i] = image::Encode(union_mask(rect), ".png");
+  return mask_png_[i];
+}
+
+void WriteEncodedFile(const fs::path& root, const std::string& relative_path,
+                      const std::string& bytes, SampleRecord* record) {
+  record->files.push_back(WriteBytesFile(root, relative_path, bytes));
+}
+
 void WriteImageFile(const fs::path& root, const std::string& relative_path, const cv::Mat& image,
                     SampleRecord* record) {
   const std::string ext = fs::path(relative_path).extension().string();

@@ -25,13 +25,34 @@ namespace flawforge::dataset {
 namespace fs = std::filesystem;
 
 // What a writer sees of one sample.
-struct SampleView {
+class SampleView {
+ public:
+  SampleView(const Sample& the_sample, const cv::Mat& the_image_fixed,
+             const cv::Mat& the_union_mask, const std::vector<PatchRecord>& patches)
+      : sample(the_sample),
+        image_fixed(the_image_fixed),
+        union_mask(the_union_mask),
+        patch_png_(patches.size()),
+        mask_png_(patches.size()) {}
+
   const Sample& sample;
   // The image as it is written: 8/16-bit with the sample's encoding.
   const cv::Mat& image_fixed;
   // Union of instance masks, 0/255.
   const cv::Mat& union_mask;
+
+  // PNG bytes of patch `i` of the image / of the union mask, encoded once and
+  // shared by every writer (one sample is written by one thread).
+  const std::string& PatchPng(size_t i, const cv::Rect& rect) const;
+  const std::string& PatchMaskPng(size_t i, const cv::Rect& rect) const;
+
+ private:
+  mutable std::vector<std::string> patch_png_, mask_png_;
 };
+
+// Writes already-encoded bytes under `root` and adds the file to `record`.
+void WriteEncodedFile(const fs::path& root, const std::string& relative_path,
+                      const std::string& bytes, SampleRecord* record);
 
 // Writes one file under `root` (path relative to it) and adds it to `record`.
 void WriteImageFile(const fs::path& root, const std::string& relative_path, const cv::Mat& image,
@@ -51,7 +72,8 @@ class Writer {
   // The writer's name, which is also its output folder.
   virtual std::string name() const = 0;
   // Writes the per-sample files of one sample. Thread-safe (const).
-  virtual void WriteSample(const fs::path& root, const SampleView& view, SampleRecord* record) const = 0;
+  virtual void WriteSample(const fs::path& root, const SampleView& view,
+                           SampleRecord* record) const = 0;
   // Writes aggregate files from every record (sorted by index); appends them to `files`.
   virtual void Finalize(const fs::path& root, const std::vector<SampleRecord>& records,
                         std::vector<FileRecord>* files) const {
@@ -71,6 +93,6 @@ std::vector<std::unique_ptr<Writer>> MakeWriters(const recipe::Dict& root);
 
 #define FF_REGISTER_WRITER_CONCAT2(a, b) a##b
 #define FF_REGISTER_WRITER_CONCAT(a, b) FF_REGISTER_WRITER_CONCAT2(a, b)
-#define FF_REGISTER_WRITER(name, factory)                                                    \
+#define FF_REGISTER_WRITER(name, factory)                                                         \
   [[maybe_unused]] static const bool FF_REGISTER_WRITER_CONCAT(ff_writer_registered_, __LINE__) = \
       ::flawforge::dataset::RegisterWriter(name, factory)

@@ -13,6 +13,7 @@
 
 #include "flawforge/dataset/manifest.h"
 #include "flawforge/testing/test_util.h"
+#include "flawforge/util/error.h"
 
 namespace flawforge {
 namespace {
@@ -50,8 +51,8 @@ pid_t Spawn(const std::vector<std::string>& args, const fs::path& dir,
   return pid;
 }
 
-CliResult Run(const std::vector<std::string>& args, const fs::path& dir,
-              const std::vector<std::string>& env = {}) {
+CliResult RunCli(const std::vector<std::string>& args, const fs::path& dir,
+                 const std::vector<std::string>& env = {}) {
   const pid_t pid = Spawn(args, dir, env);
   int status = 0;
   waitpid(pid, &status, 0);
@@ -69,7 +70,10 @@ std::string SmallRecipe(const ScratchDir& dir) {
   std::string text = ReadFile(Recipe());
   const auto pos = text.find("width: 512, height: 512");
   EXPECT_NE(pos, std::string::npos) << "examples/corrosion_pipe.yaml changed its builtin size line";
-  text.replace(pos, std::string("width: 512, height: 512").size(), "width: 256, height: 256");
+  text.replace(pos, std::string("width: 512, height: 512").size(), "width: 384, height: 384");
+  const auto keep = text.find("keep_ok: 0.5");
+  EXPECT_NE(keep, std::string::npos);
+  text.replace(keep, std::string("keep_ok: 0.5").size(), "keep_ok: 1.0");
   const auto path = dir / "small.yaml";
   std::ofstream(path) << text;
   return path.string();
@@ -77,22 +81,22 @@ std::string SmallRecipe(const ScratchDir& dir) {
 
 TEST(Cli, HelpAndExitCodes) {
   ScratchDir dir;
-  auto r = Run({"--help"}, dir.path());
+  auto r = RunCli({"--help"}, dir.path());
   EXPECT_EQ(r.exit_code, 0);
   for (const char* cmd : {"generate", "merge", "validate", "info"}) {
     EXPECT_NE(r.out.find(cmd), std::string::npos) << cmd;
-    EXPECT_EQ(Run({cmd, "--help"}, dir.path()).exit_code, 0) << cmd;
+    EXPECT_EQ(RunCli({cmd, "--help"}, dir.path()).exit_code, 0) << cmd;
   }
-  EXPECT_EQ(Run({}, dir.path()).exit_code, 2);
-  EXPECT_EQ(Run({"frobnicate"}, dir.path()).exit_code, 2);
-  r = Run({"generate", Recipe(), "-o", (dir / "o").string(), "--shard", "3/2"}, dir.path());
+  EXPECT_EQ(RunCli({}, dir.path()).exit_code, 2);
+  EXPECT_EQ(RunCli({"frobnicate"}, dir.path()).exit_code, 2);
+  r = RunCli({"generate", Recipe(), "-o", (dir / "o").string(), "--shard", "3/2"}, dir.path());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("shard"), std::string::npos) << r.err;
 }
 
 TEST(Cli, ValidateTheDefaultRecipe) {
   ScratchDir dir;
-  const auto r = Run({"validate", Recipe()}, dir.path());
+  const auto r = RunCli({"validate", Recipe()}, dir.path());
   EXPECT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.out.find("is valid"), std::string::npos) << r.out;
 }
@@ -103,7 +107,7 @@ TEST(Cli, ValidateReportsATypoWithLocationAndSuggestion) {
   text += "\npatchs:\n  size: 100\n";
   const int line = static_cast<int>(std::count(text.begin(), text.end(), '\n')) - 1;
   std::ofstream(dir / "typo.yaml") << text;
-  const auto r = Run({"validate", (dir / "typo.yaml").string()}, dir.path());
+  const auto r = RunCli({"validate", (dir / "typo.yaml").string()}, dir.path());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("typo.yaml:" + std::to_string(line) + ":1"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("did you mean 'patches'"), std::string::npos) << r.err;
@@ -116,7 +120,8 @@ TEST(Cli, BadValueIsAUserError) {
   ASSERT_NE(pos, std::string::npos);
   text.replace(pos, 9, "size: -5");
   std::ofstream(dir / "bad.yaml") << text;
-  const auto r = Run({"generate", (dir / "bad.yaml").string(), "-o", (dir / "out").string()}, dir.path());
+  const auto r =
+      RunCli({"generate", (dir / "bad.yaml").string(), "-o", (dir / "out").string()}, dir.path());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("bad.yaml:"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(dir / "out"));
@@ -125,14 +130,16 @@ TEST(Cli, BadValueIsAUserError) {
 TEST(Cli, GenerateInfoAndDeterminism) {
   ScratchDir dir;
   const auto recipe = SmallRecipe(dir);
-  auto r = Run({"generate", recipe, "-o", (dir / "a").string(), "--count", "8", "--threads", "1"},
-               dir.path());
+  auto r =
+      RunCli({"generate", recipe, "-o", (dir / "a").string(), "--count", "8", "--threads", "1"},
+             dir.path());
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  r = Run({"generate", recipe, "-o", (dir / "b").string(), "--count", "8", "--threads", "2"}, dir.path());
+  r = RunCli({"generate", recipe, "-o", (dir / "b").string(), "--count", "8", "--threads", "2"},
+             dir.path());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(TreeHashes(dir / "a"), TreeHashes(dir / "b"));
 
-  r = Run({"info", (dir / "a").string(), "--json"}, dir.path());
+  r = RunCli({"info", (dir / "a").string(), "--json"}, dir.path());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto j = nlohmann::json::parse(r.out);
   EXPECT_EQ(j["samples"], 8);
@@ -140,12 +147,12 @@ TEST(Cli, GenerateInfoAndDeterminism) {
   EXPECT_TRUE(j["patches_by_label"].contains("OK"));
   EXPECT_TRUE(j["patches_by_label"].contains("NG"));
   EXPECT_TRUE(j["defects_by_type"].contains("corrosion"));
-  r = Run({"info", (dir / "a").string()}, dir.path());
+  r = RunCli({"info", (dir / "a").string()}, dir.path());
   EXPECT_NE(r.out.find("NG patches by depth bin"), std::string::npos) << r.out;
 
   // Writing over an existing dataset is refused and changes nothing.
   const auto before = TreeHashes(dir / "a");
-  r = Run({"generate", recipe, "-o", (dir / "a").string(), "--count", "8"}, dir.path());
+  r = RunCli({"generate", recipe, "-o", (dir / "a").string(), "--count", "8"}, dir.path());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("already holds a dataset"), std::string::npos) << r.err;
   EXPECT_EQ(TreeHashes(dir / "a"), before);
@@ -154,15 +161,18 @@ TEST(Cli, GenerateInfoAndDeterminism) {
 TEST(Cli, ShardsAndMerge) {
   ScratchDir dir;
   const auto recipe = SmallRecipe(dir);
-  ASSERT_EQ(Run({"generate", recipe, "-o", (dir / "full").string(), "--count", "6"}, dir.path()).exit_code, 0);
+  ASSERT_EQ(RunCli({"generate", recipe, "-o", (dir / "full").string(), "--count", "6"}, dir.path())
+                .exit_code,
+            0);
   for (const char* k : {"0", "1"}) {
-    const auto r = Run({"generate", recipe, "-o", (dir / (std::string("s") + k)).string(), "--count", "6",
-                        "--shard", std::string(k) + "/2"},
-                       dir.path());
+    const auto r = RunCli({"generate", recipe, "-o", (dir / (std::string("s") + k)).string(),
+                           "--count", "6", "--shard", std::string(k) + "/2"},
+                          dir.path());
     ASSERT_EQ(r.exit_code, 0) << r.err;
   }
-  const auto r = Run({"merge", (dir / "s0").string(), (dir / "s1").string(), "-o", (dir / "m").string()},
-                     dir.path());
+  const auto r =
+      RunCli({"merge", (dir / "s0").string(), (dir / "s1").string(), "-o", (dir / "m").string()},
+             dir.path());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(TreeHashes(dir / "full"), TreeHashes(dir / "m"));
 }
@@ -170,9 +180,13 @@ TEST(Cli, ShardsAndMerge) {
 TEST(Cli, KillNineThenResume) {
   ScratchDir dir;
   const auto recipe = SmallRecipe(dir);
-  ASSERT_EQ(Run({"generate", recipe, "-o", (dir / "clean").string(), "--count", "30"}, dir.path()).exit_code, 0);
-  const pid_t pid = Spawn({"generate", recipe, "-o", (dir / "out").string(), "--count", "30", "--threads", "2"},
-                          dir.path());
+  ASSERT_EQ(
+      RunCli({"generate", recipe, "-o", (dir / "clean").string(), "--count", "30"}, dir.path())
+          .exit_code,
+      0);
+  const pid_t pid =
+      Spawn({"generate", recipe, "-o", (dir / "out").string(), "--count", "30", "--threads", "2"},
+            dir.path());
   for (int i = 0; i < 2000; ++i) {
     std::this_thread::sleep_for(std::chrono::milliseconds(5));
     std::error_code ec;
@@ -186,8 +200,8 @@ TEST(Cli, KillNineThenResume) {
   int status = 0;
   waitpid(pid, &status, 0);
   ASSERT_TRUE(WIFSIGNALED(status)) << "the run finished before it could be killed";
-  const auto r = Run({"generate", recipe, "-o", (dir / "out").string(), "--count", "30", "--resume"},
-                     dir.path());
+  const auto r = RunCli(
+      {"generate", recipe, "-o", (dir / "out").string(), "--count", "30", "--resume"}, dir.path());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.out.find("already done"), std::string::npos) << r.out;
   EXPECT_EQ(TreeHashes(dir / "clean"), TreeHashes(dir / "out"));
@@ -196,13 +210,17 @@ TEST(Cli, KillNineThenResume) {
 TEST(Cli, FullDiskIsAClearErrorAndResumable) {
   ScratchDir dir;
   const auto recipe = SmallRecipe(dir);
-  ASSERT_EQ(Run({"generate", recipe, "-o", (dir / "clean").string(), "--count", "6"}, dir.path()).exit_code, 0);
-  auto r = Run({"generate", recipe, "-o", (dir / "out").string(), "--count", "6", "--threads", "1"}, dir.path(),
-               {"FLAWFORGE_FAULT_ENOSPC_AFTER_BYTES=400000"});
+  ASSERT_EQ(RunCli({"generate", recipe, "-o", (dir / "clean").string(), "--count", "6"}, dir.path())
+                .exit_code,
+            0);
+  auto r =
+      RunCli({"generate", recipe, "-o", (dir / "out").string(), "--count", "6", "--threads", "1"},
+             dir.path(), {"FLAWFORGE_FAULT_ENOSPC_AFTER_BYTES=400000"});
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("No space left on device"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("--resume"), std::string::npos) << r.err;
-  r = Run({"generate", recipe, "-o", (dir / "out").string(), "--count", "6", "--resume"}, dir.path());
+  r = RunCli({"generate", recipe, "-o", (dir / "out").string(), "--count", "6", "--resume"},
+             dir.path());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(TreeHashes(dir / "clean"), TreeHashes(dir / "out"));
 }

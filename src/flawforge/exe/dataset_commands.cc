@@ -36,14 +36,16 @@ void AddGenerateCommand(CLI::App& app) {
   auto count = std::make_shared<int64_t>(0);
   auto seed = std::make_shared<int64_t>(-1);
   cmd->add_option("recipe", opts->recipe_path, "Recipe file (YAML)")->required();
-  cmd->add_option("-o,--output", opts->output_dir, "Output folder (new or empty, or the one to resume)")
+  cmd->add_option("-o,--output", opts->output_dir,
+                  "Output folder (new or empty, or the one to resume)")
       ->required();
   cmd->add_option("--count", *count, "Number of samples (overrides the recipe's count)");
   cmd->add_option("--seed", *seed, "Random seed (overrides the recipe's seed)");
   cmd->add_option("--threads", opts->threads, "Worker threads (default: all cores)");
   cmd->add_option("--shard", *shard, "Make only shard k of n (k/n); join shards with merge");
   cmd->add_flag("--resume", opts->resume, "Continue an interrupted run in the output folder");
-  cmd->add_flag("--no-progress", [opts](int64_t) { opts->progress = false; }, "Hide the progress bar");
+  cmd->add_flag(
+      "--no-progress", [opts](int64_t) { opts->progress = false; }, "Hide the progress bar");
   cmd->callback([opts, shard, count, seed, cmd] {
     if (cmd->count("--count")) opts->count = *count;
     if (cmd->count("--seed")) {
@@ -53,8 +55,8 @@ void AddGenerateCommand(CLI::App& app) {
     if (!shard->empty()) ParseShard(*shard, &opts->shard_index, &opts->shard_count);
     const auto r = pipeline::RunGenerate(*opts);
     if (r.already_complete) {
-      std::printf("%s is already complete (%lld samples); nothing to do\n", opts->output_dir.c_str(),
-                  static_cast<long long>(r.total));
+      std::printf("%s is already complete (%lld samples); nothing to do\n",
+                  opts->output_dir.c_str(), static_cast<long long>(r.total));
       return;
     }
     std::printf("wrote %lld sample(s) to %s", static_cast<long long>(r.generated),
@@ -97,7 +99,8 @@ void AddValidateCommand(CLI::App& app) {
 }
 
 void AddInfoCommand(CLI::App& app) {
-  auto* cmd = app.add_subcommand("info", "Show what a dataset holds (counts per class, type, depth bin)");
+  auto* cmd =
+      app.add_subcommand("info", "Show what a dataset holds (counts per class, type, depth bin)");
   auto path = std::make_shared<std::string>();
   auto json = std::make_shared<bool>(false);
   cmd->add_option("dataset", *path, "Dataset folder")->required();

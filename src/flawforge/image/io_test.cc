@@ -20,9 +20,15 @@ cv::Mat RandomImage(int type, int w, int h) {
   for (int y = 0; y < h; ++y) {
     for (int i = 0; i < n; ++i) {
       switch (m.depth()) {
-        case CV_8U: m.ptr<uint8_t>(y)[i] = static_cast<uint8_t>(rng.NextU32()); break;
-        case CV_16U: m.ptr<uint16_t>(y)[i] = static_cast<uint16_t>(rng.NextU32()); break;
-        default: m.ptr<float>(y)[i] = static_cast<float>(rng.Normal(10, 50)); break;
+        case CV_8U:
+          m.ptr<uint8_t>(y)[i] = static_cast<uint8_t>(rng.NextU32());
+          break;
+        case CV_16U:
+          m.ptr<uint16_t>(y)[i] = static_cast<uint16_t>(rng.NextU32());
+          break;
+        default:
+          m.ptr<float>(y)[i] = static_cast<float>(rng.Normal(10, 50));
+          break;
       }
     }
   }

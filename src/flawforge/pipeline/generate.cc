@@ -6,6 +6,7 @@
 #include <atomic>
 #include <cstdio>
 #include <map>
+#include <opencv2/core/utility.hpp>
 #include <set>
 
 #include "flawforge/dataset/patcher.h"
@@ -62,14 +63,17 @@ bool FilesPresent(const fs::path& root, const SampleRecord& r) {
 
 void CheckSameRun(const DatasetMeta& have, const DatasetMeta& want, const fs::path& root) {
   auto mismatch = [&](const std::string& what, const std::string& a, const std::string& b) {
-    throw Error("cannot resume: the run in this folder used " + what + " " + a + ", this one " + b,
-                root.string(),
-                "resume with the same recipe, --seed, --count and --shard, or write to a new folder");
+    throw Error(
+        "cannot resume: the run in this folder used " + what + " " + a + ", this one " + b,
+        root.string(),
+        "resume with the same recipe, --seed, --count and --shard, or write to a new folder");
   };
   if (have.recipe_sha256 != want.recipe_sha256) {
-    mismatch("a recipe with SHA-256", have.recipe_sha256.substr(0, 12), want.recipe_sha256.substr(0, 12));
+    mismatch("a recipe with SHA-256", have.recipe_sha256.substr(0, 12),
+             want.recipe_sha256.substr(0, 12));
   }
-  if (have.seed != want.seed) mismatch("seed", std::to_string(have.seed), std::to_string(want.seed));
+  if (have.seed != want.seed)
+    mismatch("seed", std::to_string(have.seed), std::to_string(want.seed));
   if (have.count != want.count) {
     mismatch("count", std::to_string(have.count), std::to_string(want.count));
   }
@@ -141,7 +145,8 @@ dataset::SampleRecord WriteSample(const fs::path& root, const Plan& plan,
 
   const cv::Mat image_fixed = image::ToFixed(sample.image, sample.bit_depth, sample.encoding);
   const cv::Mat union_mask = dataset::UnionMask(sample);
-  const std::string stem = "samples/" + Bucket(sample.index) + "/" + dataset::SampleStem(sample.index);
+  const std::string stem =
+      "samples/" + Bucket(sample.index) + "/" + dataset::SampleStem(sample.index);
   r.image_path = stem + "_image.png";
   dataset::WriteImageFile(root, r.image_path, image_fixed, &r);
   for (size_t k = 0; k < sample.masks.size(); ++k) {
@@ -150,10 +155,11 @@ dataset::SampleRecord WriteSample(const fs::path& root, const Plan& plan,
     dataset::WriteImageFile(root, stem + suffix, sample.masks[k], &r);
     r.rle.push_back(dataset::RleToString(dataset::RleCounts(sample.masks[k])));
   }
-  if (!sample.depth_um.empty()) dataset::WriteImageFile(root, stem + "_depth.exr", sample.depth_um, &r);
+  if (!sample.depth_um.empty())
+    dataset::WriteImageFile(root, stem + "_depth.exr", sample.depth_um, &r);
 
   r.patches = dataset::CutPatches(sample, plan.dataset.patches, plan.recipe.seed);
-  const dataset::SampleView view{sample, image_fixed, union_mask};
+  const dataset::SampleView view(sample, image_fixed, union_mask, r.patches);
   for (const auto& w : plan.writers) w->WriteSample(root, view, &r);
   std::sort(r.files.begin(), r.files.end(),
             [](const FileRecord& a, const FileRecord& b) { return a.path < b.path; });
@@ -215,7 +221,8 @@ GenerateResult RunGenerate(const GenerateOptions& options) {
       journal = Journal::Open(root);
       CheckSameRun(journal->meta(), meta, root);
       const int removed = RemoveTempFiles(root);
-      if (removed > 0) FF_LOG(Info) << "removed " << removed << " partial file(s) of the interrupted run";
+      if (removed > 0)
+        FF_LOG(Info) << "removed " << removed << " partial file(s) of the interrupted run";
     }
   } else {
     if (has_journal) {
@@ -244,7 +251,8 @@ GenerateResult RunGenerate(const GenerateOptions& options) {
   if (!committed.empty()) {
     for (const auto& r : journal->Records()) {
       if (!FilesPresent(root, r)) {
-        FF_LOG(Warning) << "sample " << r.index << " lost a file since it was committed; remaking it";
+        FF_LOG(Warning) << "sample " << r.index
+                        << " lost a file since it was committed; remaking it";
         journal->Forget(r.index);
         committed.erase(r.index);
       }
@@ -257,6 +265,8 @@ GenerateResult RunGenerate(const GenerateOptions& options) {
   result.reused = result.total - static_cast<int64_t>(todo.size());
   if (result.reused > 0) FF_LOG(Info) << "resuming: " << result.reused << " sample(s) already done";
 
+  // Samples run in parallel; OpenCV's own pool competing with ours only slows both.
+  cv::setNumThreads(1);
   ThreadPool pool(options.threads);
   std::atomic<int64_t> done{0};
   {
@@ -266,7 +276,8 @@ GenerateResult RunGenerate(const GenerateOptions& options) {
     try {
       ParallelFor(pool, 0, static_cast<int64_t>(todo.size()), [&](int64_t k) {
         const dataset::Sample sample = plan.generator->Generate(todo[static_cast<size_t>(k)]);
-        FF_CHECK_MSG(sample.index == todo[static_cast<size_t>(k)], "generator returned the wrong index");
+        FF_CHECK_MSG(sample.index == todo[static_cast<size_t>(k)],
+                     "generator returned the wrong index");
         journal->Commit(WriteSample(root, plan, sample));
         done.fetch_add(1);
         if (progress) progress->Add(1);
@@ -275,8 +286,8 @@ GenerateResult RunGenerate(const GenerateOptions& options) {
       if (progress) progress->Finish();
       const int64_t kept = result.reused + done.load();
       throw Error(e.what_text(), e.where(),
-                  (e.fix().empty() ? std::string() : e.fix() + "; ") + "the " + std::to_string(kept) +
-                      " sample(s) already written in " + root.string() +
+                  (e.fix().empty() ? std::string() : e.fix() + "; ") + "the " +
+                      std::to_string(kept) + " sample(s) already written in " + root.string() +
                       " are kept, and --resume continues from them");
     }
   }
@@ -289,19 +300,23 @@ GenerateResult RunGenerate(const GenerateOptions& options) {
 }
 
 MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::string& output_dir) {
-  if (shard_dirs.empty()) throw Error("no shard folders given", {}, "list the shard folders to merge");
+  if (shard_dirs.empty())
+    throw Error("no shard folders given", {}, "list the shard folders to merge");
   const fs::path out(output_dir);
   if (!FolderIsEmpty(out)) {
-    throw Error("the merge output folder is not empty", out.string(), "choose a new or empty folder");
+    throw Error("the merge output folder is not empty", out.string(),
+                "choose a new or empty folder");
   }
   std::vector<DatasetMeta> metas;
   for (const auto& dir : shard_dirs) {
     std::error_code ec;
     if (fs::exists(dataset::JournalPath(dir), ec)) {
-      throw Error("this shard is unfinished", dir, "finish it with flawforge generate --resume first");
+      throw Error("this shard is unfinished", dir,
+                  "finish it with flawforge generate --resume first");
     }
     if (!fs::exists(dataset::ManifestPath(dir), ec)) {
-      throw Error("not a flawforge dataset (no manifest.sqlite)", dir, "give the shards' output folders");
+      throw Error("not a flawforge dataset (no manifest.sqlite)", dir,
+                  "give the shards' output folders");
     }
     metas.push_back(dataset::ReadManifestMeta(dataset::ManifestPath(dir)));
   }
@@ -309,10 +324,11 @@ MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::stri
   std::set<int> shard_ids;
   for (size_t i = 0; i < metas.size(); ++i) {
     const auto& m = metas[i];
-    if (m.recipe_sha256 != merged.recipe_sha256 || m.seed != merged.seed || m.count != merged.count ||
-        m.shard_count != merged.shard_count) {
-      throw Error("this shard comes from a different run (recipe, seed, count or shard count differ)",
-                  shard_dirs[i], "merge only shards generated with the same recipe and options");
+    if (m.recipe_sha256 != merged.recipe_sha256 || m.seed != merged.seed ||
+        m.count != merged.count || m.shard_count != merged.shard_count) {
+      throw Error(
+          "this shard comes from a different run (recipe, seed, count or shard count differ)",
+          shard_dirs[i], "merge only shards generated with the same recipe and options");
     }
     if (!shard_ids.insert(m.shard_index).second) {
       throw Error("shard " + std::to_string(m.shard_index) + " is given twice", shard_dirs[i],
@@ -324,8 +340,9 @@ MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::stri
     for (int k = 0; k < merged.shard_count; ++k) {
       if (!shard_ids.count(k)) missing += (missing.empty() ? "" : ", ") + std::to_string(k);
     }
-    throw Error("shards " + missing + " of " + std::to_string(merged.shard_count) + " are missing",
-                {}, "generate them with --shard k/" + std::to_string(merged.shard_count) + " and list them");
+    throw Error(
+        "shards " + missing + " of " + std::to_string(merged.shard_count) + " are missing", {},
+        "generate them with --shard k/" + std::to_string(merged.shard_count) + " and list them");
   }
   merged.shard_index = 0;
   merged.shard_count = 1;
@@ -334,14 +351,16 @@ MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::stri
   MergeResult result;
   std::error_code ec;
   fs::create_directories(out, ec);
-  if (ec) throw Error("cannot create the merge output folder: " + ec.message(), out.string(), "check permissions");
+  if (ec)
+    throw Error("cannot create the merge output folder: " + ec.message(), out.string(),
+                "check permissions");
   for (const auto& dir : shard_dirs) {
     for (auto& r : dataset::ReadManifestRecords(dataset::ManifestPath(dir))) {
       for (const auto& f : r.files) {
         const std::string bytes = ReadFile(fs::path(dir) / f.path);
         if (Sha256Hex(bytes) != f.sha256) {
-          throw Error("file does not match its checksum in the manifest", (fs::path(dir) / f.path).string(),
-                      "the shard is damaged; regenerate it");
+          throw Error("file does not match its checksum in the manifest",
+                      (fs::path(dir) / f.path).string(), "the shard is damaged; regenerate it");
         }
         WriteFileAtomic(out / f.path, bytes);
         ++result.files;

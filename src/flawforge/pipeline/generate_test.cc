@@ -24,7 +24,8 @@ FF_REGISTER_GENERATOR("test_discs", testing::MakeDiscGenerator);
 using testing::ScratchDir;
 using testing::TreeHashes;
 
-std::string WriteRecipe(const ScratchDir& dir, const std::string& body, const std::string& name = "r.yaml") {
+std::string WriteRecipe(const ScratchDir& dir, const std::string& body,
+                        const std::string& name = "r.yaml") {
   const auto path = dir / name;
   std::ofstream(path) << body;
   return path.string();
@@ -75,9 +76,11 @@ TEST(Generate, WritesEveryLayoutAndManifest) {
     for (size_t k = 0; k < rec.defects.size(); ++k) {
       char name[32];
       std::snprintf(name, sizeof(name), "_mask_%02zu.png", k);
-      const std::string stem = rec.image_path.substr(0, rec.image_path.size() - std::string("_image.png").size());
+      const std::string stem =
+          rec.image_path.substr(0, rec.image_path.size() - std::string("_image.png").size());
       const cv::Mat mask = image::Read((out / (stem + name)).string());
-      const cv::Mat decoded = dataset::RleDecode(dataset::RleFromString(rec.rle[k]), rec.height, rec.width);
+      const cv::Mat decoded =
+          dataset::RleDecode(dataset::RleFromString(rec.rle[k]), rec.height, rec.width);
       EXPECT_EQ(cv::countNonZero(mask != decoded), 0);
       EXPECT_EQ(cv::countNonZero(mask), rec.defects[k].area_px);
     }
@@ -128,7 +131,8 @@ TEST(Generate, ShardsMergeToTheSameBytes) {
   }
   // Merging an incomplete set of shards is refused.
   EXPECT_THROW(RunMerge({(dir / "shard0").string()}, (dir / "partial").string()), Error);
-  const auto m = RunMerge({(dir / "shard1").string(), (dir / "shard0").string()}, (dir / "merged").string());
+  const auto m =
+      RunMerge({(dir / "shard1").string(), (dir / "shard0").string()}, (dir / "merged").string());
   EXPECT_EQ(m.samples, 24);
   EXPECT_EQ(TreeHashes(dir / "full"), TreeHashes(dir / "merged"));
 }

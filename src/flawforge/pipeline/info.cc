@@ -17,7 +17,8 @@ std::string DatasetInfo::BinLabel(int bin) const {
   };
   if (depth_bins_um.empty()) return "all";
   if (bin <= 0) return "<" + num(depth_bins_um.front()) + " um";
-  if (bin >= static_cast<int>(depth_bins_um.size())) return ">=" + num(depth_bins_um.back()) + " um";
+  if (bin >= static_cast<int>(depth_bins_um.size()))
+    return ">=" + num(depth_bins_um.back()) + " um";
   return num(depth_bins_um[bin - 1]) + "-" + num(depth_bins_um[bin]) + " um";
 }
 
@@ -75,8 +76,8 @@ DatasetInfo ReadDatasetInfo(const std::filesystem::path& root) {
 
 std::string FormatInfo(const DatasetInfo& info) {
   std::ostringstream os;
-  os << "dataset " << info.root << (info.complete ? "" : "  (UNFINISHED run: resume it with --resume)")
-     << "\n";
+  os << "dataset " << info.root
+     << (info.complete ? "" : "  (UNFINISHED run: resume it with --resume)") << "\n";
   os << "  recipe " << info.recipe_name << " (sha256 " << info.recipe_sha256.substr(0, 12)
      << "), generator " << info.generator << ", seed " << info.seed << ", shard " << info.shard
      << ", flawforge " << info.flawforge_version << "\n";
@@ -110,7 +111,8 @@ std::string FormatInfo(const DatasetInfo& info) {
 nlohmann::json InfoToJson(const DatasetInfo& info) {
   nlohmann::json bins = nlohmann::json::array();
   for (const auto& [bin, n] : info.ng_patches_by_depth_bin) {
-    bins.push_back({{"bin", bin}, {"label", bin < 0 ? "no depth" : info.BinLabel(bin)}, {"ng_patches", n}});
+    bins.push_back(
+        {{"bin", bin}, {"label", bin < 0 ? "no depth" : info.BinLabel(bin)}, {"ng_patches", n}});
   }
   return {{"root", info.root},
           {"complete", info.complete},

@@ -14,16 +14,16 @@ struct DatasetInfo {
   bool complete = false;
   std::string generator, recipe_name, recipe_sha256, flawforge_version;
   uint64_t seed = 0;
-  int64_t count = 0;           // samples the run makes (this shard)
-  int64_t samples = 0;         // samples present
-  std::string shard;           // "k/n"
+  int64_t count = 0;    // samples the run makes (this shard)
+  int64_t samples = 0;  // samples present
+  std::string shard;    // "k/n"
   std::map<std::string, int64_t> samples_by_split;
   std::map<std::string, int64_t> defects_by_type;
-  std::map<std::string, int64_t> patches_by_label;                 // OK / NG
+  std::map<std::string, int64_t> patches_by_label;                         // OK / NG
   std::map<std::string, std::map<std::string, int64_t>> patches_by_split;  // split -> label -> n
-  std::map<std::string, int64_t> ng_patches_by_type;               // MVTec category
+  std::map<std::string, int64_t> ng_patches_by_type;                       // MVTec category
   std::map<int, int64_t> ng_patches_by_depth_bin;
-  std::vector<double> depth_bins_um;                                // edges, from the recipe
+  std::vector<double> depth_bins_um;  // edges, from the recipe
   int64_t files = 0;
   int64_t bytes = 0;
   // Label of a bin: "<10 µm", "10-25 µm", ">=100 µm".

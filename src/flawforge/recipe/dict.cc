@@ -28,10 +28,10 @@ Dict Dict::Parse(const std::string& text, const std::string& file) {
   try {
     root = YAML::Load(text);
   } catch (const YAML::Exception& e) {
-    throw Error("the recipe is not valid YAML: " + e.msg,
-                file + ":" + std::to_string(e.mark.line + 1) + ":" +
-                    std::to_string(e.mark.column + 1),
-                "fix the YAML syntax at that position (indentation, a missing ':' or quote)");
+    throw Error(
+        "the recipe is not valid YAML: " + e.msg,
+        file + ":" + std::to_string(e.mark.line + 1) + ":" + std::to_string(e.mark.column + 1),
+        "fix the YAML syntax at that position (indentation, a missing ':' or quote)");
   }
   if (!root.IsMap()) {
     throw Error("the recipe must be a YAML mapping of keys to values", file,
@@ -159,7 +159,8 @@ std::vector<std::string> Dict::GetStrings(const std::string& key,
   const YAML::Node v = Value(key);
   if (!v.IsDefined() || v.IsNull()) return def;
   if (v.IsScalar()) return {v.Scalar()};
-  if (!v.IsSequence()) Fail(key, "must be a string or a list of strings", "write " + key + ": [a, b]");
+  if (!v.IsSequence())
+    Fail(key, "must be a string or a list of strings", "write " + key + ": [a, b]");
   std::vector<std::string> out;
   for (const auto& e : v) {
     if (!e.IsScalar()) Fail(key, "must be a list of strings", "write " + key + ": [a, b]");
@@ -189,7 +190,8 @@ void ParseChoiceLists(const Dict& owner, const std::string& key, const YAML::Nod
     for (const auto& kv : c) {
       const std::string k = kv.first.as<std::string>();
       if (k != "values" && k != "weights") {
-        owner.Fail(key, "choice has unknown key '" + k + "'", "use choice: {values: [...], weights: [...]}");
+        owner.Fail(key, "choice has unknown key '" + k + "'",
+                   "use choice: {values: [...], weights: [...]}");
       }
     }
     list = c["values"];
@@ -267,8 +269,9 @@ Distribution Dict::GetDist(const std::string& key, const Distribution& def) cons
       } else {
         const std::string near =
             NearestWord(k, {"uniform", "normal", "lognormal", "choice", "min", "max"});
-        Fail(key, "unknown distribution '" + k + "'" +
-                      (near.empty() ? "" : " (did you mean '" + near + "'?)"),
+        Fail(key,
+             "unknown distribution '" + k + "'" +
+                 (near.empty() ? "" : " (did you mean '" + near + "'?)"),
              fix);
       }
     }
@@ -355,7 +358,8 @@ std::vector<Dict> Dict::ChildList(const std::string& key) const {
       out.push_back(Dict(it->second));
       continue;
     }
-    if (!v[i].IsMap()) Fail(key, "item " + std::to_string(i) + " must be a mapping", "write '- key: value'");
+    if (!v[i].IsMap())
+      Fail(key, "item " + std::to_string(i) + " must be a mapping", "write '- key: value'");
     auto child = std::make_shared<State>();
     child->file = state_->file;
     child->path = JoinPath(state_->path, id);

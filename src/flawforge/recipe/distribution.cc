@@ -77,9 +77,11 @@ Distribution Distribution::Lognormal(double mu, double sigma) {
 }
 
 Distribution Distribution::Choice(std::vector<double> values, std::vector<double> weights) {
-  if (values.empty()) throw Error("choice needs at least one value", {}, "write choice: [a, b, ...]");
+  if (values.empty())
+    throw Error("choice needs at least one value", {}, "write choice: [a, b, ...]");
   for (double v : values) {
-    if (!std::isfinite(v)) throw Error("choice values must be finite numbers", {}, "fix the values");
+    if (!std::isfinite(v))
+      throw Error("choice values must be finite numbers", {}, "fix the values");
   }
   Distribution d;
   d.kind_ = Kind::kChoice;
@@ -90,7 +92,8 @@ Distribution Distribution::Choice(std::vector<double> values, std::vector<double
 
 Distribution Distribution::LabelChoice(std::vector<std::string> labels,
                                        std::vector<double> weights) {
-  if (labels.empty()) throw Error("choice needs at least one value", {}, "write choice: [a, b, ...]");
+  if (labels.empty())
+    throw Error("choice needs at least one value", {}, "write choice: [a, b, ...]");
   Distribution d;
   d.kind_ = Kind::kChoice;
   d.cumulative_ = Cumulative(labels.size(), std::move(weights));

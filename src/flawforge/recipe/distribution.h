@@ -28,7 +28,8 @@ class Distribution {
   static Distribution Normal(double mean, double std);
   static Distribution Lognormal(double mu, double sigma);
   static Distribution Choice(std::vector<double> values, std::vector<double> weights = {});
-  static Distribution LabelChoice(std::vector<std::string> labels, std::vector<double> weights = {});
+  static Distribution LabelChoice(std::vector<std::string> labels,
+                                  std::vector<double> weights = {});
   static Distribution Label(std::string label);
 
   // Draws one value. Normal and lognormal honour min/max by rejection (then clamp).
@@ -53,7 +54,8 @@ class Distribution {
 
  private:
   Kind kind_ = Kind::kConstant;
-  double a_ = 0.0, b_ = 0.0;  // constant: a; uniform: [a, b); normal: mean, std; lognormal: mu, sigma
+  double a_ = 0.0,
+         b_ = 0.0;  // constant: a; uniform: [a, b); normal: mean, std; lognormal: mu, sigma
   double lo_ = -std::numeric_limits<double>::infinity();
   double hi_ = std::numeric_limits<double>::infinity();
   std::vector<double> values_;

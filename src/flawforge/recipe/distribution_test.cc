@@ -42,15 +42,17 @@ TEST(Distribution, Constant) {
 
 TEST(Distribution, UniformKs) {
   const auto xs = Draw(Distribution::Uniform(2, 6), kN);
-  EXPECT_LT(KsStatistic(xs, [](double x) { return std::clamp((x - 2) / 4, 0.0, 1.0); }), kKsCritical);
+  EXPECT_LT(KsStatistic(xs, [](double x) { return std::clamp((x - 2) / 4, 0.0, 1.0); }),
+            kKsCritical);
   EXPECT_GE(*std::min_element(xs.begin(), xs.end()), 2.0);
   EXPECT_LT(*std::max_element(xs.begin(), xs.end()), 6.0);
 }
 
 TEST(Distribution, NormalKs) {
   const auto xs = Draw(Distribution::Normal(50, 10), kN);
-  EXPECT_LT(KsStatistic(xs, [](double x) { return 0.5 * std::erfc(-(x - 50) / (10 * std::sqrt(2.0))); }),
-            kKsCritical);
+  EXPECT_LT(
+      KsStatistic(xs, [](double x) { return 0.5 * std::erfc(-(x - 50) / (10 * std::sqrt(2.0))); }),
+      kKsCritical);
 }
 
 TEST(Distribution, TruncatedNormalStaysInBounds) {
@@ -67,11 +69,13 @@ TEST(Distribution, TruncatedNormalStaysInBounds) {
 
 TEST(Distribution, LognormalKs) {
   const auto xs = Draw(Distribution::Lognormal(1.0, 0.5), kN);
-  EXPECT_LT(KsStatistic(xs,
-                        [](double x) {
-                          return x <= 0 ? 0.0 : 0.5 * std::erfc(-(std::log(x) - 1.0) / (0.5 * std::sqrt(2.0)));
-                        }),
-            kKsCritical);
+  EXPECT_LT(
+      KsStatistic(xs,
+                  [](double x) {
+                    return x <= 0 ? 0.0
+                                  : 0.5 * std::erfc(-(std::log(x) - 1.0) / (0.5 * std::sqrt(2.0)));
+                  }),
+      kKsCritical);
 }
 
 TEST(Distribution, ChoiceFollowsWeights) {

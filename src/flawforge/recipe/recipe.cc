@@ -21,8 +21,9 @@ Recipe ParseRecipe(const std::string& text, const std::string& path, const std::
   r.version = static_cast<int>(root.GetInt("version", 0));
   if (r.version < 1 || r.version > kRecipeVersion) {
     root.Fail("version",
-              "recipe version " + std::to_string(r.version) + " is not supported (this flawforge reads 1.." +
-                  std::to_string(kRecipeVersion) + ")",
+              "recipe version " + std::to_string(r.version) +
+                  " is not supported (this flawforge reads 1.." + std::to_string(kRecipeVersion) +
+                  ")",
               "set version: " + std::to_string(kRecipeVersion) +
                   " (or use the flawforge release the recipe was written for)");
   }

@@ -69,8 +69,9 @@ InputOptions ParseInputOptions(const recipe::Dict& dict, const std::string& base
     p.color = b.GetBool("color", p.color);
     b.Checked([&] { p.Check(); });
     if (!o.images.empty()) {
-      dict.Fail("builtin", "cannot be used together with 'images'",
-                "remove one of them: 'images' for your photos, 'builtin' for the procedural surface");
+      dict.Fail(
+          "builtin", "cannot be used together with 'images'",
+          "remove one of them: 'images' for your photos, 'builtin' for the procedural surface");
     }
   }
   return o;
@@ -114,7 +115,8 @@ InputSource::InputSource(InputOptions options, uint64_t seed)
   if (!options_.images.empty()) files_ = ResolveImages(options_.images);
   if (!options_.roi_mask.empty()) {
     cv::Mat m = image::Read(options_.roi_mask);
-    if (m.channels() > 1) cv::cvtColor(m, m, m.channels() == 4 ? cv::COLOR_BGRA2GRAY : cv::COLOR_BGR2GRAY);
+    if (m.channels() > 1)
+      cv::cvtColor(m, m, m.channels() == 4 ? cv::COLOR_BGRA2GRAY : cv::COLOR_BGR2GRAY);
     m.convertTo(m, CV_8U, m.depth() == CV_16U ? 1.0 / 257.0 : 1.0);
     roi_ = m > 127;
     if (cv::countNonZero(roi_) == 0) {

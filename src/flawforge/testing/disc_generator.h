@@ -45,8 +45,8 @@ class DiscGenerator : public dataset::Generator {
       s.depth_um = cv::max(s.depth_um, depth_k);
       s.image.setTo(cv::Scalar::all(0.1), mask);
       s.masks.push_back(mask);
-      s.defects.push_back(dataset::MakeDefectRecord(k, "disc", mask, depth_k, s.pixel_size_um,
-                                                    {{"radius_px", r}}));
+      s.defects.push_back(
+          dataset::MakeDefectRecord(k, "disc", mask, depth_k, s.pixel_size_um, {{"radius_px", r}}));
     }
     return s;
   }
@@ -59,7 +59,7 @@ class DiscGenerator : public dataset::Generator {
 };
 
 inline std::unique_ptr<dataset::Generator> MakeDiscGenerator(const recipe::Dict& d,
-                                                            const dataset::GeneratorContext& ctx) {
+                                                             const dataset::GeneratorContext& ctx) {
   return std::make_unique<DiscGenerator>(d, ctx);
 }
 

@@ -3,7 +3,9 @@
 namespace flawforge {
 
 Error::Error(std::string what, std::string where, std::string fix)
-    : std::runtime_error(what), what_(std::move(what)), where_(std::move(where)),
+    : std::runtime_error(what),
+      what_(std::move(what)),
+      where_(std::move(where)),
       fix_(std::move(fix)) {
   Rebuild();
 }

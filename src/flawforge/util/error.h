@@ -47,26 +47,25 @@ namespace internal {
 
 }  // namespace flawforge
 
-#define FF_CHECK(cond)                                                          \
-  do {                                                                          \
+#define FF_CHECK(cond)                                                              \
+  do {                                                                              \
     if (!(cond)) ::flawforge::internal::CheckFailed(__FILE__, __LINE__, #cond, {}); \
   } while (0)
 
-#define FF_CHECK_MSG(cond, msg)                                                 \
-  do {                                                                          \
-    if (!(cond)) {                                                              \
-      std::ostringstream ff_check_os_;                                          \
-      ff_check_os_ << msg;                                                      \
+#define FF_CHECK_MSG(cond, msg)                                                          \
+  do {                                                                                   \
+    if (!(cond)) {                                                                       \
+      std::ostringstream ff_check_os_;                                                   \
+      ff_check_os_ << msg;                                                               \
       ::flawforge::internal::CheckFailed(__FILE__, __LINE__, #cond, ff_check_os_.str()); \
-    }                                                                           \
+    }                                                                                    \
   } while (0)
 
 // Check a user-supplied option; throws flawforge::Error naming the field.
-#define FF_CHECK_OPTION(cond, field, fix)                                       \
-  do {                                                                          \
-    if (!(cond))                                                                \
-      throw ::flawforge::Error(std::string("invalid value for '") + (field) +   \
-                                   "': requires " #cond,                        \
-                               {}, (fix))                                       \
-          .WithField(field);                                                    \
+#define FF_CHECK_OPTION(cond, field, fix)                                                 \
+  do {                                                                                    \
+    if (!(cond))                                                                          \
+      throw ::flawforge::Error(                                                           \
+          std::string("invalid value for '") + (field) + "': requires " #cond, {}, (fix)) \
+          .WithField(field);                                                              \
   } while (0)

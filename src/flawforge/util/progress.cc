@@ -69,8 +69,7 @@ void Progress::Draw(bool final_line) {
   } else {
     std::fprintf(out_, "%s: %lld/%lld (%.1f%%), %.1f/s, %s %s\n", label_.c_str(),
                  static_cast<long long>(done_), static_cast<long long>(total_), 100.0 * frac, rate,
-                 final_line ? "took" : "ETA",
-                 FormatDuration(final_line ? elapsed : eta).c_str());
+                 final_line ? "took" : "ETA", FormatDuration(final_line ? elapsed : eta).c_str());
   }
   std::fflush(out_);
 }

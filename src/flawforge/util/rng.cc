@@ -47,9 +47,9 @@ Rng::Rng(uint64_t seed, uint64_t index, uint32_t stream) : index_(index), stream
 }
 
 void Rng::Refill() {
-  buffer_ = Philox4x32({static_cast<uint32_t>(index_), static_cast<uint32_t>(index_ >> 32),
-                        stream_, block_++},
-                       key_);
+  buffer_ = Philox4x32(
+      {static_cast<uint32_t>(index_), static_cast<uint32_t>(index_ >> 32), stream_, block_++},
+      key_);
   used_ = 0;
 }
 

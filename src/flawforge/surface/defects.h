@@ -1,0 +1,124 @@
+// Route-1 defect models: each draws one defect instance as a depth field.
+//
+// A defect model is built from one item of the recipe's `surface.defects` list
+// and draws instances from a per-instance Rng. A new defect type is one file
+// plus one registration line:
+//
+//   FF_REGISTER_DEFECT_MODEL("pit", MakePitModel);
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "flawforge/recipe/dict.h"
+#include "flawforge/recipe/distribution.h"
+#include "flawforge/util/rng.h"
+
+namespace flawforge::surface {
+
+// Depths below this (µm) are dropped, so a footprint ends where the defect
+// stops being measurable instead of in a halo of numerical dust.
+inline constexpr float kMinDepthUm = 0.05f;
+
+// What a model needs to know to draw an instance.
+struct DefectContext {
+  // Centre of the instance in image pixels (x right, y down; pixel centres at +0.5).
+  cv::Point2d center_px;
+  // Physical size of one pixel, µm.
+  double pixel_size_um = 40.0;
+};
+
+// One drawn instance: depth below the undamaged surface in a local window.
+struct DefectInstance {
+  // Window in image pixels; may extend past the image (the caller clips it).
+  cv::Rect window;
+  // Depth in µm (CV_32FC1, window size): >= 0, exactly 0 outside the footprint.
+  cv::Mat depth_um;
+  // The parameters drawn for this instance.
+  nlohmann::json params = nlohmann::json::object();
+};
+
+// Colour and texture of corrosion products, blended into the albedo in
+// proportion to depth (see shading.h).
+struct TintOptions {
+  // Colour of the corrosion product (linear B, G, R).
+  std::vector<double> color_bgr = {0.05, 0.13, 0.30};
+  // Blend weight at the deepest point of the instance (0 = no tint).
+  double strength = 0.7;
+  // Cell size of the blotchy texture of the deposit, mm.
+  double noise_scale_mm = 0.4;
+  // Relative strength of that texture (0 = uniform colour).
+  double noise_amount = 0.6;
+  void Check() const;
+};
+
+// Reads a `tint:` sub-dictionary (absent → nullopt).
+std::optional<TintOptions> ParseTint(const recipe::Dict& dict, const std::string& key);
+
+// A defect type: draws instances from its options.
+class DefectModel {
+ public:
+  virtual ~DefectModel() = default;
+  // Draws one instance at ctx.center_px. Const and thread-safe; a pure function
+  // of (options, ctx, rng).
+  virtual DefectInstance Draw(const DefectContext& ctx, Rng& rng) const = 0;
+  // The corrosion-product tint of this type's instances, or nullptr for none.
+  virtual const TintOptions* tint() const { return nullptr; }
+};
+
+// Builds a model from its recipe item; reads every key it uses and runs its
+// options' Check() through dict.Checked().
+using DefectFactory = std::function<std::unique_ptr<DefectModel>(const recipe::Dict& dict)>;
+
+// Registers a defect type (called from static initialisers).
+bool RegisterDefectModel(const std::string& type, DefectFactory factory);
+// Names of the registered types, sorted.
+std::vector<std::string> DefectModelNames();
+
+// One entry of `surface.defects`: its type, how many instances a sample gets,
+// and the model that draws them.
+struct DefectEntry {
+  std::string type;
+  // Instances per sample (rounded, negative → 0).
+  recipe::Distribution count = 1.0;
+  std::shared_ptr<const DefectModel> model;
+};
+
+// Reads one `surface.defects[]` item: `type` (required, must be registered;
+// otherwise an Error naming the nearest type), `count`, and the model's keys.
+DefectEntry ParseDefectEntry(const recipe::Dict& dict);
+
+// Profile of a stamped stroke across its width, t = distance / half-width in [0, 1].
+enum class CrossSection { kV, kU, kCrack };
+
+// Relative depth of `section` at t in [0, 1] (1 at the centre line).
+float CrossSectionDepth(CrossSection section, float t);
+
+// Stamps a straight stroke from p0 to p1 (window pixels) into depth_um, keeping
+// the maximum: depth and half-width are interpolated linearly along the stroke
+// and shaped by `section` across it. Round caps join consecutive strokes.
+void StampStroke(cv::Mat& depth_um, cv::Point2d p0, cv::Point2d p1, float depth0_um,
+                 float depth1_um, float half_width0_px, float half_width1_px, CrossSection section);
+
+// Sets depths below kMinDepthUm to exactly 0.
+void DropShallow(cv::Mat& depth_um);
+
+// A window of `half_extent_px` around `center` plus a margin, and the centre
+// in window coordinates.
+cv::Rect WindowAround(cv::Point2d center, double half_extent_x_px, double half_extent_y_px,
+                      cv::Point2d* center_in_window);
+
+}  // namespace flawforge::surface
+
+#define FF_REGISTER_DEFECT_MODEL_CONCAT2(a, b) a##b
+#define FF_REGISTER_DEFECT_MODEL_CONCAT(a, b) FF_REGISTER_DEFECT_MODEL_CONCAT2(a, b)
+#define FF_REGISTER_DEFECT_MODEL(type, factory)                                                   \
+  [[maybe_unused]] static const bool FF_REGISTER_DEFECT_MODEL_CONCAT(ff_defect_model_registered_, \
+                                                                     __LINE__) =                  \
+      ::flawforge::surface::RegisterDefectModel(type, factory)
