@@ -235,4 +235,22 @@ std::string Distribution::ToString() const {
   return os.str();
 }
 
+void CheckRange(const Distribution& dist, const std::string& field, double lo, bool lo_inclusive,
+                double hi, const std::string& fix) {
+  const double mn = dist.SupportMin(), mx = dist.SupportMax();
+  const bool ok = (lo_inclusive ? mn >= lo : mn > lo) && mx <= hi;
+  if (ok) return;
+  std::ostringstream what;
+  what << "'" << field << "' is " << dist.ToString() << ", which can take values from " << mn
+       << " to " << mx << ", but it must be " << (lo_inclusive ? ">= " : "> ") << lo;
+  if (std::isfinite(hi)) what << " and <= " << hi;
+  std::string how = fix;
+  if (dist.kind() == Distribution::Kind::kNormal || dist.kind() == Distribution::Kind::kLognormal) {
+    how +=
+        " (bound a normal or lognormal with min: and max:, e.g. {normal: {mean: m, std: s}, min: "
+        "a})";
+  }
+  throw Error(what.str(), {}, how).WithField(field);
+}
+
 }  // namespace flawforge::recipe

@@ -63,4 +63,10 @@ class Distribution {
   std::vector<double> cumulative_;  // normalised cumulative weights for choice
 };
 
+// Throws a flawforge::Error naming `field` unless every value `dist` can take
+// lies in the range: above `lo` (or at it, if `lo_inclusive`) and at most `hi`.
+// The message says what the distribution is and how to bound it.
+void CheckRange(const Distribution& dist, const std::string& field, double lo, bool lo_inclusive,
+                double hi, const std::string& fix);
+
 }  // namespace flawforge::recipe

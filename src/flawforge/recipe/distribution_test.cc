@@ -146,3 +146,26 @@ TEST(DistributionFromYaml, ErrorsNameTheLocation) {
 
 }  // namespace
 }  // namespace flawforge::recipe
+
+namespace flawforge::recipe {
+namespace {
+
+TEST(Distribution, CheckRangeExplainsUnboundedNormals) {
+  EXPECT_NO_THROW(CheckRange(Distribution::Uniform(1, 5), "depth_um", 0, false, 10, "fix"));
+  EXPECT_THROW(CheckRange(Distribution::Uniform(0, 5), "depth_um", 0, false, 10, "fix"), Error);
+  EXPECT_NO_THROW(CheckRange(Distribution::Uniform(0, 5), "count", 0, true, 10, "fix"));
+  EXPECT_THROW(CheckRange(Distribution::Uniform(1, 11), "depth_um", 0, false, 10, "fix"), Error);
+  try {
+    CheckRange(Distribution::Normal(5, 3), "depth_um", 0, false, 1e9, "use a positive depth");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.field(), "depth_um");
+    EXPECT_NE(e.fix().find("min:"), std::string::npos);
+  }
+  Distribution bounded = Distribution::Normal(5, 3);
+  bounded.Truncate(1, 20);
+  EXPECT_NO_THROW(CheckRange(bounded, "depth_um", 0, false, 1e9, "fix"));
+}
+
+}  // namespace
+}  // namespace flawforge::recipe

@@ -58,22 +58,18 @@ struct CorrosionOptions {
   std::optional<TintOptions> tint;
 
   void Check() const {
-    FF_CHECK_OPTION(max_depth_um.SupportMin() > 0, "max_depth_um", "use a positive depth in µm");
-    FF_CHECK_OPTION(radius_mm.SupportMin() > 0 && radius_mm.SupportMax() <= 100, "radius_mm",
-                    "use a radius in (0, 100] mm");
-    FF_CHECK_OPTION(nuclei.SupportMin() >= 1 && nuclei.SupportMax() <= 1000, "nuclei",
-                    "use 1..1000 nuclei");
+    recipe::CheckRange(max_depth_um, "max_depth_um", 0, false,
+                       std::numeric_limits<double>::infinity(), "use a positive depth in µm");
+    recipe::CheckRange(radius_mm, "radius_mm", 0, false, 100, "use a radius in (0, 100] mm");
+    recipe::CheckRange(nuclei, "nuclei", 1, true, 1000, "use 1..1000 nuclei");
     FF_CHECK_OPTION(nuclei_spread >= 0 && nuclei_spread <= 1, "nuclei_spread", "use 0..1");
-    FF_CHECK_OPTION(steps.SupportMin() >= 1 && steps.SupportMax() <= 1000, "steps",
-                    "use 1..1000 steps");
-    FF_CHECK_OPTION(
-        dissolution_probability.SupportMin() > 0 && dissolution_probability.SupportMax() <= 1,
-        "dissolution_probability", "use a probability in (0, 1]");
+    recipe::CheckRange(steps, "steps", 1, true, 1000, "use 1..1000 steps");
+    recipe::CheckRange(dissolution_probability, "dissolution_probability", 0, false, 1,
+                       "use a probability in (0, 1]");
     FF_CHECK_OPTION(deepening_probability > 0 && deepening_probability <= 1,
                     "deepening_probability", "use a probability in (0, 1]");
     FF_CHECK_OPTION(depth_step_um >= 0, "depth_step_um", "use 0 (automatic) or a depth in µm");
-    FF_CHECK_OPTION(anisotropy.SupportMin() >= 0.2 && anisotropy.SupportMax() <= 5, "anisotropy",
-                    "use 0.2..5 (1 is round)");
+    recipe::CheckRange(anisotropy, "anisotropy", 0.2, true, 5, "use 0.2..5 (1 is round)");
     FF_CHECK_OPTION(roughness >= 0 && roughness <= 1, "roughness", "use 0..1");
   }
 };

@@ -34,9 +34,12 @@ struct CrackOptions {
   recipe::Distribution branch_angle_deg = recipe::Distribution::Uniform(20.0, 50.0);
 
   void Check() const {
-    FF_CHECK_OPTION(depth_um.SupportMin() > 0, "depth_um", "use a positive depth in µm");
-    FF_CHECK_OPTION(length_mm.SupportMin() > 0, "length_mm", "use a positive length in mm");
-    FF_CHECK_OPTION(width_mm.SupportMin() > 0, "width_mm", "use a positive width in mm");
+    recipe::CheckRange(depth_um, "depth_um", 0, false, std::numeric_limits<double>::infinity(),
+                       "use a positive depth in µm");
+    recipe::CheckRange(length_mm, "length_mm", 0, false, std::numeric_limits<double>::infinity(),
+                       "use a positive length in mm");
+    recipe::CheckRange(width_mm, "width_mm", 0, false, std::numeric_limits<double>::infinity(),
+                       "use a positive width in mm");
     FF_CHECK_OPTION(step_mm > 0, "step_mm", "use a positive step in mm, e.g. 0.1");
     FF_CHECK_OPTION(turn_std_deg >= 0 && turn_std_deg <= 90, "turn_std_deg", "use 0..90 degrees");
     FF_CHECK_OPTION(branch_probability >= 0 && branch_probability <= 1, "branch_probability",

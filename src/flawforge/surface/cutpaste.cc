@@ -45,17 +45,17 @@ struct CutPasteOptions {
   void Check() const {
     FF_CHECK_OPTION(anomaly_probability >= 0 && anomaly_probability <= 1, "anomaly_probability",
                     "use a probability in [0, 1]");
-    FF_CHECK_OPTION(patch_area_ratio.SupportMin() > 0 && patch_area_ratio.SupportMax() <= 1,
-                    "patch_area_ratio", "use fractions in (0, 1], e.g. {uniform: [0.02, 0.15]}");
+    recipe::CheckRange(patch_area_ratio, "patch_area_ratio", 0, false, 1,
+                       "use fractions in (0, 1], e.g. {uniform: [0.02, 0.15]}");
     FF_CHECK_OPTION(patch_aspect_ratio.size() == 2 && patch_aspect_ratio[0] > 0 &&
                         patch_aspect_ratio[0] <= patch_aspect_ratio[1],
                     "patch_aspect_ratio", "give [lo, hi] with 0 < lo <= hi, e.g. [0.3, 3.3]");
     FF_CHECK_OPTION(patch_color_jitter >= 0 && patch_color_jitter <= 0.5, "patch_color_jitter",
                     "use 0..0.5 (0.1 as CutPaste; 0 turns jitter off)");
-    FF_CHECK_OPTION(scar_width_px.SupportMin() >= 1 && scar_width_px.SupportMax() <= 4096,
-                    "scar_width_px", "use widths of 1..4096 pixels, e.g. {uniform: [2, 16]}");
-    FF_CHECK_OPTION(scar_length_px.SupportMin() >= 1 && scar_length_px.SupportMax() <= 4096,
-                    "scar_length_px", "use lengths of 1..4096 pixels, e.g. {uniform: [10, 25]}");
+    recipe::CheckRange(scar_width_px, "scar_width_px", 1, true, 4096,
+                       "use widths of 1..4096 pixels, e.g. {uniform: [2, 16]}");
+    recipe::CheckRange(scar_length_px, "scar_length_px", 1, true, 4096,
+                       "use lengths of 1..4096 pixels, e.g. {uniform: [10, 25]}");
     FF_CHECK_OPTION(scar_color_jitter >= 0 && scar_color_jitter <= 0.5, "scar_color_jitter",
                     "use 0..0.5 (0.1 as CutPaste; 0 turns jitter off)");
   }

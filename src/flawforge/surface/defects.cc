@@ -62,8 +62,10 @@ DefectEntry ParseDefectEntry(const recipe::Dict& dict) {
               "use one of " + JoinOr(DefectModelNames()));
   }
   e.count = dict.GetDist("count", e.count);
-  dict.Checked(
-      [&] { FF_CHECK_OPTION(e.count.SupportMin() >= 0, "count", "use a count of 0 or more"); });
+  dict.Checked([&] {
+    recipe::CheckRange(e.count, "count", 0, true, std::numeric_limits<double>::infinity(),
+                       "use a count of 0 or more");
+  });
   e.model = it->second(dict);
   return e;
 }

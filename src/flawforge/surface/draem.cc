@@ -140,14 +140,12 @@ void ExpandMaskRow(int w, int channels, const uint8_t* __restrict m, float* __re
 void DraemOptions::Check() const {
   FF_CHECK_OPTION(anomaly_probability >= 0 && anomaly_probability <= 1, "anomaly_probability",
                   "use a probability in [0, 1] (DRAEM trains with 0.5)");
-  FF_CHECK_OPTION(scale_exponent.SupportMin() >= 0 && scale_exponent.SupportMax() <= 10,
-                  "scale_exponent",
-                  "use exponents in 0..10 (2^e noise cells across the image), e.g. "
-                  "{choice: [0, 1, 2, 3, 4, 5]}");
+  recipe::CheckRange(scale_exponent, "scale_exponent", 0, true, 10,
+                     "use exponents in 0..10 (2^e noise cells across the image), e.g. "
+                     "{choice: [0, 1, 2, 3, 4, 5]}");
   FF_CHECK_OPTION(threshold > -1 && threshold < 1, "threshold",
                   "use a value in (-1, 1): the noise lies in [-1, 1]; DRAEM uses 0.5");
-  FF_CHECK_OPTION(beta.SupportMin() >= 0 && beta.SupportMax() <= 1, "beta",
-                  "use values in [0, 1], e.g. {uniform: [0, 0.8]}");
+  recipe::CheckRange(beta, "beta", 0, true, 1, "use values in [0, 1], e.g. {uniform: [0, 0.8]}");
   FF_CHECK_OPTION(!anomaly_source.empty(), "anomaly_source",
                   "use input, procedural, or a folder or glob of texture images");
   FF_CHECK_OPTION(anomaly_color_space == "srgb" || anomaly_color_space == "linear",

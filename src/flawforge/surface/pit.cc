@@ -17,9 +17,9 @@ struct PitOptions {
   recipe::Distribution radius_mm = recipe::Distribution::Uniform(0.1, 0.35);
 
   void Check() const {
-    FF_CHECK_OPTION(depth_um.SupportMin() > 0, "depth_um", "use a positive depth in µm");
-    FF_CHECK_OPTION(radius_mm.SupportMin() > 0 && radius_mm.SupportMax() <= 50, "radius_mm",
-                    "use a radius in (0, 50] mm");
+    recipe::CheckRange(depth_um, "depth_um", 0, false, std::numeric_limits<double>::infinity(),
+                       "use a positive depth in µm");
+    recipe::CheckRange(radius_mm, "radius_mm", 0, false, 50, "use a radius in (0, 50] mm");
   }
 };
 

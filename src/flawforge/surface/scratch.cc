@@ -30,11 +30,13 @@ struct ScratchOptions {
   double depth_variation = 0.3;
 
   void Check() const {
-    FF_CHECK_OPTION(width_mm.SupportMin() > 0, "width_mm", "use a positive width in mm");
-    FF_CHECK_OPTION(length_mm.SupportMin() > 0, "length_mm", "use a positive length in mm");
-    FF_CHECK_OPTION(depth_um.SupportMin() > 0, "depth_um", "use a positive depth in µm");
-    FF_CHECK_OPTION(curvature.SupportMin() >= -1 && curvature.SupportMax() <= 1, "curvature",
-                    "use -1..1 (0 is straight)");
+    recipe::CheckRange(width_mm, "width_mm", 0, false, std::numeric_limits<double>::infinity(),
+                       "use a positive width in mm");
+    recipe::CheckRange(length_mm, "length_mm", 0, false, std::numeric_limits<double>::infinity(),
+                       "use a positive length in mm");
+    recipe::CheckRange(depth_um, "depth_um", 0, false, std::numeric_limits<double>::infinity(),
+                       "use a positive depth in µm");
+    recipe::CheckRange(curvature, "curvature", -1, true, 1, "use -1..1 (0 is straight)");
     FF_CHECK_OPTION(taper >= 0 && taper <= 0.5, "taper", "use a fraction in 0..0.5");
     FF_CHECK_OPTION(depth_variation >= 0 && depth_variation < 1, "depth_variation",
                     "use a fraction in [0, 1)");
