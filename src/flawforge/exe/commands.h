@@ -11,5 +11,6 @@ void AddGenerateCommand(CLI::App& app);
 void AddMergeCommand(CLI::App& app);
 void AddValidateCommand(CLI::App& app);
 void AddInfoCommand(CLI::App& app);
+void AddPsCommand(CLI::App& app);
 
 }  // namespace flawforge::exe

@@ -22,6 +22,7 @@ int main(int argc, char** argv) {
   flawforge::exe::AddMergeCommand(app);
   flawforge::exe::AddValidateCommand(app);
   flawforge::exe::AddInfoCommand(app);
+  flawforge::exe::AddPsCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

@@ -1,0 +1,150 @@
+// End-to-end test of `flawforge ps` on a generated DiLiGenT-layout capture.
+#include <gtest/gtest.h>
+#include <matio.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "flawforge/image/io.h"
+#include "flawforge/ps/ps_testing.h"
+#include "flawforge/testing/test_util.h"
+
+namespace flawforge {
+namespace {
+
+using testing::ScratchDir;
+
+struct CliResult {
+  int exit_code = -1;
+  std::string out, err;
+};
+
+std::string Cli() {
+  const char* cli = std::getenv("FF_CLI");
+  return cli != nullptr ? cli : "build/bin/flawforge";
+}
+
+// Runs the CLI with `args`; stdout/stderr go to files in `dir`.
+CliResult RunCli(const std::vector<std::string>& args, const fs::path& dir) {
+  std::fflush(stdout);  // else the child flushes our buffered output a second time
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const std::string out = (dir / "stdout.txt").string(), err = (dir / "stderr.txt").string();
+    if (!freopen(out.c_str(), "w", stdout) || !freopen(err.c_str(), "w", stderr)) _exit(127);
+    std::vector<char*> argv;
+    const std::string cli = Cli();
+    argv.push_back(const_cast<char*>(cli.c_str()));
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    execv(cli.c_str(), argv.data());
+    _exit(127);
+  }
+  int status = 0;
+  waitpid(pid, &status, 0);
+  CliResult r;
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  r.out = ReadFile(dir / "stdout.txt");
+  r.err = ReadFile(dir / "stderr.txt");
+  return r;
+}
+
+// A Lambertian sphere under 8 lights, 16-bit grey PNGs, a mask of the region
+// every light reaches, and Normal_gt.mat (compressed MAT v5).
+void WriteSphereCapture(const fs::path& dir) {
+  cv::Mat mask;
+  const cv::Mat truth = ps::testing::SphereNormals(64, 30.0, &mask);
+  const auto lights = ps::testing::RingLights(8, 55.0, 70.0);
+  std::vector<cv::Vec3d> intensities(8, cv::Vec3d(1, 1, 1));
+  intensities[3] = cv::Vec3d(0.8, 0.8, 0.8);
+  const ps::Capture cap = ps::testing::RenderCapture(truth, mask, lights, intensities, {0.9f});
+  std::ofstream dirs(dir / "light_directions.txt"), ints(dir / "light_intensities.txt"),
+      names(dir / "filenames.txt");
+  for (int i = 0; i < 8; ++i) {
+    dirs << lights[i][0] << " " << lights[i][1] << " " << lights[i][2] << "\n";
+    ints << intensities[i][0] << " " << intensities[i][1] << " " << intensities[i][2] << "\n";
+    const std::string name = "00" + std::to_string(i) + ".png";
+    names << name << "\n";
+    ASSERT_TRUE(cv::imwrite((dir / name).string(),
+                            image::ToFixed(cap.images[i], 16, image::ColorSpace::kLinear)));
+  }
+  for (int r = 0; r < 64; ++r) {
+    for (int c = 0; c < 64; ++c) {
+      const cv::Vec3d n(truth.at<cv::Vec3f>(r, c));
+      for (const auto& l : lights) {
+        if (n.dot(l) <= 0.02) mask.at<uint8_t>(r, c) = 0;
+      }
+    }
+  }
+  ASSERT_TRUE(cv::imwrite((dir / "mask.png").string(), mask));
+  std::vector<double> data(64 * 64 * 3);
+  for (int r = 0; r < 64; ++r) {
+    for (int c = 0; c < 64; ++c) {
+      for (int k = 0; k < 3; ++k) data[r + c * 64 + k * 64 * 64] = truth.at<cv::Vec3f>(r, c)[k];
+    }
+  }
+  mat_t* mat = Mat_CreateVer((dir / "Normal_gt.mat").string().c_str(), nullptr, MAT_FT_MAT5);
+  ASSERT_NE(mat, nullptr);
+  size_t dims[3] = {64, 64, 3};
+  matvar_t* var = Mat_VarCreate("Normal_gt", MAT_C_DOUBLE, MAT_T_DOUBLE, 3, dims, data.data(), 0);
+  ASSERT_EQ(Mat_VarWrite(mat, var, MAT_COMPRESSION_ZLIB), 0);
+  Mat_VarFree(var);
+  Mat_Close(mat);
+}
+
+TEST(PsCli, WritesMapsAndMetrics) {
+  ScratchDir dir;
+  const fs::path in = dir / "capture", out = dir / "out";
+  fs::create_directories(in);
+  WriteSphereCapture(in);
+  for (const char* solver : {"lambertian", "robust"}) {
+    const auto r = RunCli({"ps", in.string(), "-o", out.string(), "--solver", solver, "--gt",
+                           (in / "Normal_gt.mat").string(), "--pixel-size-um", "10"},
+                          dir.path());
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    for (const char* f :
+         {"normal.png", "normal.exr", "albedo.exr", "height.exr", "curvature_mean.exr",
+          "curvature_gauss.exr", "irregularity.exr", "confidence.exr", "metrics.json"}) {
+      EXPECT_TRUE(fs::is_regular_file(out / f)) << f;
+    }
+    const auto j = nlohmann::json::parse(ReadFile(out / "metrics.json"));
+    std::printf("flawforge ps --solver %s: mean %.4f deg, median %.4f deg over %lld px\n", solver,
+                j["mean_angular_error_deg"].get<double>(),
+                j["median_angular_error_deg"].get<double>(), j["pixels"].get<long long>());
+    EXPECT_LT(j["mean_angular_error_deg"].get<double>(), 0.5) << solver;
+    EXPECT_LT(j["median_angular_error_deg"].get<double>(), 0.5) << solver;
+    EXPECT_GT(j["pixels"].get<int64_t>(), 1000);
+    const cv::Mat png = cv::imread((out / "normal.png").string(), cv::IMREAD_UNCHANGED);
+    EXPECT_EQ(png.type(), CV_16UC3);
+    // Height in um: the visible cap of a 300 um sphere is tens of um high.
+    const cv::Mat h = image::Read((out / "height.exr").string());
+    double lo = 0, hi = 0;
+    cv::minMaxLoc(h, &lo, &hi);
+    EXPECT_GT(hi - lo, 50.0);
+    EXPECT_LT(hi - lo, 300.0);
+  }
+}
+
+TEST(PsCli, UserErrorsExitTwo) {
+  ScratchDir dir;
+  const fs::path in = dir / "capture";
+  fs::create_directories(in);
+  WriteSphereCapture(in);
+  auto r =
+      RunCli({"ps", in.string(), "-o", (dir / "o").string(), "--solver", "material"}, dir.path());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("not available in this build"), std::string::npos) << r.err;
+  r = RunCli({"ps", (dir / "nothing").string(), "-o", (dir / "o").string()}, dir.path());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("does not exist"), std::string::npos) << r.err;
+  r = RunCli({"ps", in.string(), "-o", (dir / "o").string(), "--gt", (in / "001.png").string()},
+             dir.path());
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+}
+
+}  // namespace
+}  // namespace flawforge

@@ -1,0 +1,44 @@
+// Reading photometric-stereo captures from disk: DiLiGenT's folder layout and
+// flawforge's own rig file.
+//
+// DiLiGenT layout (a folder):
+//   light_directions.txt   one "x y z" per line, unit vector toward the light,
+//                          camera frame (x right, y up, z toward the camera)
+//   light_intensities.txt  one "r g b" per line (optional: all 1)
+//   filenames.txt          one image name per line (optional: the sorted *.png
+//                          files other than mask.png)
+//   mask.png               nonzero on the object (optional: every pixel)
+//   the images             16-bit (or 8-bit) PNG, linear
+// Blank lines and lines starting with '#' are skipped in the text files.
+//
+// Rig file (YAML; a folder holding rig.yaml, or the .yaml file itself):
+//   lights:
+//     - {direction: [x, y, z], intensity: [r, g, b]}
+//     - {azimuth_deg: 45, elevation_deg: 45, intensity: 1.0}
+//   images: [img0.png, img1.png]   # one per light, relative to the rig file
+//   mask: mask.png                 # optional
+// Azimuth is measured in the image plane from +x toward +y (counter-clockwise
+// as seen from the camera), elevation from the image plane toward the camera:
+// direction = (cos el cos az, cos el sin az, sin el). Directions are normalised.
+// Unknown keys are errors with file:line.
+#pragma once
+
+#include <string>
+
+#include "flawforge/ps/solver.h"
+
+namespace flawforge::ps {
+
+// Reads a capture from a DiLiGenT folder, a folder with rig.yaml, or a rig
+// .yaml file. Images are read as linear float; the result passes
+// CheckCapture. Throws flawforge::Error (which file, which line, how to fix)
+// on anything malformed or missing.
+Capture ReadCapture(const std::string& path);
+
+// Reads a DiLiGenT-layout folder (see above).
+Capture ReadDiligentCapture(const std::string& dir);
+
+// Reads a flawforge rig file (see above).
+Capture ReadRigCapture(const std::string& rig_path);
+
+}  // namespace flawforge::ps

@@ -1,0 +1,190 @@
+#include "flawforge/ps/integrate.h"
+
+#include <cmath>
+#include <numbers>
+
+#include "flawforge/util/error.h"
+
+namespace flawforge::ps {
+namespace {
+
+// Mirrors a single-channel image to twice its size about its right and bottom
+// edges (half-sample symmetric), multiplying the mirrored copies by the signs
+// a derivative field needs: sign_x for the copy mirrored in x, sign_y in y.
+cv::Mat Mirror(const cv::Mat& src, double sign_x, double sign_y) {
+  const int h = src.rows, w = src.cols;
+  cv::Mat out(2 * h, 2 * w, src.type());
+  src.copyTo(out(cv::Rect(0, 0, w, h)));
+  cv::Mat fx, fy, fxy;
+  cv::flip(src, fx, 1);
+  cv::flip(src, fy, 0);
+  cv::flip(src, fxy, -1);
+  cv::Mat(fx * sign_x).copyTo(out(cv::Rect(w, 0, w, h)));
+  cv::Mat(fy * sign_y).copyTo(out(cv::Rect(0, h, w, h)));
+  cv::Mat(fxy * (sign_x * sign_y)).copyTo(out(cv::Rect(w, h, w, h)));
+  return out;
+}
+
+// Eigenvalue of the grid graph Laplacian for DCT frequency k of n samples.
+double LaplaceEigen(int k, int n) { return 2.0 * std::cos(std::numbers::pi * k / n) - 2.0; }
+
+// Solves sum_{neighbours}(z_n - z) = rhs on the grid with reflecting (Neumann)
+// boundary, mean 0. rhs is CV_64FC1.
+cv::Mat SolveNeumannPoisson(const cv::Mat& rhs) {
+  const int h = rhs.rows, w = rhs.cols;
+  if (h % 2 == 0 && w % 2 == 0) {
+    cv::Mat spec;
+    cv::dct(rhs, spec);
+    for (int r = 0; r < h; ++r) {
+      double* row = spec.ptr<double>(r);
+      const double ey = LaplaceEigen(r, h);
+      for (int c = 0; c < w; ++c) {
+        const double lambda = ey + LaplaceEigen(c, w);
+        row[c] = (r == 0 && c == 0) ? 0.0 : row[c] / lambda;
+      }
+    }
+    cv::Mat z;
+    cv::idct(spec, z);
+    return z;
+  }
+  // OpenCV's DCT takes even sizes only; the DFT of the symmetric extension is
+  // the same transform (DCT-II) for any size, so the solution is identical.
+  const cv::Mat ext = Mirror(rhs, 1.0, 1.0);
+  cv::Mat spec;
+  cv::dft(ext, spec, cv::DFT_COMPLEX_OUTPUT);
+  for (int r = 0; r < 2 * h; ++r) {
+    cv::Vec2d* row = spec.ptr<cv::Vec2d>(r);
+    const double ey = LaplaceEigen(r, h);  // cos(2 pi r / 2h) = cos(pi r / h)
+    for (int c = 0; c < 2 * w; ++c) {
+      const double lambda = ey + LaplaceEigen(c, w);
+      row[c] = (r == 0 && c == 0) ? cv::Vec2d(0, 0) : row[c] / lambda;
+    }
+  }
+  cv::Mat z;
+  cv::idft(spec, z, cv::DFT_REAL_OUTPUT | cv::DFT_SCALE);
+  return z(cv::Rect(0, 0, w, h)).clone();
+}
+
+void CheckGradients(const cv::Mat& gradients) {
+  FF_CHECK_MSG(gradients.type() == CV_32FC2, "gradients must be CV_32FC2");
+  FF_CHECK(gradients.rows >= 2 && gradients.cols >= 2);
+}
+
+}  // namespace
+
+void IntegrateOptions::Check() const {
+  FF_CHECK_OPTION(method == "poisson" || method == "frankot_chellappa", "method",
+                  "use 'poisson' or 'frankot_chellappa'");
+  FF_CHECK_OPTION(pixel_size_um >= 0.0 && std::isfinite(pixel_size_um), "pixel_size_um",
+                  "give the pixel size on the part in micrometres, or 0 for heights in pixels");
+  FF_CHECK_OPTION(min_normal_z > 0.0 && min_normal_z < 1.0, "min_normal_z",
+                  "use a value in (0, 1), e.g. 0.05");
+}
+
+cv::Mat GradientsFromNormals(const cv::Mat& normal, const cv::Mat& mask,
+                             const IntegrateOptions& options) {
+  options.Check();
+  FF_CHECK_MSG(normal.type() == CV_32FC3, "normal map must be CV_32FC3");
+  FF_CHECK(mask.empty() || (mask.type() == CV_8UC1 && mask.size() == normal.size()));
+  const double scale = options.pixel_size_um > 0.0 ? options.pixel_size_um : 1.0;
+  cv::Mat g = cv::Mat::zeros(normal.size(), CV_32FC2);
+  for (int r = 0; r < normal.rows; ++r) {
+    const cv::Vec3f* n = normal.ptr<cv::Vec3f>(r);
+    const uint8_t* m = mask.empty() ? nullptr : mask.ptr<uint8_t>(r);
+    cv::Vec2f* out = g.ptr<cv::Vec2f>(r);
+    for (int c = 0; c < normal.cols; ++c) {
+      if (m != nullptr && m[c] == 0) continue;
+      if (!(n[c][2] >= options.min_normal_z)) continue;
+      // dz/dx = -nx/nz; rows run down (y = -row), so dz/drow = +ny/nz.
+      out[c][0] = static_cast<float>(-n[c][0] / n[c][2] * scale);
+      out[c][1] = static_cast<float>(n[c][1] / n[c][2] * scale);
+    }
+  }
+  return g;
+}
+
+cv::Mat IntegratePoisson(const cv::Mat& gradients) {
+  CheckGradients(gradients);
+  const int h = gradients.rows, w = gradients.cols;
+  // Divergence of the edge gradients: edge (c, c+1) carries the mean of its ends.
+  cv::Mat rhs = cv::Mat::zeros(h, w, CV_64FC1);
+  for (int r = 0; r < h; ++r) {
+    const cv::Vec2f* g = gradients.ptr<cv::Vec2f>(r);
+    const cv::Vec2f* g_down = r + 1 < h ? gradients.ptr<cv::Vec2f>(r + 1) : nullptr;
+    double* d = rhs.ptr<double>(r);
+    double* d_down = r + 1 < h ? rhs.ptr<double>(r + 1) : nullptr;
+    for (int c = 0; c < w; ++c) {
+      if (c + 1 < w) {
+        const double e = 0.5 * (static_cast<double>(g[c][0]) + g[c + 1][0]);
+        d[c] += e;
+        d[c + 1] -= e;
+      }
+      if (g_down != nullptr) {
+        const double e = 0.5 * (static_cast<double>(g[c][1]) + g_down[c][1]);
+        d[c] += e;
+        d_down[c] -= e;
+      }
+    }
+  }
+  cv::Mat z = SolveNeumannPoisson(rhs);
+  cv::Mat out;
+  z.convertTo(out, CV_32F);
+  return out;
+}
+
+cv::Mat IntegrateFrankotChellappa(const cv::Mat& gradients) {
+  CheckGradients(gradients);
+  const int h = gradients.rows, w = gradients.cols;
+  cv::Mat gc, gr;
+  {
+    cv::Mat ch[2];
+    cv::split(gradients, ch);
+    ch[0].convertTo(gc, CV_64F);
+    ch[1].convertTo(gr, CV_64F);
+  }
+  // An even extension of z makes d/dcol odd in x and d/drow odd in y.
+  const cv::Mat ec = Mirror(gc, -1.0, 1.0), er = Mirror(gr, 1.0, -1.0);
+  cv::Mat sc, sr;
+  cv::dft(ec, sc, cv::DFT_COMPLEX_OUTPUT);
+  cv::dft(er, sr, cv::DFT_COMPLEX_OUTPUT);
+  const int hh = 2 * h, ww = 2 * w;
+  cv::Mat spec(hh, ww, CV_64FC2);
+  for (int r = 0; r < hh; ++r) {
+    const double wy = 2.0 * std::numbers::pi * (r < hh / 2 ? r : r - hh) / hh;
+    const cv::Vec2d* a = sc.ptr<cv::Vec2d>(r);
+    const cv::Vec2d* b = sr.ptr<cv::Vec2d>(r);
+    cv::Vec2d* z = spec.ptr<cv::Vec2d>(r);
+    for (int c = 0; c < ww; ++c) {
+      const double wx = 2.0 * std::numbers::pi * (c < ww / 2 ? c : c - ww) / ww;
+      const double denom = wx * wx + wy * wy;
+      if (denom == 0.0) {
+        z[c] = cv::Vec2d(0, 0);
+        continue;
+      }
+      // Z = -j (wx Gx + wy Gy) / (wx^2 + wy^2); -j (u + jv) = v - ju.
+      const double u = wx * a[c][0] + wy * b[c][0];
+      const double v = wx * a[c][1] + wy * b[c][1];
+      z[c] = cv::Vec2d(v / denom, -u / denom);
+    }
+  }
+  cv::Mat zfull;
+  cv::idft(spec, zfull, cv::DFT_REAL_OUTPUT | cv::DFT_SCALE);
+  cv::Mat out;
+  zfull(cv::Rect(0, 0, w, h)).convertTo(out, CV_32F);
+  return out;
+}
+
+cv::Mat HeightFromNormals(const cv::Mat& normal, const cv::Mat& mask,
+                          const IntegrateOptions& options) {
+  const cv::Mat g = GradientsFromNormals(normal, mask, options);
+  cv::Mat z = options.method == "poisson" ? IntegratePoisson(g) : IntegrateFrankotChellappa(g);
+  const cv::Mat inside = mask.empty() ? cv::Mat(z.size(), CV_8UC1, cv::Scalar(255)) : mask;
+  if (cv::countNonZero(inside) == 0) return cv::Mat::zeros(z.size(), CV_32FC1);
+  const double mean = cv::mean(z, inside)[0];
+  z -= mean;
+  cv::Mat out = cv::Mat::zeros(z.size(), CV_32FC1);
+  z.copyTo(out, inside);
+  return out;
+}
+
+}  // namespace flawforge::ps

@@ -1,0 +1,99 @@
+// Calibrated photometric stereo: per-pixel surface normals and albedo from one
+// image per known directional light (Woodham 1980).
+//
+// Frames and layouts (as DiLiGenT):
+//  - Light directions and normals are unit vectors in the camera frame: x to
+//    the right, y UP, z toward the camera. Image rows run down, so row r of an
+//    image is at y = -r in this frame.
+//  - A normal map is CV_32FC3 with channels (x, y, z) in that order (not BGR);
+//    a pixel without a normal (outside the mask, or unsolvable) holds (0, 0, 0).
+//  - Captures are linear float images (CV_32FC1, or CV_32FC3 in OpenCV's BGR
+//    order), all the same size; light intensities are given as (r, g, b).
+#pragma once
+
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+namespace flawforge::ps {
+
+// One capture set: an image per light, the lights, and where the object is.
+struct Capture {
+  // Linear float images, CV_32FC1 or CV_32FC3 (BGR), one per light.
+  std::vector<cv::Mat> images;
+  // Unit light directions (toward the light) in the camera frame, one per image.
+  std::vector<cv::Vec3d> light_directions;
+  // Light intensities (r, g, b), one per image; images are divided by them.
+  std::vector<cv::Vec3d> light_intensities;
+  // CV_8UC1, nonzero where the object is; empty means every pixel.
+  cv::Mat mask;
+  // Where each image came from (for messages); may be empty.
+  std::vector<std::string> image_paths;
+};
+
+// Checks that `capture` is consistent (counts, sizes, types, unit lights,
+// positive intensities, lights that span 3-D); throws flawforge::Error if not.
+void CheckCapture(const Capture& capture);
+
+// How the normals and albedo are solved.
+struct SolverOptions {
+  // "lambertian" (least squares on every light) or "robust" (rank trimming).
+  std::string solver = "lambertian";
+  // Albedo per colour channel (true) or of the luminance only (false).
+  bool color_albedo = true;
+  // Robust: fraction of each pixel's darkest observations discarded (shadows).
+  double dark_fraction = 0.25;
+  // Robust: fraction of each pixel's brightest observations discarded (highlights).
+  double bright_fraction = 0.15;
+  // Robust: fewest observations kept per pixel (at least 3), whatever the fractions say.
+  int min_lights = 3;
+  // Robust: passes that drop kept observations the current normal puts in
+  // attached shadow (n.l <= shadow_cos) and re-solve; 0 = trimming only.
+  int refine_iterations = 2;
+  // Robust: cosine at or below which an observation counts as in attached shadow.
+  double shadow_cos = 0.02;
+  // Pixels whose largest normalised luminance is at or below this get no normal.
+  double min_intensity = 1e-6;
+  // Worker threads; <= 0 means all cores.
+  int threads = 0;
+
+  // Throws flawforge::Error naming the first invalid field.
+  void Check() const;
+};
+
+// What a solver returns.
+struct SolverResult {
+  // CV_32FC3 unit normals (x, y, z), zero where there is none.
+  cv::Mat normal;
+  // Albedo: CV_32FC3 (BGR) for colour captures with color_albedo, else CV_32FC1.
+  cv::Mat albedo;
+  // CV_32FC1 RMS residual of the Lambertian fit over the observations used,
+  // relative to their mean intensity (0 = perfect fit).
+  cv::Mat residual;
+  // CV_32FC1 in [0, 1]: max(0, 1 - residual), 0 where there is no normal.
+  cv::Mat confidence;
+  // CV_8UC1: 255 where a normal was solved.
+  cv::Mat valid;
+};
+
+// Solves the capture with the solver `options.solver` names. Every pixel in
+// the mask is solved; pixels outside it are zero.
+//
+// Both solvers divide each image by its light's intensity and solve the normal
+// on the luminance (Rec. 709 weights) of the normalised images. "lambertian"
+// applies the precomputed pseudo-inverse of the light matrix to all
+// observations. "robust" sorts each pixel's observations by luminance, drops
+// the darkest `dark_fraction` (cast and attached shadows) and the brightest
+// `bright_fraction` (specular highlights), and solves least squares on the
+// rest; it falls back to all lights where the kept lights do not span 3-D.
+// It then drops, `refine_iterations` times, the kept observations that the
+// current normal predicts to be in attached shadow and re-solves (only ever
+// removing, so a cast shadow that trimming dropped is not let back in).
+// Albedo is then fitted per channel by least squares given the normal, over
+// the same observations.
+SolverResult Solve(const Capture& capture, const SolverOptions& options);
+
+// Luminance weights used for normals, applied to BGR channels.
+inline constexpr double kLumaB = 0.0722, kLumaG = 0.7152, kLumaR = 0.2126;
+
+}  // namespace flawforge::ps
