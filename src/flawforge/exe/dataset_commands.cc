@@ -53,6 +53,7 @@ void AddGenerateCommand(CLI::App& app) {
       opts->seed = static_cast<uint64_t>(*seed);
     }
     if (!shard->empty()) ParseShard(*shard, &opts->shard_index, &opts->shard_count);
+    if (GetLogLevel() >= LogLevel::kWarning) opts->progress = false;  // --quiet
     const auto r = pipeline::RunGenerate(*opts);
     if (r.already_complete) {
       std::printf("%s is already complete (%lld samples); nothing to do\n",

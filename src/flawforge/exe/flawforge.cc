@@ -14,9 +14,15 @@ int main(int argc, char** argv) {
                ": synthetic images of defective parts for visual-inspection AI"};
   app.require_subcommand(1);
   app.set_version_flag("--version", FLAWFORGE_VERSION);
-  bool quiet = false, verbose = false;
-  app.add_flag("-q,--quiet", quiet, "Print only warnings and errors");
-  app.add_flag("-v,--verbose", verbose, "Print debug messages");
+  // Applied as soon as they are parsed, before a subcommand runs.
+  app.add_flag_callback(
+         "-q,--quiet", [] { flawforge::SetLogLevel(flawforge::LogLevel::kWarning); },
+         "Print only warnings and errors")
+      ->trigger_on_parse();
+  app.add_flag_callback(
+         "-v,--verbose", [] { flawforge::SetLogLevel(flawforge::LogLevel::kDebug); },
+         "Print debug messages")
+      ->trigger_on_parse();
   app.fallthrough();
   flawforge::exe::AddGenerateCommand(app);
   flawforge::exe::AddMergeCommand(app);

@@ -9,6 +9,7 @@
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
+#include "flawforge/image/png.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
 
@@ -29,6 +30,34 @@ const std::vector<float>& SrgbLut(int bits) {
   }();
   return bits == 8 ? lut8 : lut16;
 }
+
+// Linear -> 8-bit sRGB code without a pow per pixel: the code is the number of
+// decision thresholds (the linear values of the half-codes) at or below v; a
+// coarse table gives a starting code within one step of the answer.
+class SrgbEncoder8 {
+ public:
+  SrgbEncoder8() {
+    for (int k = 0; k < 255; ++k) threshold_[k] = SrgbToLinear((k + 0.5f) / 255.0f);
+    threshold_[255] = 2.0f;  // above every clamped value
+    int code = 0;
+    for (int b = 0; b <= kBuckets; ++b) {
+      const float v = static_cast<float>(b) / kBuckets;
+      while (v >= threshold_[code]) ++code;
+      start_[b] = static_cast<uint8_t>(code);
+    }
+  }
+  uint8_t Encode(float v) const {
+    v = std::clamp(v, 0.0f, 1.0f);
+    int code = start_[static_cast<int>(v * kBuckets)];
+    while (v >= threshold_[code]) ++code;
+    return static_cast<uint8_t>(code);
+  }
+
+ private:
+  static constexpr int kBuckets = 4096;
+  float threshold_[256];
+  uint8_t start_[kBuckets + 1];
+};
 
 }  // namespace
 
@@ -110,6 +139,15 @@ cv::Mat ToFixed(const cv::Mat& linear, int bit_depth, ColorSpace encoding) {
   const double scale = bit_depth == 8 ? 255.0 : 65535.0;
   cv::Mat out(linear.size(), CV_MAKETYPE(bit_depth == 8 ? CV_8U : CV_16U, linear.channels()));
   const int n = linear.cols * linear.channels();
+  if (bit_depth == 8 && encoding == ColorSpace::kSrgb) {
+    static const SrgbEncoder8 encoder;
+    for (int y = 0; y < linear.rows; ++y) {
+      const float* src = linear.ptr<float>(y);
+      uint8_t* dst = out.ptr<uint8_t>(y);
+      for (int i = 0; i < n; ++i) dst[i] = encoder.Encode(src[i]);
+    }
+    return out;
+  }
   for (int y = 0; y < linear.rows; ++y) {
     const float* src = linear.ptr<float>(y);
     for (int i = 0; i < n; ++i) {
@@ -150,6 +188,10 @@ cv::Mat RawToLinear(cv::Mat img, ColorSpace encoding, const std::string& path) {
 
 std::string Encode(const cv::Mat& image, const std::string& ext) {
   EnableExr();
+  if (ext == ".png" && (image.depth() == CV_8U || image.depth() == CV_16U) &&
+      image.channels() != 2) {
+    return EncodePng(image);
+  }
   std::vector<uchar> buf;
   std::vector<int> params;
   if (ext == ".png") {

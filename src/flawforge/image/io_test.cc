@@ -97,6 +97,21 @@ TEST_P(LinearConversion, SrgbRoundTripIsExact) {
 
 INSTANTIATE_TEST_SUITE_P(Depths, LinearConversion, ::testing::Values(CV_8U, CV_16U));
 
+// The table-driven 8-bit sRGB encoder agrees with the exact curve.
+TEST(ImageIo, FastSrgbEncodeMatchesTheCurve) {
+  cv::Mat lin(1, 200001, CV_32FC1);
+  for (int i = 0; i < lin.cols; ++i) lin.at<float>(0, i) = static_cast<float>(i) / 200000.0f;
+  const cv::Mat fast = ToFixed(lin, 8, ColorSpace::kSrgb);
+  int mismatches = 0;
+  for (int i = 0; i < lin.cols; ++i) {
+    const auto exact = static_cast<int>(std::lround(LinearToSrgb(lin.at<float>(0, i)) * 255.0f));
+    const int got = fast.at<uint8_t>(0, i);
+    ASSERT_LE(std::abs(got - exact), 1) << i;
+    mismatches += got != exact;
+  }
+  EXPECT_LT(mismatches, 20);  // only float ties at the half-codes may differ
+}
+
 TEST(ImageIo, SrgbCurve) {
   EXPECT_NEAR(SrgbToLinear(0.5f), 0.214f, 1e-3);
   EXPECT_NEAR(LinearToSrgb(SrgbToLinear(0.3f)), 0.3f, 1e-6);
