@@ -3,14 +3,6 @@
 #include <cmath>
 
 namespace flawforge::dataset {
-namespace {
-nlohmann::json NumberOrNull(double v) {
-  return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
-}
-double NumberOrNaN(const nlohmann::json& j) {
-  return j.is_number() ? j.get<double>() : std::numeric_limits<double>::quiet_NaN();
-}
-}  // namespace
 
 std::string PatchRecord::Category() const {
   if (label == "OK") return "good";
@@ -20,7 +12,7 @@ std::string PatchRecord::Category() const {
 
 nlohmann::json ToJson(const PatchRecord& p) {
   return {{"index", p.index},         {"rect", {p.rect.x, p.rect.y, p.rect.width, p.rect.height}},
-          {"label", p.label},         {"max_depth_um", NumberOrNull(p.max_depth_um)},
+          {"label", p.label},         {"max_depth_um", JsonNumberOrNull(p.max_depth_um)},
           {"depth_bin", p.depth_bin}, {"defect_px", p.defect_px},
           {"ng_px", p.ng_px},         {"types", p.types}};
 }
@@ -31,7 +23,7 @@ PatchRecord PatchRecordFromJson(const nlohmann::json& j) {
   const auto& r = j.at("rect");
   p.rect = cv::Rect(r[0].get<int>(), r[1].get<int>(), r[2].get<int>(), r[3].get<int>());
   p.label = j.at("label").get<std::string>();
-  p.max_depth_um = NumberOrNaN(j.at("max_depth_um"));
+  p.max_depth_um = JsonNumberOrNaN(j.at("max_depth_um"));
   p.depth_bin = j.at("depth_bin").get<int>();
   p.defect_px = j.at("defect_px").get<int64_t>();
   p.ng_px = j.at("ng_px").get<int64_t>();

@@ -49,20 +49,19 @@ cv::Mat UnionMask(const Sample& sample) {
   return out;
 }
 
-namespace {
-nlohmann::json NumberOrNull(double v) {
+nlohmann::json JsonNumberOrNull(double v) {
   return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
 }
-double NumberOrNaN(const nlohmann::json& j) {
+
+double JsonNumberOrNaN(const nlohmann::json& j) {
   return j.is_number() ? j.get<double>() : std::numeric_limits<double>::quiet_NaN();
 }
-}  // namespace
 
 nlohmann::json ToJson(const DefectRecord& r) {
   return {{"instance", r.instance},
           {"type", r.type},
-          {"max_depth_um", NumberOrNull(r.max_depth_um)},
-          {"mean_depth_um", NumberOrNull(r.mean_depth_um)},
+          {"max_depth_um", JsonNumberOrNull(r.max_depth_um)},
+          {"mean_depth_um", JsonNumberOrNull(r.mean_depth_um)},
           {"area_px", r.area_px},
           {"area_mm2", r.area_mm2},
           {"bbox", {r.bbox.x, r.bbox.y, r.bbox.width, r.bbox.height}},
@@ -73,8 +72,8 @@ DefectRecord DefectRecordFromJson(const nlohmann::json& j) {
   DefectRecord r;
   r.instance = j.at("instance").get<int>();
   r.type = j.at("type").get<std::string>();
-  r.max_depth_um = NumberOrNaN(j.at("max_depth_um"));
-  r.mean_depth_um = NumberOrNaN(j.at("mean_depth_um"));
+  r.max_depth_um = JsonNumberOrNaN(j.at("max_depth_um"));
+  r.mean_depth_um = JsonNumberOrNaN(j.at("mean_depth_um"));
   r.area_px = j.at("area_px").get<int64_t>();
   r.area_mm2 = j.at("area_mm2").get<double>();
   const auto& b = j.at("bbox");

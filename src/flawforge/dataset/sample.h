@@ -61,6 +61,10 @@ DefectRecord MakeDefectRecord(int instance, const std::string& type, const cv::M
 // The union of all instance masks (0 / 255).
 cv::Mat UnionMask(const Sample& sample);
 
+// A number as JSON, NaN (not modelled) as null; and back.
+nlohmann::json JsonNumberOrNull(double v);
+double JsonNumberOrNaN(const nlohmann::json& j);
+
 // JSON of a record (NaN depths become null).
 nlohmann::json ToJson(const DefectRecord& record);
 DefectRecord DefectRecordFromJson(const nlohmann::json& j);

@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "flawforge/dataset/manifest.h"
+#include "flawforge/testing/cli_runner.h"
 #include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
 
@@ -22,45 +23,12 @@ using testing::ScratchDir;
 using testing::SourceDir;
 using testing::TreeHashes;
 
-struct CliResult {
-  int exit_code = -1;
-  std::string out, err;
-};
+using testing::CliResult;
+using testing::RunCli;
 
-std::string Cli() {
-  const char* cli = std::getenv("FF_CLI");
-  return cli != nullptr ? cli : "build/bin/flawforge";
-}
-
-// Starts the CLI with `args`; stdout/stderr go to files in `dir`.
-pid_t Spawn(const std::vector<std::string>& args, const fs::path& dir,
-            const std::vector<std::string>& env = {}) {
-  const pid_t pid = fork();
-  if (pid == 0) {
-    const std::string out = (dir / "stdout.txt").string(), err = (dir / "stderr.txt").string();
-    if (!freopen(out.c_str(), "w", stdout) || !freopen(err.c_str(), "w", stderr)) _exit(127);
-    for (const auto& e : env) putenv(const_cast<char*>(e.c_str()));
-    std::vector<char*> argv;
-    const std::string cli = Cli();
-    argv.push_back(const_cast<char*>(cli.c_str()));
-    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    execv(cli.c_str(), argv.data());
-    _exit(127);
-  }
-  return pid;
-}
-
-CliResult RunCli(const std::vector<std::string>& args, const fs::path& dir,
-                 const std::vector<std::string>& env = {}) {
-  const pid_t pid = Spawn(args, dir, env);
-  int status = 0;
-  waitpid(pid, &status, 0);
-  CliResult r;
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-  r.out = ReadFile(dir / "stdout.txt");
-  r.err = ReadFile(dir / "stderr.txt");
-  return r;
+// Starts the CLI in the background.
+pid_t Spawn(const std::vector<std::string>& args, const fs::path& dir) {
+  return testing::SpawnCli(args, dir);
 }
 
 std::string Recipe() { return (SourceDir() / "examples" / "corrosion_pipe.yaml").string(); }

@@ -12,6 +12,7 @@
 
 #include "flawforge/image/io.h"
 #include "flawforge/ps/ps_testing.h"
+#include "flawforge/testing/cli_runner.h"
 #include "flawforge/testing/test_util.h"
 
 namespace flawforge {
@@ -19,39 +20,7 @@ namespace {
 
 using testing::ScratchDir;
 
-struct CliResult {
-  int exit_code = -1;
-  std::string out, err;
-};
-
-std::string Cli() {
-  const char* cli = std::getenv("FF_CLI");
-  return cli != nullptr ? cli : "build/bin/flawforge";
-}
-
-// Runs the CLI with `args`; stdout/stderr go to files in `dir`.
-CliResult RunCli(const std::vector<std::string>& args, const fs::path& dir) {
-  std::fflush(stdout);  // else the child flushes our buffered output a second time
-  const pid_t pid = fork();
-  if (pid == 0) {
-    const std::string out = (dir / "stdout.txt").string(), err = (dir / "stderr.txt").string();
-    if (!freopen(out.c_str(), "w", stdout) || !freopen(err.c_str(), "w", stderr)) _exit(127);
-    std::vector<char*> argv;
-    const std::string cli = Cli();
-    argv.push_back(const_cast<char*>(cli.c_str()));
-    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    execv(cli.c_str(), argv.data());
-    _exit(127);
-  }
-  int status = 0;
-  waitpid(pid, &status, 0);
-  CliResult r;
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-  r.out = ReadFile(dir / "stdout.txt");
-  r.err = ReadFile(dir / "stderr.txt");
-  return r;
-}
+using testing::RunCli;
 
 // A Lambertian sphere under 8 lights, 16-bit grey PNGs, a mask of the region
 // every light reaches, and Normal_gt.mat (compressed MAT v5).
