@@ -1,0 +1,558 @@
+// The BSDF kinds of bsdf.h, the shared Fresnel terms, and the material parser.
+#include <array>
+#include <cmath>
+#include <string>
+
+#include "flawforge/recipe/dict.h"
+#include "flawforge/render/bsdf.h"
+#include "flawforge/util/error.h"
+
+namespace flawforge::render {
+
+// ---------------------------------------------------------------- Fresnel ----
+
+float FresnelDielectric(float cos_i, float eta) {
+  cos_i = std::clamp(cos_i, 0.0f, 1.0f);
+  const float sin2_t = (1.0f - cos_i * cos_i) / (eta * eta);
+  if (sin2_t >= 1.0f) return 1.0f;  // total internal reflection
+  const float cos_t = SafeSqrt(1.0f - sin2_t);
+  const float r_s = (cos_i - eta * cos_t) / (cos_i + eta * cos_t);
+  const float r_p = (eta * cos_i - cos_t) / (eta * cos_i + cos_t);
+  return 0.5f * (r_s * r_s + r_p * r_p);
+}
+
+Rgb FresnelConductor(float cos_i, const Rgb& eta, const Rgb& k) {
+  const float c = std::clamp(cos_i, 0.0f, 1.0f);
+  const float c2 = c * c;
+  const float s2 = 1.0f - c2;
+  Rgb out;
+  for (int ch = 0; ch < 3; ++ch) {
+    // |n̂² - sin²θ| = a² + b² with a the real part of sqrt(n̂² - sin²θ).
+    const float t0 = eta[ch] * eta[ch] - k[ch] * k[ch] - s2;
+    const float a2_plus_b2 = std::sqrt(t0 * t0 + 4.0f * eta[ch] * eta[ch] * k[ch] * k[ch]);
+    const float a = SafeSqrt(0.5f * (a2_plus_b2 + t0));
+    const float t1 = a2_plus_b2 + c2;
+    const float t2 = 2.0f * c * a;
+    const float r_s = (t1 - t2) / (t1 + t2);
+    const float t3 = c2 * a2_plus_b2 + s2 * s2;
+    const float t4 = t2 * s2;
+    const float r_p = r_s * (t3 - t4) / (t3 + t4);
+    out[ch] = 0.5f * (r_s + r_p);
+  }
+  return out;
+}
+
+Rgb FresnelF82Tint(float cos_i, const Rgb& f0, const Rgb& f82) {
+  const float mu = std::clamp(cos_i, 0.0f, 1.0f);
+  const float m = 1.0f - mu;
+  const float m5 = (m * m) * (m * m) * m;
+  const Rgb schlick = f0 + (Rgb::Constant(1.0f) - f0) * m5;
+  // Schlick at μ̄ = 1/7 (θ ≈ 82°), where the tint is pinned.
+  constexpr float kM = 6.0f / 7.0f;
+  const float m5_bar = (kM * kM) * (kM * kM) * kM;
+  const Rgb schlick_bar = f0 + (Rgb::Constant(1.0f) - f0) * m5_bar;
+  // b · μ(1-μ)^6 subtracts (1 - f82) of Schlick at μ̄; 1/(μ̄(1-μ̄)^6) = 7^7/6^6.
+  constexpr float kInvBasis = 823543.0f / 46656.0f;
+  const Rgb b = schlick_bar * (Rgb::Constant(1.0f) - f82) * kInvBasis;
+  const float m6 = m5 * m;
+  return (schlick - b * (mu * m6)).cwiseMax(0.0f).cwiseMin(1.0f);
+}
+
+float F0FromIor(float ior) { return Sqr((ior - 1.0f) / (ior + 1.0f)); }
+
+float IorFromF0(float f0) {
+  const float s = std::sqrt(std::clamp(f0, 0.0f, 0.9999f));
+  return (1.0f + s) / (1.0f - s);
+}
+
+GgxDistribution GgxFromRoughness(float roughness, float anisotropic) {
+  const float alpha = Sqr(std::clamp(roughness, 0.0f, 1.0f));
+  const float aspect = std::sqrt(1.0f - 0.9f * std::clamp(anisotropic, 0.0f, 1.0f));
+  return GgxDistribution(alpha / aspect, alpha * aspect);
+}
+
+// ------------------------------------------------------ dielectric albedo ----
+
+namespace {
+
+// E(μ, α, t) of a GGX dielectric reflection lobe, t = (η - 1)/(η + 1) = √F0.
+// The integrand F·G2/G1 under VNDF sampling is smooth, so a fixed midpoint
+// grid in the sample square converges fast and is deterministic.
+class DielectricAlbedoTable {
+ public:
+  static constexpr int kMu = 32, kRough = 16, kT = 16, kGrid = 12;
+  static constexpr float kTMax = 0.9f;  // η ≈ 19: beyond any real dielectric
+
+  DielectricAlbedoTable() {
+    for (int it = 0; it < kT; ++it) {
+      const float t = kTMax * static_cast<float>(it) / (kT - 1);
+      const float eta = (1.0f + t) / (1.0f - t);
+      for (int ir = 0; ir < kRough; ++ir) {
+        const float r = static_cast<float>(ir) / (kRough - 1);
+        const GgxDistribution ggx(r * r, r * r);
+        for (int im = 0; im < kMu; ++im) {
+          // μ = 0 exactly is a limit the integrand cannot be sampled at.
+          const float mu = std::max(static_cast<float>(im) / (kMu - 1), 0.005f);
+          const Vec3f wo(SafeSqrt(1.0f - mu * mu), 0.0f, mu);
+          double sum = 0.0;
+          for (int i = 0; i < kGrid * kGrid; ++i) {
+            const Vec2f u = StratifiedSample2D(i, kGrid, kGrid, Vec2f(0.5f, 0.5f));
+            const Vec3f wm = ggx.SampleVisibleNormal(wo, u);
+            const Vec3f wi = Reflect(wo, wm);
+            if (wi.z() <= 0.0f) continue;
+            sum += FresnelDielectric(wo.dot(wm), eta) * ggx.G(wo, wi) / ggx.G1(wo);
+          }
+          values_[Index(im, ir, it)] = static_cast<float>(sum / (kGrid * kGrid));
+        }
+      }
+    }
+  }
+
+  float Lookup(float mu, float alpha, float eta) const {
+    const float t = (eta - 1.0f) / (eta + 1.0f);
+    float x[3] = {std::clamp(mu, 0.0f, 1.0f) * (kMu - 1),
+                  std::clamp(std::sqrt(std::max(alpha, 0.0f)), 0.0f, 1.0f) * (kRough - 1),
+                  std::clamp(t / kTMax, 0.0f, 1.0f) * (kT - 1)};
+    const int n[3] = {kMu, kRough, kT};
+    int i0[3];
+    float w[3];
+    for (int d = 0; d < 3; ++d) {
+      i0[d] = std::min(static_cast<int>(x[d]), n[d] - 2);
+      w[d] = x[d] - static_cast<float>(i0[d]);
+    }
+    float v = 0.0f;
+    for (int c = 0; c < 8; ++c) {
+      const int dm = c & 1, dr = (c >> 1) & 1, dt = (c >> 2) & 1;
+      const float weight = (dm ? w[0] : 1 - w[0]) * (dr ? w[1] : 1 - w[1]) * (dt ? w[2] : 1 - w[2]);
+      v += weight * values_[Index(i0[0] + dm, i0[1] + dr, i0[2] + dt)];
+    }
+    return v;
+  }
+
+ private:
+  static int Index(int im, int ir, int it) { return (it * kRough + ir) * kMu + im; }
+  std::array<float, kMu * kRough * kT> values_{};
+};
+
+}  // namespace
+
+float DielectricAlbedo(float cos_o, float alpha, float eta) {
+  // A function-local static is built once, thread-safely, on first use.
+  static const DielectricAlbedoTable* const table = new DielectricAlbedoTable();
+  if (eta <= 1.0f) return 0.0f;
+  return table->Lookup(cos_o, alpha, eta);
+}
+
+namespace {
+
+// The microfacet term D·G/(4 cosθo cosθi) shared by all GGX lobes, and wm.
+float MicrofacetTerm(const GgxDistribution& ggx, const Vec3f& wo, const Vec3f& wi,
+                     const Vec3f& wm) {
+  return ggx.D(wm) * ggx.G(wo, wi) / (4.0f * wo.z() * wi.z());
+}
+
+// The half vector of two upper-hemisphere directions, or false if degenerate.
+bool HalfVector(const Vec3f& wo, const Vec3f& wi, Vec3f* wm) {
+  const Vec3f h = wo + wi;
+  const float len = h.norm();
+  if (!(len > 1e-7f)) return false;
+  *wm = h / len;
+  return true;
+}
+
+bool BothAbove(const Vec3f& wo, const Vec3f& wi) { return wo.z() > 0.0f && wi.z() > 0.0f; }
+
+// A GGX reflection sample: wi = reflect(wo, wm), wm ~ D_wo. False below the horizon.
+bool SampleGgxReflection(const GgxDistribution& ggx, const Vec3f& wo, const Vec2f& u, Vec3f* wi) {
+  const Vec3f wm = ggx.SampleVisibleNormal(wo, u);
+  *wi = Reflect(wo, wm);
+  if (wi->z() <= 0.0f) return false;
+  wi->normalize();
+  return true;
+}
+
+}  // namespace
+
+// ----------------------------------------------------------------- Lambert ----
+
+Rgb LambertBsdf::Eval(const Vec3f& wo, const Vec3f& wi) const {
+  if (!BothAbove(wo, wi)) return Rgb::Zero();
+  return albedo * kInvPi;
+}
+
+BsdfSample LambertBsdf::Sample(const Vec3f& wo, const Vec2f& u2, float /*uc*/) const {
+  BsdfSample s;
+  if (wo.z() <= 0.0f) return s;
+  s.wi = SampleCosineHemisphere(u2);
+  s.pdf = CosineHemispherePdf(s.wi.z());
+  if (!(s.pdf > 0.0f)) return BsdfSample{};
+  s.f = albedo * kInvPi;
+  s.flags = Flags();
+  return s;
+}
+
+float LambertBsdf::Pdf(const Vec3f& wo, const Vec3f& wi) const {
+  if (!BothAbove(wo, wi)) return 0.0f;
+  return CosineHemispherePdf(wi.z());
+}
+
+// --------------------------------------------------------------- Conductor ----
+
+Rgb ConductorBsdf::Fresnel(float cos_i) const {
+  return fresnel == FresnelModel::kComplexIor ? FresnelConductor(cos_i, eta, k)
+                                              : FresnelF82Tint(cos_i, f0, f82);
+}
+
+Rgb ConductorBsdf::Eval(const Vec3f& wo, const Vec3f& wi) const {
+  Vec3f wm;
+  if (!BothAbove(wo, wi) || !HalfVector(wo, wi, &wm)) return Rgb::Zero();
+  return Fresnel(wo.dot(wm)) * MicrofacetTerm(ggx, wo, wi, wm);
+}
+
+BsdfSample ConductorBsdf::Sample(const Vec3f& wo, const Vec2f& u2, float /*uc*/) const {
+  BsdfSample s;
+  if (wo.z() <= 0.0f || !SampleGgxReflection(ggx, wo, u2, &s.wi)) return s;
+  s.pdf = Pdf(wo, s.wi);
+  if (!(s.pdf > 0.0f)) return BsdfSample{};
+  s.f = Eval(wo, s.wi);
+  s.flags = Flags();
+  return s;
+}
+
+float ConductorBsdf::Pdf(const Vec3f& wo, const Vec3f& wi) const {
+  if (!BothAbove(wo, wi)) return 0.0f;
+  return ggx.ReflectionPdf(wo, wi);
+}
+
+// -------------------------------------------------------------- Principled ----
+
+namespace {
+float IsotropicAlpha(const GgxDistribution& g) { return std::sqrt(g.alpha_x * g.alpha_y); }
+}  // namespace
+
+PrincipledBsdf::Lobes PrincipledBsdf::ComputeLobes(const Vec3f& wo) const {
+  Lobes l;
+  const float cos_o = std::clamp(wo.z(), 0.0f, 1.0f);
+  Rgb base_weight = Rgb::Constant(1.0f);
+  float coat_albedo = 0.0f;
+  if (coat_weight > 0.0f) {
+    coat_albedo = coat_weight * DielectricAlbedo(cos_o, IsotropicAlpha(coat_ggx), coat_eta);
+    l.coat = Rgb::Constant(coat_weight);
+    base_weight *= 1.0f - coat_albedo;
+    if ((coat_tint < 1.0f).any()) {
+      // Light crosses the tinted coat along the refracted direction; Cycles
+      // applies tint^(weight / cosθt) for the view direction only.
+      const float cos_t = SafeSqrt(1.0f - (1.0f - cos_o * cos_o) / (coat_eta * coat_eta));
+      const float depth = coat_weight / std::max(cos_t, 1e-4f);
+      base_weight *= coat_tint.max(1e-6f).pow(depth);
+    }
+  }
+  l.metal = base_weight * metallic;
+  const float dielectric = 1.0f - metallic;
+  const float spec_albedo =
+      dielectric > 0.0f ? DielectricAlbedo(cos_o, IsotropicAlpha(ggx), specular_eta) : 0.0f;
+  l.spec = base_weight * dielectric * specular_tint;
+  l.diffuse =
+      base_weight * dielectric * (Rgb::Constant(1.0f) - spec_albedo * specular_tint) * base_color;
+  // Choose lobes in proportion to their expected contribution for this wo.
+  l.p[0] = coat_albedo;
+  l.p[1] =
+      metallic > 0.0f ? Average(l.metal * FresnelF82Tint(cos_o, base_color, specular_tint)) : 0.0f;
+  l.p[2] = spec_albedo * Average(l.spec);
+  l.p[3] = Average(l.diffuse);
+  float sum = l.p[0] + l.p[1] + l.p[2] + l.p[3];
+  if (!(sum > 0.0f)) {
+    // A black material: any valid pdf will do.
+    l.p[3] = 1.0f;
+    sum = 1.0f;
+  }
+  for (float& p : l.p) p /= sum;
+  return l;
+}
+
+Rgb PrincipledBsdf::Eval(const Vec3f& wo, const Vec3f& wi) const {
+  Vec3f wm;
+  if (!BothAbove(wo, wi) || !HalfVector(wo, wi, &wm)) return Rgb::Zero();
+  const Lobes l = ComputeLobes(wo);
+  const float cos_h = wo.dot(wm);
+  Rgb f = l.diffuse * kInvPi;
+  if (coat_weight > 0.0f) {
+    f += l.coat * (FresnelDielectric(cos_h, coat_eta) * MicrofacetTerm(coat_ggx, wo, wi, wm));
+  }
+  const float mf = MicrofacetTerm(ggx, wo, wi, wm);
+  if (metallic > 0.0f) f += l.metal * FresnelF82Tint(cos_h, base_color, specular_tint) * mf;
+  if (metallic < 1.0f) f += l.spec * (FresnelDielectric(cos_h, specular_eta) * mf);
+  return f;
+}
+
+float PrincipledBsdf::Pdf(const Vec3f& wo, const Vec3f& wi) const {
+  if (!BothAbove(wo, wi)) return 0.0f;
+  const Lobes l = ComputeLobes(wo);
+  float pdf = l.p[3] * CosineHemispherePdf(wi.z());
+  if (l.p[0] > 0.0f) pdf += l.p[0] * coat_ggx.ReflectionPdf(wo, wi);
+  if (l.p[1] + l.p[2] > 0.0f) pdf += (l.p[1] + l.p[2]) * ggx.ReflectionPdf(wo, wi);
+  return pdf;
+}
+
+BsdfSample PrincipledBsdf::Sample(const Vec3f& wo, const Vec2f& u2, float uc) const {
+  BsdfSample s;
+  if (wo.z() <= 0.0f) return s;
+  const Lobes l = ComputeLobes(wo);
+  const int lobe = SampleDiscrete(l.p, 4, uc, nullptr);
+  bool ok = true;
+  if (lobe == 0) {
+    ok = SampleGgxReflection(coat_ggx, wo, u2, &s.wi);
+  } else if (lobe == 3) {
+    s.wi = SampleCosineHemisphere(u2);
+  } else {
+    ok = SampleGgxReflection(ggx, wo, u2, &s.wi);
+  }
+  if (!ok) return BsdfSample{};
+  s.pdf = Pdf(wo, s.wi);
+  if (!(s.pdf > 0.0f)) return BsdfSample{};
+  s.f = Eval(wo, s.wi);
+  s.flags = kBsdfReflection |
+            (lobe == 3 ? kBsdfDiffuse
+                       : ((lobe == 0 ? coat_ggx : ggx).EffectivelySmooth() ? kBsdfSpecular
+                                                                           : kBsdfGlossy));
+  return s;
+}
+
+uint32_t PrincipledBsdf::Flags() const {
+  uint32_t flags = kBsdfReflection | kBsdfGlossy;
+  if (metallic < 1.0f) flags |= kBsdfDiffuse;
+  return flags;
+}
+
+// -------------------------------------------------------------------- Bsdf ----
+
+Rgb Bsdf::Eval(const Vec3f& wo, const Vec3f& wi) const {
+  return std::visit([&](const auto& b) { return b.Eval(wo, wi); }, impl_);
+}
+
+BsdfSample Bsdf::Sample(const Vec3f& wo, const Vec2f& u2, float uc) const {
+  return std::visit([&](const auto& b) { return b.Sample(wo, u2, uc); }, impl_);
+}
+
+float Bsdf::Pdf(const Vec3f& wo, const Vec3f& wi) const {
+  return std::visit([&](const auto& b) { return b.Pdf(wo, wi); }, impl_);
+}
+
+uint32_t Bsdf::Flags() const {
+  return std::visit([](const auto& b) { return b.Flags(); }, impl_);
+}
+
+bool Bsdf::IsReciprocal() const {
+  if (const auto* p = std::get_if<PrincipledBsdf>(&impl_)) {
+    // Cycles' layering weights depend on wo alone.
+    return p->metallic >= 1.0f && p->coat_weight <= 0.0f;
+  }
+  return true;
+}
+
+// ---------------------------------------------------------------- Material ----
+
+namespace {
+
+bool InUnit(const Rgb& c) { return (c >= 0.0f).all() && (c <= 1.0f).all(); }
+
+Rgb GetRgb(const recipe::Dict& dict, const std::string& key, const Rgb& def) {
+  const std::vector<double> v = dict.GetDoubles(key, {def[0], def[1], def[2]});
+  if (v.size() != 3) dict.Fail(key, "must have three values (linear R, G, B)", "write [r, g, b]");
+  return Rgb(static_cast<float>(v[0]), static_cast<float>(v[1]), static_cast<float>(v[2]));
+}
+
+float GetFloat(const recipe::Dict& dict, const std::string& key, float def) {
+  return static_cast<float>(dict.GetDouble(key, def));
+}
+
+struct MetalPreset {
+  const char* name;
+  Rgb eta, k;
+};
+
+// Complex IOR at about 650, 550, 450 nm (linear-RGB primaries), from
+// published optical constants (Palik, Rakić).
+const MetalPreset* FindMetal(const std::string& name) {
+  static const MetalPreset kMetals[] = {
+      {"gold", Rgb(0.143f, 0.374f, 1.442f), Rgb(3.983f, 2.385f, 1.603f)},
+      {"silver", Rgb(0.155f, 0.117f, 0.138f), Rgb(4.828f, 3.122f, 2.147f)},
+      {"copper", Rgb(0.200f, 0.924f, 1.102f), Rgb(3.912f, 2.452f, 2.142f)},
+      {"aluminium", Rgb(1.657f, 0.880f, 0.521f), Rgb(9.224f, 6.270f, 4.837f)},
+  };
+  for (const MetalPreset& m : kMetals) {
+    if (name == m.name) return &m;
+  }
+  return nullptr;
+}
+
+}  // namespace
+
+void Material::Check() const {
+  const std::string fix01 = "use a value in [0, 1]";
+  FF_CHECK_OPTION(InUnit(base_color), type == MaterialType::kLambert ? "albedo" : "base_color",
+                  "use linear RGB values in [0, 1]");
+  FF_CHECK_OPTION(metallic >= 0 && metallic <= 1, "metallic", fix01);
+  FF_CHECK_OPTION(roughness >= 0 && roughness <= 1, "roughness", fix01);
+  FF_CHECK_OPTION(anisotropic >= 0 && anisotropic <= 1, "anisotropic", fix01);
+  FF_CHECK_OPTION(anisotropic_rotation >= 0 && anisotropic_rotation <= 1, "anisotropic_rotation",
+                  "give the rotation in turns, [0, 1]");
+  FF_CHECK_OPTION((conductor_eta > 0.0f).all(), "eta", "use positive values");
+  FF_CHECK_OPTION((conductor_k >= 0.0f).all(), "k", "use values ≥ 0");
+  FF_CHECK_OPTION(InUnit(conductor_f0), "f0", "use linear RGB values in [0, 1]");
+  FF_CHECK_OPTION(ior >= 1 && ior <= 10, "ior", "use an IOR in [1, 10], e.g. 1.5");
+  FF_CHECK_OPTION(specular_ior_level >= 0 && specular_ior_level <= 1, "specular_ior_level",
+                  "use [0, 1]; 0.5 keeps the IOR's reflectance");
+  FF_CHECK_OPTION(InUnit(specular_tint), "specular_tint", "use linear RGB values in [0, 1]");
+  FF_CHECK_OPTION(coat_weight >= 0 && coat_weight <= 1, "coat_weight", fix01);
+  FF_CHECK_OPTION(coat_roughness >= 0 && coat_roughness <= 1, "coat_roughness", fix01);
+  FF_CHECK_OPTION(coat_ior >= 1 && coat_ior <= 10, "coat_ior", "use an IOR in [1, 10], e.g. 1.5");
+  FF_CHECK_OPTION(InUnit(coat_tint), "coat_tint", "use linear RGB values in [0, 1]");
+}
+
+std::vector<MaterialParam> Material::Params() {
+  std::vector<MaterialParam> p;
+  switch (type) {
+    case MaterialType::kLambert:
+      p.push_back({"albedo", base_color.data(), 3, 0.0f, 1.0f});
+      break;
+    case MaterialType::kConductor:
+      p.push_back({"roughness", &roughness, 1, 0.0f, 1.0f});
+      p.push_back({"anisotropic", &anisotropic, 1, 0.0f, 1.0f});
+      p.push_back({"anisotropic_rotation", &anisotropic_rotation, 1, 0.0f, 1.0f});
+      if (conductor_use_ior) {
+        p.push_back({"eta", conductor_eta.data(), 3, 0.01f, 10.0f});
+        p.push_back({"k", conductor_k.data(), 3, 0.0f, 20.0f});
+      } else {
+        p.push_back({"f0", conductor_f0.data(), 3, 0.0f, 1.0f});
+        p.push_back({"f82", specular_tint.data(), 3, 0.0f, 1.0f});
+      }
+      break;
+    case MaterialType::kPrincipled:
+      p.push_back({"base_color", base_color.data(), 3, 0.0f, 1.0f});
+      p.push_back({"metallic", &metallic, 1, 0.0f, 1.0f});
+      p.push_back({"roughness", &roughness, 1, 0.0f, 1.0f});
+      p.push_back({"ior", &ior, 1, 1.0f, 10.0f});
+      p.push_back({"specular_ior_level", &specular_ior_level, 1, 0.0f, 1.0f});
+      p.push_back({"specular_tint", specular_tint.data(), 3, 0.0f, 1.0f});
+      p.push_back({"anisotropic", &anisotropic, 1, 0.0f, 1.0f});
+      p.push_back({"anisotropic_rotation", &anisotropic_rotation, 1, 0.0f, 1.0f});
+      p.push_back({"coat_weight", &coat_weight, 1, 0.0f, 1.0f});
+      p.push_back({"coat_roughness", &coat_roughness, 1, 0.0f, 1.0f});
+      p.push_back({"coat_ior", &coat_ior, 1, 1.0f, 10.0f});
+      p.push_back({"coat_tint", coat_tint.data(), 3, 0.0f, 1.0f});
+      break;
+  }
+  return p;
+}
+
+Material ParseMaterial(const recipe::Dict& dict) {
+  Material m;
+  const std::string type =
+      dict.GetEnum("type", "principled", {"lambert", "conductor", "principled"});
+  if (type == "lambert") {
+    m.type = MaterialType::kLambert;
+    m.base_color = GetRgb(dict, "albedo", m.base_color);
+  } else if (type == "conductor") {
+    m.type = MaterialType::kConductor;
+    m.roughness = GetFloat(dict, "roughness", m.roughness);
+    m.anisotropic = GetFloat(dict, "anisotropic", m.anisotropic);
+    m.anisotropic_rotation = GetFloat(dict, "anisotropic_rotation", m.anisotropic_rotation);
+    const bool has_metal = dict.Has("metal");
+    const bool has_ior = dict.Has("eta") || dict.Has("k");
+    const bool has_f0 = dict.Has("f0") || dict.Has("f82");
+    if (static_cast<int>(has_metal) + static_cast<int>(has_ior) + static_cast<int>(has_f0) > 1) {
+      dict.Fail(has_metal ? "metal" : "eta", "give only one of metal, eta/k or f0/f82",
+                "remove the others");
+    }
+    if (has_metal) {
+      const std::string name =
+          dict.GetEnum("metal", "aluminium", {"gold", "silver", "copper", "aluminium"});
+      const MetalPreset* preset = FindMetal(name);
+      m.conductor_use_ior = true;
+      m.conductor_eta = preset->eta;
+      m.conductor_k = preset->k;
+    } else if (has_ior) {
+      m.conductor_use_ior = true;
+      m.conductor_eta = GetRgb(dict, "eta", m.conductor_eta);
+      m.conductor_k = GetRgb(dict, "k", m.conductor_k);
+    } else {
+      m.conductor_f0 = GetRgb(dict, "f0", m.conductor_f0);
+      m.specular_tint = GetRgb(dict, "f82", m.specular_tint);
+    }
+  } else {
+    m.type = MaterialType::kPrincipled;
+    m.base_color = GetRgb(dict, "base_color", m.base_color);
+    m.metallic = GetFloat(dict, "metallic", m.metallic);
+    m.roughness = GetFloat(dict, "roughness", m.roughness);
+    m.ior = GetFloat(dict, "ior", m.ior);
+    m.specular_ior_level = GetFloat(dict, "specular_ior_level", m.specular_ior_level);
+    m.specular_tint = GetRgb(dict, "specular_tint", m.specular_tint);
+    m.anisotropic = GetFloat(dict, "anisotropic", m.anisotropic);
+    m.anisotropic_rotation = GetFloat(dict, "anisotropic_rotation", m.anisotropic_rotation);
+    m.coat_weight = GetFloat(dict, "coat_weight", m.coat_weight);
+    m.coat_roughness = GetFloat(dict, "coat_roughness", m.coat_roughness);
+    m.coat_ior = GetFloat(dict, "coat_ior", m.coat_ior);
+    m.coat_tint = GetRgb(dict, "coat_tint", m.coat_tint);
+  }
+  dict.Checked([&] { m.Check(); });
+  return m;
+}
+
+Bsdf MakeBsdf(const Material& material, const ShadingOverrides* overrides) {
+  Rgb base_color = material.base_color;
+  float roughness = material.roughness;
+  float metallic = material.metallic;
+  if (overrides != nullptr) {
+    if (overrides->has_base_color) base_color = overrides->base_color.cwiseMax(0).cwiseMin(1);
+    if (overrides->has_roughness) roughness = std::clamp(overrides->roughness, 0.0f, 1.0f);
+    if (overrides->has_metallic) metallic = std::clamp(overrides->metallic, 0.0f, 1.0f);
+  }
+  switch (material.type) {
+    case MaterialType::kLambert:
+      return Bsdf(LambertBsdf{base_color});
+    case MaterialType::kConductor: {
+      ConductorBsdf c;
+      c.ggx = GgxFromRoughness(roughness, material.anisotropic);
+      c.ggx.SetRotation(material.anisotropic_rotation);
+      if (material.conductor_use_ior) {
+        c.fresnel = ConductorBsdf::FresnelModel::kComplexIor;
+        c.eta = material.conductor_eta;
+        c.k = material.conductor_k;
+      } else {
+        c.fresnel = ConductorBsdf::FresnelModel::kF82Tint;
+        // An albedo texture on a conductor is its F0 map.
+        c.f0 =
+            overrides != nullptr && overrides->has_base_color ? base_color : material.conductor_f0;
+        c.f82 = material.specular_tint;
+      }
+      return Bsdf(c);
+    }
+    case MaterialType::kPrincipled: {
+      PrincipledBsdf p;
+      p.base_color = base_color;
+      p.metallic = metallic;
+      p.ggx = GgxFromRoughness(roughness, material.anisotropic);
+      p.ggx.SetRotation(material.anisotropic_rotation);
+      // Blender 4.x: IOR level 0.5 keeps the IOR; otherwise F0 scales by
+      // 2·level and the IOR follows from the new F0.
+      float eta = material.ior;
+      if (material.specular_ior_level != 0.5f) {
+        const float f0 =
+            std::min(F0FromIor(material.ior) * 2.0f * material.specular_ior_level, 0.81f);
+        eta = IorFromF0(f0);
+      }
+      p.specular_eta = eta;
+      p.specular_tint = material.specular_tint;
+      p.coat_weight = material.coat_weight;
+      const float coat_alpha = Sqr(material.coat_roughness);
+      p.coat_ggx = GgxDistribution(coat_alpha, coat_alpha);
+      p.coat_eta = material.coat_ior;
+      p.coat_tint = material.coat_tint;
+      return Bsdf(p);
+    }
+  }
+  return Bsdf();
+}
+
+}  // namespace flawforge::render
