@@ -1,0 +1,139 @@
+// The one boundary between flawforge and Embree 3: RAII owners of the
+// device, the scene and its triangle geometry, and the ray queries the render
+// core needs. Nothing outside embree.cc includes <embree3/rtcore.h> or calls
+// rtc*; everything else works with the plain types declared here.
+//
+// Barycentrics follow Embree: a hit at (u, v) of triangle (a, b, c) lies at
+// (1 - u - v) a + u b + v c.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <limits>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "flawforge/geometry/mesh.h"
+
+// Embree's opaque handles, declared here so that callers need not include rtcore.h.
+struct RTCDeviceTy;
+struct RTCSceneTy;
+
+namespace flawforge::render {
+
+// How the Embree device is set up.
+struct DeviceOptions {
+  // Threads Embree may use to build the BVH; 0 means HardwareThreads(). Always
+  // passed to Embree explicitly, so that it never grabs every core of a shared machine.
+  int threads = 0;
+  // Embree's own verbosity (0: silent; its messages still reach our log).
+  int verbose = 0;
+  void Check() const;
+};
+
+// An Embree device (RTCDevice). Its error callback writes to the flawforge log
+// and remembers the message, so that the call that failed can throw a
+// flawforge::Error carrying it.
+class Device {
+ public:
+  // Creates the device with "threads=N,verbose=V"; throws flawforge::Error if
+  // Embree refuses (e.g. an unsupported CPU).
+  explicit Device(const DeviceOptions& options = {});
+  ~Device();
+  Device(const Device&) = delete;
+  Device& operator=(const Device&) = delete;
+
+  // The raw handle, for embree.cc only.
+  RTCDeviceTy* handle() const { return device_; }
+  // Threads passed to Embree.
+  int threads() const { return threads_; }
+  // Throws flawforge::Error naming `what` if Embree reported an error since
+  // the last call (clears it).
+  void ThrowIfError(const std::string& what) const;
+  // Records an error Embree reported (called from its error callback).
+  void RecordError(const std::string& message) const;
+
+ private:
+  RTCDeviceTy* device_ = nullptr;
+  int threads_ = 1;
+  mutable std::mutex mu_;
+  mutable std::string last_error_;
+};
+
+// A ray: origin (mm), unit direction, and the interval [t_near, t_far] (mm).
+struct Ray {
+  Eigen::Vector3f origin = Eigen::Vector3f::Zero();
+  Eigen::Vector3f direction = -Eigen::Vector3f::UnitZ();
+  float t_near = 0.0f;
+  float t_far = std::numeric_limits<float>::infinity();
+};
+
+// The closest hit along a ray.
+struct Hit {
+  // Whether anything was hit (the other fields are meaningful only then).
+  bool valid = false;
+  // Index of the mesh in the scene (order of AddMesh).
+  uint32_t mesh_id = 0;
+  // Triangle index in that mesh.
+  uint32_t triangle = 0;
+  // Embree barycentrics: weights of the triangle's b and c vertices.
+  float u = 0.0f, v = 0.0f;
+  // Distance along the ray, mm (the direction is unit).
+  float t = 0.0f;
+  // Unit geometric normal, world frame, from the mesh's counter-clockwise
+  // winding: it points out of the material whichever side the ray came from.
+  Eigen::Vector3f geometric_normal = Eigen::Vector3f::UnitZ();
+};
+
+// An Embree scene of triangle meshes. Meshes are copied into padded buffers
+// owned here (Embree reads 16 bytes past the last vertex) and kept, so that
+// shading can interpolate their attributes after a hit.
+class Scene {
+ public:
+  // `device` must outlive the scene.
+  explicit Scene(const Device& device);
+  ~Scene();
+  Scene(const Scene&) = delete;
+  Scene& operator=(const Scene&) = delete;
+
+  // Adds a mesh; returns its mesh_id. Throws flawforge::Error (naming `where`)
+  // for an empty mesh, non-finite positions or out-of-range indices. Call
+  // Commit() before tracing.
+  uint32_t AddMesh(geometry::TriangleMesh mesh, const std::string& where = "part");
+  // Builds the BVH. Required after the last AddMesh.
+  void Commit();
+
+  // The closest hit along `ray` (hit.valid false if none).
+  Hit Intersect(const Ray& ray) const;
+  // Closest hits for many rays at once (Embree's stream API, faster for the
+  // coherent rays of a camera pass); `hits` is resized to rays.size().
+  void IntersectMany(const std::vector<Ray>& rays, std::vector<Hit>* hits) const;
+  // Whether anything blocks `ray` within its interval (shadow rays).
+  bool Occluded(const Ray& ray) const;
+
+  // The mesh `mesh_id` as added.
+  const geometry::TriangleMesh& mesh(uint32_t mesh_id) const { return *meshes_[mesh_id].mesh; }
+  // Number of meshes.
+  size_t num_meshes() const { return meshes_.size(); }
+  // Bounds of all meshes (zero box if empty).
+  geometry::Bounds bounds() const { return bounds_; }
+
+ private:
+  struct MeshEntry {
+    std::unique_ptr<geometry::TriangleMesh> mesh;
+    // xyz per vertex plus one float of padding for Embree's SSE loads.
+    std::vector<float> vertices;
+    std::vector<uint32_t> indices;
+  };
+  Hit MakeHit(uint32_t geom_id, uint32_t prim_id, float u, float v, float t) const;
+
+  const Device* device_;
+  RTCSceneTy* scene_ = nullptr;
+  std::vector<MeshEntry> meshes_;
+  geometry::Bounds bounds_;
+  bool committed_ = false;
+};
+
+}  // namespace flawforge::render
