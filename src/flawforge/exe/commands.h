@@ -12,5 +12,6 @@ void AddMergeCommand(CLI::App& app);
 void AddValidateCommand(CLI::App& app);
 void AddInfoCommand(CLI::App& app);
 void AddPsCommand(CLI::App& app);
+void AddRenderCommand(CLI::App& app);
 
 }  // namespace flawforge::exe

@@ -29,6 +29,7 @@ int main(int argc, char** argv) {
   flawforge::exe::AddValidateCommand(app);
   flawforge::exe::AddInfoCommand(app);
   flawforge::exe::AddPsCommand(app);
+  flawforge::exe::AddRenderCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

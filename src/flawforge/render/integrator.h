@@ -1,0 +1,73 @@
+// The direct-lighting integrator of an N-light capture: one camera-ray pass
+// shared by all lights of the rig, with shadow rays, stratified supersampling
+// and optional indirect bounces; one linear float image per light.
+//
+// Per pixel and sample: a jittered camera ray inside the pixel's stratum; at
+// each hit the shading frame (interpolated normal, tangent along the UV's u
+// direction or world x projected onto the tangent plane), the Bsdf of the
+// Material (MakeBsdf) and, for EACH light, one light sample Li with a shadow
+// ray; f · |cosθi| · Li / pdf goes into that light's own image. With
+// `bounces` > 0 the path continues by BSDF sampling and does next-event
+// estimation per light at every vertex, so each image still holds only its
+// own light (no emission is added when a BSDF ray reaches an area light or
+// the dome: light sampling alone carries it, so nothing is counted twice;
+// near-mirror lobes therefore miss area lights, a known limit).
+//
+// Randomness. Every uniform is drawn from flawforge::Rng keyed by
+// (seed, pixel index, kRenderStream) forked by the sample index, in a fixed
+// order that does not depend on the number or kind of lights: the light
+// uniforms at a path vertex are shared by all lights. Each light's image is
+// therefore bit-identical to rendering that light alone, and the output is
+// independent of the thread count. Camera rays that miss give 0 (black
+// background). Images are CV_32FC3 in OpenCV's BGR channel order (image/io.h).
+#pragma once
+
+#include <cstdint>
+#include <opencv2/core.hpp>
+#include <vector>
+
+#include "flawforge/render/bsdf.h"
+#include "flawforge/render/camera.h"
+#include "flawforge/render/embree.h"
+#include "flawforge/render/light.h"
+#include "flawforge/util/thread_pool.h"
+
+namespace flawforge::render {
+
+// The Rng stream of the integrator's samples.
+inline constexpr uint32_t kRenderStream = 1001;
+
+// How the integrator samples.
+struct IntegratorOptions {
+  // Samples per pixel, stratified on an nx × ny grid with nx · ny == spp
+  // (nx the largest divisor of spp not above sqrt(spp)).
+  int spp = 16;
+  // Indirect bounces after the first hit (0: direct lighting only).
+  int bounces = 0;
+  // Random seed (with the pixel and sample index it keys every draw).
+  uint64_t seed = 0;
+  // Shadow and bounce rays start this far off the surface along the geometric
+  // normal, mm (0: 1e-5 of the scene's bounding-box diagonal, at least 1e-6 mm).
+  double ray_offset_mm = 0.0;
+  // Throws flawforge::Error naming the bad field.
+  void Check() const;
+};
+
+// What the integrator produced.
+struct RenderedImages {
+  // One CV_32FC3 (BGR) linear image per light, in the order of `lights`.
+  std::vector<cv::Mat> images;
+  // Camera-ray samples that hit the scene.
+  int64_t camera_hits = 0;
+  // Shadow rays traced.
+  int64_t shadow_rays = 0;
+};
+
+// Renders one image per light of `lights`, seen by `camera`, with every mesh
+// of `scene` made of `material`. Rows in parallel on `pool`; the result does
+// not depend on the thread count. Throws flawforge::Error if `lights` is empty.
+RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
+                            const std::vector<Light>& lights, const Material& material,
+                            const IntegratorOptions& options, ThreadPool& pool);
+
+}  // namespace flawforge::render

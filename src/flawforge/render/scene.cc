@@ -1,0 +1,103 @@
+#include "flawforge/render/scene.h"
+
+#include "flawforge/util/error.h"
+
+namespace flawforge::render {
+
+void RenderOptions::Check() const {
+  FF_CHECK_OPTION(width >= 0 && width <= 65536, "width", "use 0 (the camera's) or a pixel count");
+  FF_CHECK_OPTION(height >= 0 && height <= 65536, "height",
+                  "use 0 (the camera's) or a pixel count");
+  FF_CHECK_OPTION(spp >= 1 && spp <= 65536, "spp", "use 1 to 65536 samples per pixel");
+  FF_CHECK_OPTION(bounces >= 0 && bounces <= 16, "bounces", "use 0 to 16 indirect bounces");
+  FF_CHECK_OPTION(threads >= 0, "threads", "use 0 (all cores) or a thread count");
+}
+
+SceneOptions ParseScene(const recipe::Dict& root) {
+  SceneOptions s;
+  if (!root.Has("version")) {
+    root.Fail("version", "the scene recipe has no 'version'", "add 'version: 1' at the top");
+  }
+  s.version = static_cast<int>(root.GetInt("version", 1));
+  if (s.version != 1) {
+    root.Fail("version", "unsupported scene version " + std::to_string(s.version),
+              "use 'version: 1'");
+  }
+  const int64_t seed = root.GetInt("seed", 0);
+  if (seed < 0) root.Fail("seed", "must be >= 0", "use a non-negative integer seed");
+  s.seed = static_cast<uint64_t>(seed);
+  if (!root.Has("part")) root.Fail("part", "the scene has no 'part:'", "describe the part");
+  s.part = geometry::ParsePart(root.Child("part"));
+  s.defects = geometry::ParseDefects3d(root);
+  if (!root.Has("material")) {
+    root.Fail("material", "the scene has no 'material:'", "add e.g. 'material: {type: lambert}'");
+  }
+  s.material = ParseMaterial(root.Child("material"));
+  if (!root.Has("camera")) root.Fail("camera", "the scene has no 'camera:'", "add a camera");
+  const recipe::Dict camera = root.Child("camera");
+  s.camera = ParseCamera(camera);
+  if (!root.Has("lights")) {
+    root.Fail("lights", "the scene has no 'lights:'", "add at least one light");
+  }
+  s.lights = ParseLights(root.ChildList("lights"));
+  if (s.lights.empty()) root.Fail("lights", "'lights:' is empty", "add at least one light");
+
+  const recipe::Dict r = root.Child("render");
+  s.render.width = static_cast<int>(r.GetInt("width", 0));
+  s.render.height = static_cast<int>(r.GetInt("height", 0));
+  s.render.spp = static_cast<int>(r.GetInt("spp", s.render.spp));
+  s.render.bounces = static_cast<int>(r.GetInt("bounces", s.render.bounces));
+  s.render.threads = static_cast<int>(r.GetInt("threads", s.render.threads));
+  r.Checked([&] { s.render.Check(); });
+  // render.width/height set the image size unless the camera says otherwise.
+  const auto apply_size = [&](const char* key, const char* camera_key, int value, int* field) {
+    if (value == 0) return;
+    if (camera.Has(camera_key) && *field != value) {
+      r.Fail(key,
+             std::string("render.") + key + " = " + std::to_string(value) + " but camera." +
+                 camera_key + " = " + std::to_string(*field),
+             "give the image size in one place only");
+    }
+    *field = value;
+  };
+  apply_size("width", "width_px", s.render.width, &s.camera.width_px);
+  apply_size("height", "height_px", s.render.height, &s.camera.height_px);
+  camera.Checked([&] { s.camera.Check(); });
+
+  s.sensor = ParseSensor(root.Child("sensor"));
+  s.sensor.seed = s.seed;
+  root.ReportUnused();
+  return s;
+}
+
+SceneOptions LoadScene(const std::string& path) { return ParseScene(recipe::Dict::Load(path)); }
+
+BuiltScene BuildScene(const SceneOptions& options) {
+  BuiltScene b;
+  geometry::TriangleMesh mesh = geometry::MakePart(options.part);
+  mesh.EnsureDefectArrays();
+  if (!options.defects.entries.empty()) {
+    b.defects = geometry::ApplyDefects(mesh, options.defects, options.seed, 0);
+  }
+  b.num_triangles = mesh.num_triangles();
+  b.device = std::make_unique<Device>(DeviceOptions{.threads = options.render.threads});
+  b.scene = std::make_unique<Scene>(*b.device);
+  b.scene->AddMesh(std::move(mesh), "part");
+  b.scene->Commit();
+  b.camera = std::make_unique<Camera>(options.camera);
+  const auto& la = options.camera.look_at_mm;
+  const Eigen::Vector3d look_at =
+      la.size() == 3 ? Eigen::Vector3d(la[0], la[1], la[2]) : Eigen::Vector3d::Zero();
+  b.lights = MakeLights(options.lights, *b.camera, look_at);
+  return b;
+}
+
+IntegratorOptions MakeIntegratorOptions(const SceneOptions& options) {
+  IntegratorOptions o;
+  o.spp = options.render.spp;
+  o.bounces = options.render.bounces;
+  o.seed = options.seed;
+  return o;
+}
+
+}  // namespace flawforge::render
