@@ -4,6 +4,7 @@
 // light_NN.png (after the sensor) per light, the geometry layers as EXR
 // (normal, depth, position, albedo, defect_depth_um), defect_mask.png (0/255),
 // defect_id.png (16-bit, id + 1, 0 = none), defects.json and lights.json.
+#include <algorithm>
 #include <cstdio>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -11,6 +12,7 @@
 
 #include "flawforge/exe/commands.h"
 #include "flawforge/image/io.h"
+#include "flawforge/ps/normal_io.h"
 #include "flawforge/render/aov.h"
 #include "flawforge/render/integrator.h"
 #include "flawforge/render/scene.h"
@@ -84,7 +86,10 @@ RenderSummary RunRender(const RenderCommandOptions& opts) {
     image::Write((out / (std::string(name) + ".png")).string(),
                  render::SensorToFixed(digital, scene_options.sensor.bit_depth));
   }
-  image::Write((out / "normal.exr").string(), aov.normal_camera);
+  // Normal maps follow the project's file convention (RGB = x, y, z), which
+  // ps/normal_io writes; so `flawforge ps --gt OUT/normal.exr` reads them back.
+  ps::WriteNormalExr((out / "normal.exr").string(), aov.normal_camera);
+  ps::WriteNormalPng((out / "normal.png").string(), aov.normal_camera);
   image::Write((out / "depth.exr").string(), aov.depth_mm);
   image::Write((out / "position.exr").string(), aov.position_mm);
   image::Write((out / "albedo.exr").string(), AlbedoImage(aov, scene_options.material));
@@ -149,6 +154,31 @@ RenderSummary RunRender(const RenderCommandOptions& opts) {
     lights.push_back(j);
   }
   WriteFileAtomic(out / "lights.json", nlohmann::json{{"lights", lights}}.dump(2) + "\n");
+
+  // With directional lights only, the folder is also a DiLiGenT-layout capture
+  // that `flawforge ps OUT` reads: one direction (toward the light, camera
+  // frame) and one RGB intensity per image, the image names, and the part's mask.
+  const bool all_directional =
+      std::all_of(built.lights.begin(), built.lights.end(),
+                  [](const render::Light& l) { return l.kind == render::LightKind::kDirectional; });
+  if (all_directional) {
+    std::string directions, intensities, names;
+    for (size_t k = 0; k < built.lights.size(); ++k) {
+      const render::Light& l = built.lights[k];
+      const Eigen::Vector3f d = (camera_from_world * l.direction).normalized();
+      char line[160];
+      std::snprintf(line, sizeof(line), "%.9g %.9g %.9g\n", d.x(), d.y(), d.z());
+      directions += line;
+      std::snprintf(line, sizeof(line), "%.9g %.9g %.9g\n", l.power[0], l.power[1], l.power[2]);
+      intensities += line;
+      std::snprintf(line, sizeof(line), "light_%02zu.png\n", k);
+      names += line;
+    }
+    WriteFileAtomic(out / "light_directions.txt", directions);
+    WriteFileAtomic(out / "light_intensities.txt", intensities);
+    WriteFileAtomic(out / "filenames.txt", names);
+    image::Write((out / "mask.png").string(), aov.mask);
+  }
 
   RenderSummary s;
   s.num_lights = static_cast<int>(built.lights.size());

@@ -120,3 +120,29 @@ TEST(RenderCommand, UnknownKeyNamesFileAndLine) {
 
 }  // namespace
 }  // namespace flawforge
+
+namespace flawforge {
+namespace {
+
+// A render of a directional-light rig is also a photometric-stereo capture:
+// `flawforge ps` reads the folder and recovers the rendered normals.
+TEST(RenderCommand, OutputIsAPhotometricStereoCapture) {
+  testing::ScratchDir dir;
+  const std::string out = (dir / "out").string(), ps_out = (dir / "ps").string();
+  auto r = testing::RunCli({"render", SmallScene(dir, "small.yaml"), "-o", out}, dir.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string directions = ReadFile(fs::path(out) / "light_directions.txt");
+  EXPECT_EQ(std::count(directions.begin(), directions.end(), '\n'), 8);
+  EXPECT_TRUE(fs::exists(fs::path(out) / "filenames.txt"));
+  EXPECT_TRUE(fs::exists(fs::path(out) / "mask.png"));
+  r = testing::RunCli({"ps", out, "-o", ps_out, "--gt", out + "/normal.exr"}, dir.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto metrics = nlohmann::json::parse(ReadFile(fs::path(ps_out) / "metrics.json"));
+  // A metal plate at 4 spp: the flat part is recovered to a few degrees by the
+  // Lambertian solver (the dent is where a metal-aware solver is needed).
+  EXPECT_LT(metrics["median_angular_error_deg"].get<double>(), 5.0) << metrics.dump();
+  EXPECT_EQ(metrics["num_lights"].get<int>(), 8);
+}
+
+}  // namespace
+}  // namespace flawforge
