@@ -11,3 +11,8 @@ target_link_libraries(draem_bench PRIVATE flawforge::lib)
 add_executable(route1_bench route1_bench.cc)
 ff_target_defaults(route1_bench)
 target_link_libraries(route1_bench PRIVATE flawforge::lib)
+
+# Renderer: seconds per 8-light capture at 512² and 1024² on 2 threads, rays/s.
+add_executable(render_bench render_bench.cc)
+ff_target_defaults(render_bench)
+target_link_libraries(render_bench PRIVATE flawforge::lib)

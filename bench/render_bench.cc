@@ -1,0 +1,55 @@
+// Renderer throughput: seconds per 8-light capture of the example scene
+// (examples/plate_dent_render.yaml: metal Principled plate with a 50 µm dent,
+// telecentric camera, a ring of 8 directional lights at 45°, shadows) at
+// 512² and 1024², on 2 threads, and rays per second (camera samples + shadow
+// rays). Medians of `reps` renders of the integrator alone (scene built once).
+//
+//   render_bench SCENE.yaml [spp=16] [reps=3]
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <vector>
+
+#include "flawforge/render/integrator.h"
+#include "flawforge/render/scene.h"
+#include "flawforge/util/thread_pool.h"
+
+int main(int argc, char** argv) {
+  using namespace flawforge;
+  if (argc < 2) {
+    std::fprintf(stderr, "usage: render_bench SCENE.yaml [spp] [reps]\n");
+    return 2;
+  }
+  const int spp = argc > 2 ? std::atoi(argv[2]) : 16;
+  const int reps = argc > 3 ? std::atoi(argv[3]) : 3;
+  for (const int size : {512, 1024}) {
+    render::SceneOptions options = render::LoadScene(argv[1]);
+    options.camera.width_px = size;
+    options.camera.height_px = size;
+    options.render.width = size;
+    options.render.height = size;
+    options.render.spp = spp;
+    options.render.threads = 2;
+    const render::BuiltScene built = render::BuildScene(options);
+    ThreadPool pool(2);
+    std::vector<double> seconds;
+    int64_t rays = 0;
+    for (int r = 0; r < reps; ++r) {
+      const auto t0 = std::chrono::steady_clock::now();
+      const render::RenderedImages images =
+          render::RenderDirect(*built.scene, *built.camera, built.lights, options.material,
+                               render::MakeIntegratorOptions(options), pool);
+      seconds.push_back(
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      rays = static_cast<int64_t>(size) * size * spp + images.shadow_rays;
+    }
+    std::sort(seconds.begin(), seconds.end());
+    const double median = seconds[seconds.size() / 2];
+    std::printf(
+        "render size=%d lights=%zu spp=%d threads=2 median_s_per_capture=%.3f "
+        "rays_per_s=%.3g (reps=%d)\n",
+        size, built.lights.size(), spp, median, static_cast<double>(rays) / median, reps);
+  }
+  return 0;
+}
