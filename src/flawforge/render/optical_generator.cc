@@ -1,0 +1,247 @@
+// The `optical` generator (route 2): a part mesh with 3-D defects drawn per
+// sample, rendered under every light of a photometric-stereo rig, passed
+// through the sensor and solved back to a normal map (paper §3.1, §5).
+//
+//   generator: optical
+//   optical:
+//     part: {type: blade}
+//     defects: [{type: dent, depth_um: {uniform: [5, 100]}}]
+//     refine: {max_edge_um: 20}
+//     material: {type: principled, metallic: 1, roughness: 0.35}
+//     camera: {type: orthographic, field_of_view_mm: 16, position_mm: [...]}
+//     lights: [{type: ring, count: 8, elevation_deg: 45, irradiance: 1}]
+//     render: {width: 256, height: 256, spp: 8, bounces: 0}
+//     sensor: {enabled: true, bit_depth: 16}
+//     ps: {solver: robust}
+//
+// The keys are those of a `flawforge render` scene (render/scene.h) minus
+// version and seed (the recipe's seed is used) and minus render.threads: each
+// sample renders on one thread, since the pipeline runs samples in parallel,
+// so the output is the same on any thread count.
+//
+// The sample's image is the solved normal map (camera frame, x right, y up,
+// z toward the camera) encoded as (n + 1) / 2, in BGR order (channel 2 = x,
+// 1 = y, 0 = z), linear, written with 16 bits; a pixel without a normal
+// (background, unsolvable) encodes the zero vector, i.e. 0.5 grey. Masks,
+// depth and records are the exact ground truth of the geometry pass.
+#include <algorithm>
+#include <cmath>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "flawforge/dataset/generator.h"
+#include "flawforge/geometry/defects3d.h"
+#include "flawforge/geometry/parts.h"
+#include "flawforge/ps/solver.h"
+#include "flawforge/render/aov.h"
+#include "flawforge/render/integrator.h"
+#include "flawforge/render/scene.h"
+#include "flawforge/render/sensor.h"
+#include "flawforge/util/error.h"
+#include "flawforge/util/thread_pool.h"
+
+namespace flawforge::render {
+namespace {
+
+// Everything the `optical:` section configures.
+struct OpticalOptions {
+  // The scene (its seed is the recipe's).
+  SceneOptions scene;
+  // The photometric-stereo solver.
+  ps::SolverOptions solver;
+};
+
+// A 64-bit mix (SplitMix64 finaliser) to key per-sample random streams.
+uint64_t Mix(uint64_t x) {
+  x += 0x9E3779B97F4A7C15ull;
+  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
+  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
+  return x ^ (x >> 31);
+}
+
+// Reads the scene keys of `section` (as ParseScene does for a scene file's
+// root, without version and seed) and the `ps:` mapping.
+OpticalOptions ParseOpticalOptions(const recipe::Dict& section, uint64_t seed) {
+  OpticalOptions o;
+  SceneOptions& s = o.scene;
+  s.seed = seed;
+  if (!section.Has("part")) section.Fail("part", "'optical:' has no 'part:'", "describe the part");
+  s.part = geometry::ParsePart(section.Child("part"));
+  s.defects = geometry::ParseDefects3d(section);
+  if (!section.Has("material")) {
+    section.Fail("material", "'optical:' has no 'material:'",
+                 "add e.g. 'material: {type: principled, metallic: 1}'");
+  }
+  s.material = ParseMaterial(section.Child("material"));
+  if (!section.Has("camera")) section.Fail("camera", "'optical:' has no 'camera:'", "add a camera");
+  const recipe::Dict camera = section.Child("camera");
+  s.camera = ParseCamera(camera);
+  if (!section.Has("lights")) {
+    section.Fail("lights", "'optical:' has no 'lights:'", "add at least three directional lights");
+  }
+  s.lights = ParseLights(section.ChildList("lights"));
+
+  const recipe::Dict r = section.Child("render");
+  s.render.width = static_cast<int>(r.GetInt("width", 0));
+  s.render.height = static_cast<int>(r.GetInt("height", 0));
+  s.render.spp = static_cast<int>(r.GetInt("spp", s.render.spp));
+  s.render.bounces = static_cast<int>(r.GetInt("bounces", s.render.bounces));
+  s.render.threads = 1;
+  r.Checked([&] { s.render.Check(); });
+  // render.width / height set the image size unless the camera gives another.
+  const auto apply_size = [&](const char* key, const char* camera_key, int value, int* field) {
+    if (value == 0) return;
+    if (camera.Has(camera_key) && *field != value) {
+      r.Fail(key, std::string("render.") + key + " differs from camera." + camera_key,
+             "give the image size in one place only");
+    }
+    *field = value;
+  };
+  apply_size("width", "width_px", s.render.width, &s.camera.width_px);
+  apply_size("height", "height_px", s.render.height, &s.camera.height_px);
+  camera.Checked([&] { s.camera.Check(); });
+  s.sensor = ParseSensor(section.Child("sensor"));
+
+  const recipe::Dict p = section.Child("ps");
+  o.solver.solver = p.GetEnum("solver", o.solver.solver, {"lambertian", "robust"});
+  o.solver.threads = 1;
+  p.Checked([&] { o.solver.Check(); });
+
+  // Photometric stereo needs known directions: directional lights only, and
+  // at least three of them (CheckCapture later checks that they span 3-D).
+  const Camera probe(s.camera);
+  const std::vector<Light> lights = MakeLights(s.lights, probe, Eigen::Vector3d::Zero());
+  if (lights.size() < 3) {
+    section.Fail("lights",
+                 "photometric stereo needs at least 3 lights, got " + std::to_string(lights.size()),
+                 "use e.g. {type: ring, count: 8, elevation_deg: 45}");
+  }
+  for (const Light& l : lights) {
+    if (l.kind != LightKind::kDirectional) {
+      section.Fail("lights", "photometric stereo needs directional lights only",
+                   "use directional or ring lights");
+    }
+  }
+  return o;
+}
+
+class OpticalGenerator : public dataset::Generator {
+ public:
+  OpticalGenerator(OpticalOptions options, const dataset::GeneratorContext& context)
+      : o_(std::move(options)), seed_(context.seed) {}
+
+  dataset::Sample Generate(int64_t index) const override {
+    const uint64_t idx = static_cast<uint64_t>(index);
+    const SceneOptions& so = o_.scene;
+
+    // The part with this sample's defects (BuildScene draws sample 0 only).
+    geometry::TriangleMesh mesh = geometry::MakePart(so.part);
+    mesh.EnsureDefectArrays();
+    std::vector<geometry::Defect3dRecord> drawn;
+    if (!so.defects.entries.empty()) drawn = geometry::ApplyDefects(mesh, so.defects, seed_, idx);
+    Device device(DeviceOptions{.threads = 1});
+    Scene scene(device);
+    scene.AddMesh(std::move(mesh), "part");
+    scene.Commit();
+    const Camera camera(so.camera);
+    const auto& la = so.camera.look_at_mm;
+    const Eigen::Vector3d look_at =
+        la.size() == 3 ? Eigen::Vector3d(la[0], la[1], la[2]) : Eigen::Vector3d::Zero();
+    const std::vector<Light> lights = MakeLights(so.lights, camera, look_at);
+    ThreadPool pool(1);
+
+    // Ground truth, then one image per light through the sensor.
+    const AovImages aov = RenderAov(scene, camera, pool);
+    IntegratorOptions integrator = MakeIntegratorOptions(so);
+    integrator.seed = Mix(seed_ ^ Mix(idx));
+    const RenderedImages rendered =
+        RenderDirect(scene, camera, lights, so.material, integrator, pool);
+    SensorOptions sensor = so.sensor;
+    sensor.seed = Mix(seed_ + 1) ^ Mix(idx);
+
+    ps::Capture capture;
+    capture.mask = aov.mask;
+    const Eigen::Matrix3f camera_from_world = camera.camera_from_world().rotation().cast<float>();
+    for (size_t k = 0; k < rendered.images.size(); ++k) {
+      capture.images.push_back(ApplySensor(rendered.images[k], sensor, k));
+      const Eigen::Vector3f d = (camera_from_world * lights[k].direction).normalized();
+      capture.light_directions.emplace_back(d.x(), d.y(), d.z());
+      const Eigen::Array3f& pw = lights[k].power;
+      capture.light_intensities.emplace_back(pw[0], pw[1], pw[2]);
+    }
+    const ps::SolverResult solved = ps::Solve(capture, o_.solver);
+
+    dataset::Sample sample;
+    sample.index = index;
+    sample.image = EncodeNormals(solved.normal);
+    sample.encoding = image::ColorSpace::kLinear;
+    sample.bit_depth = 16;
+    sample.source = "optical:" + so.part.type;
+    sample.pixel_size_um = PixelSizeUm(camera, aov);
+    sample.depth_um = aov.defect_depth_um.clone();
+
+    for (size_t id = 0; id < drawn.size(); ++id) {
+      cv::Mat mask = aov.defect_id == static_cast<int>(id);
+      if (cv::countNonZero(mask) == 0) continue;  // not seen by the camera
+      cv::Mat depth = cv::Mat::zeros(sample.depth_um.size(), CV_32FC1);
+      sample.depth_um.copyTo(depth, mask);
+      nlohmann::json params = drawn[id].params;
+      params["mesh_max_depth_um"] = drawn[id].max_depth_um;
+      params["mesh_area_mm2"] = drawn[id].area_mm2;
+      const auto& c = drawn[id].center;
+      params["center_mm"] = {c.x(), c.y(), c.z()};
+      const int instance = static_cast<int>(sample.masks.size());
+      sample.defects.push_back(dataset::MakeDefectRecord(instance, drawn[id].type, mask, depth,
+                                                         sample.pixel_size_um, std::move(params)));
+      sample.masks.push_back(std::move(mask));
+    }
+    sample.params = {{"generator", "optical"},
+                     {"part", so.part.type},
+                     {"solver", o_.solver.solver},
+                     {"num_lights", lights.size()},
+                     {"num_defects_drawn", drawn.size()},
+                     {"num_defects", sample.defects.size()},
+                     {"ps_mean_residual", cv::mean(solved.residual, solved.valid)[0]}};
+    return sample;
+  }
+
+ private:
+  // The solver's (x, y, z) normals as a BGR image of (n + 1) / 2.
+  static cv::Mat EncodeNormals(const cv::Mat& normal) {
+    cv::Mat out(normal.size(), CV_32FC3);
+    for (int y = 0; y < normal.rows; ++y) {
+      const auto* n = normal.ptr<cv::Vec3f>(y);
+      auto* o = out.ptr<cv::Vec3f>(y);
+      for (int x = 0; x < normal.cols; ++x) {
+        o[x] = cv::Vec3f((n[x][2] + 1.0f) * 0.5f, (n[x][1] + 1.0f) * 0.5f, (n[x][0] + 1.0f) * 0.5f);
+      }
+    }
+    return out;
+  }
+
+  // Size of a pixel on the part, µm: exact for a telecentric camera; for a
+  // pinhole an approximation, the mean depth of the seen part over fx (the
+  // pixel pitch on the part at that depth, ignoring tilt and perspective).
+  static double PixelSizeUm(const Camera& camera, const AovImages& aov) {
+    if (camera.orthographic()) return camera.pixel_mm() * 1000.0;
+    const double depth_mm = cv::mean(aov.depth_mm, aov.mask)[0];
+    return depth_mm / camera.K()(0, 0) * 1000.0;
+  }
+
+  OpticalOptions o_;
+  uint64_t seed_;
+};
+
+std::unique_ptr<dataset::Generator> MakeOpticalGenerator(const recipe::Dict& section,
+                                                         const dataset::GeneratorContext& context) {
+  return std::make_unique<OpticalGenerator>(ParseOpticalOptions(section, context.seed), context);
+}
+
+}  // namespace
+
+FF_REGISTER_GENERATOR("optical", MakeOpticalGenerator);
+
+}  // namespace flawforge::render
