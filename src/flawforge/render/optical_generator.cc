@@ -41,6 +41,7 @@
 #include "flawforge/render/scene.h"
 #include "flawforge/render/sensor.h"
 #include "flawforge/util/error.h"
+#include "flawforge/util/rng.h"
 #include "flawforge/util/thread_pool.h"
 
 namespace flawforge::render {
@@ -54,56 +55,12 @@ struct OpticalOptions {
   ps::SolverOptions solver;
 };
 
-// A 64-bit mix (SplitMix64 finaliser) to key per-sample random streams.
-uint64_t Mix(uint64_t x) {
-  x += 0x9E3779B97F4A7C15ull;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-  return x ^ (x >> 31);
-}
-
-// Reads the scene keys of `section` (as ParseScene does for a scene file's
-// root, without version and seed) and the `ps:` mapping.
+// Reads the scene keys of `section` (those of a `flawforge render` scene, the
+// recipe's seed, render.threads not allowed) and the `ps:` mapping.
 OpticalOptions ParseOpticalOptions(const recipe::Dict& section, uint64_t seed) {
   OpticalOptions o;
   SceneOptions& s = o.scene;
-  s.seed = seed;
-  if (!section.Has("part")) section.Fail("part", "'optical:' has no 'part:'", "describe the part");
-  s.part = geometry::ParsePart(section.Child("part"));
-  s.defects = geometry::ParseDefects3d(section);
-  if (!section.Has("material")) {
-    section.Fail("material", "'optical:' has no 'material:'",
-                 "add e.g. 'material: {type: principled, metallic: 1}'");
-  }
-  s.material = ParseMaterial(section.Child("material"));
-  if (!section.Has("camera")) section.Fail("camera", "'optical:' has no 'camera:'", "add a camera");
-  const recipe::Dict camera = section.Child("camera");
-  s.camera = ParseCamera(camera);
-  if (!section.Has("lights")) {
-    section.Fail("lights", "'optical:' has no 'lights:'", "add at least three directional lights");
-  }
-  s.lights = ParseLights(section.ChildList("lights"));
-
-  const recipe::Dict r = section.Child("render");
-  s.render.width = static_cast<int>(r.GetInt("width", 0));
-  s.render.height = static_cast<int>(r.GetInt("height", 0));
-  s.render.spp = static_cast<int>(r.GetInt("spp", s.render.spp));
-  s.render.bounces = static_cast<int>(r.GetInt("bounces", s.render.bounces));
-  s.render.threads = 1;
-  r.Checked([&] { s.render.Check(); });
-  // render.width / height set the image size unless the camera gives another.
-  const auto apply_size = [&](const char* key, const char* camera_key, int value, int* field) {
-    if (value == 0) return;
-    if (camera.Has(camera_key) && *field != value) {
-      r.Fail(key, std::string("render.") + key + " differs from camera." + camera_key,
-             "give the image size in one place only");
-    }
-    *field = value;
-  };
-  apply_size("width", "width_px", s.render.width, &s.camera.width_px);
-  apply_size("height", "height_px", s.render.height, &s.camera.height_px);
-  camera.Checked([&] { s.camera.Check(); });
-  s.sensor = ParseSensor(section.Child("sensor"));
+  s = ParseSceneSection(section, seed, /*read_threads=*/false);
 
   const recipe::Dict p = section.Child("ps");
   o.solver.solver = p.GetEnum("solver", o.solver.solver, {"lambertian", "robust"});
@@ -137,30 +94,22 @@ class OpticalGenerator : public dataset::Generator {
     const uint64_t idx = static_cast<uint64_t>(index);
     const SceneOptions& so = o_.scene;
 
-    // The part with this sample's defects (BuildScene draws sample 0 only).
-    geometry::TriangleMesh mesh = geometry::MakePart(so.part);
-    mesh.EnsureDefectArrays();
-    std::vector<geometry::Defect3dRecord> drawn;
-    if (!so.defects.entries.empty()) drawn = geometry::ApplyDefects(mesh, so.defects, seed_, idx);
-    Device device(DeviceOptions{.threads = 1});
-    Scene scene(device);
-    scene.AddMesh(std::move(mesh), "part");
-    scene.Commit();
-    const Camera camera(so.camera);
-    const auto& la = so.camera.look_at_mm;
-    const Eigen::Vector3d look_at =
-        la.size() == 3 ? Eigen::Vector3d(la[0], la[1], la[2]) : Eigen::Vector3d::Zero();
-    const std::vector<Light> lights = MakeLights(so.lights, camera, look_at);
+    // The part with this sample's defects, on one thread (scene.render.threads).
+    const BuiltScene built = BuildScene(so, idx);
+    const Scene& scene = *built.scene;
+    const Camera& camera = *built.camera;
+    const std::vector<Light>& lights = built.lights;
+    const std::vector<geometry::Defect3dRecord>& drawn = built.defects;
     ThreadPool pool(1);
 
     // Ground truth, then one image per light through the sensor.
     const AovImages aov = RenderAov(scene, camera, pool);
     IntegratorOptions integrator = MakeIntegratorOptions(so);
-    integrator.seed = Mix(seed_ ^ Mix(idx));
+    integrator.seed = MixSeed(seed_, idx);
     const RenderedImages rendered =
         RenderDirect(scene, camera, lights, so.material, integrator, pool);
     SensorOptions sensor = so.sensor;
-    sensor.seed = Mix(seed_ + 1) ^ Mix(idx);
+    sensor.seed = MixSeed(seed_ + 1, idx);
 
     ps::Capture capture;
     capture.mask = aov.mask;

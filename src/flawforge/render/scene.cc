@@ -13,41 +13,36 @@ void RenderOptions::Check() const {
   FF_CHECK_OPTION(threads >= 0, "threads", "use 0 (all cores) or a thread count");
 }
 
-SceneOptions ParseScene(const recipe::Dict& root) {
+SceneOptions ParseSceneSection(const recipe::Dict& section, uint64_t seed, bool read_threads) {
   SceneOptions s;
-  if (!root.Has("version")) {
-    root.Fail("version", "the scene recipe has no 'version'", "add 'version: 1' at the top");
+  s.seed = seed;
+  if (!section.Has("part")) section.Fail("part", "the scene has no 'part:'", "describe the part");
+  s.part = geometry::ParsePart(section.Child("part"));
+  s.defects = geometry::ParseDefects3d(section);
+  if (!section.Has("material")) {
+    section.Fail("material", "the scene has no 'material:'",
+                 "add e.g. 'material: {type: lambert}'");
   }
-  s.version = static_cast<int>(root.GetInt("version", 1));
-  if (s.version != 1) {
-    root.Fail("version", "unsupported scene version " + std::to_string(s.version),
-              "use 'version: 1'");
-  }
-  const int64_t seed = root.GetInt("seed", 0);
-  if (seed < 0) root.Fail("seed", "must be >= 0", "use a non-negative integer seed");
-  s.seed = static_cast<uint64_t>(seed);
-  if (!root.Has("part")) root.Fail("part", "the scene has no 'part:'", "describe the part");
-  s.part = geometry::ParsePart(root.Child("part"));
-  s.defects = geometry::ParseDefects3d(root);
-  if (!root.Has("material")) {
-    root.Fail("material", "the scene has no 'material:'", "add e.g. 'material: {type: lambert}'");
-  }
-  s.material = ParseMaterial(root.Child("material"));
-  if (!root.Has("camera")) root.Fail("camera", "the scene has no 'camera:'", "add a camera");
-  const recipe::Dict camera = root.Child("camera");
+  s.material = ParseMaterial(section.Child("material"));
+  if (!section.Has("camera")) section.Fail("camera", "the scene has no 'camera:'", "add a camera");
+  const recipe::Dict camera = section.Child("camera");
   s.camera = ParseCamera(camera);
-  if (!root.Has("lights")) {
-    root.Fail("lights", "the scene has no 'lights:'", "add at least one light");
+  if (!section.Has("lights")) {
+    section.Fail("lights", "the scene has no 'lights:'", "add at least one light");
   }
-  s.lights = ParseLights(root.ChildList("lights"));
-  if (s.lights.empty()) root.Fail("lights", "'lights:' is empty", "add at least one light");
+  s.lights = ParseLights(section.ChildList("lights"));
+  if (s.lights.empty()) section.Fail("lights", "'lights:' is empty", "add at least one light");
 
-  const recipe::Dict r = root.Child("render");
+  const recipe::Dict r = section.Child("render");
   s.render.width = static_cast<int>(r.GetInt("width", 0));
   s.render.height = static_cast<int>(r.GetInt("height", 0));
   s.render.spp = static_cast<int>(r.GetInt("spp", s.render.spp));
   s.render.bounces = static_cast<int>(r.GetInt("bounces", s.render.bounces));
-  s.render.threads = static_cast<int>(r.GetInt("threads", s.render.threads));
+  if (read_threads) {
+    s.render.threads = static_cast<int>(r.GetInt("threads", s.render.threads));
+  } else {
+    s.render.threads = 1;  // left unread, so a recipe that sets it is told
+  }
   r.Checked([&] { s.render.Check(); });
   // render.width/height set the image size unless the camera says otherwise.
   const auto apply_size = [&](const char* key, const char* camera_key, int value, int* field) {
@@ -64,20 +59,36 @@ SceneOptions ParseScene(const recipe::Dict& root) {
   apply_size("height", "height_px", s.render.height, &s.camera.height_px);
   camera.Checked([&] { s.camera.Check(); });
 
-  s.sensor = ParseSensor(root.Child("sensor"));
+  s.sensor = ParseSensor(section.Child("sensor"));
   s.sensor.seed = s.seed;
+  return s;
+}
+
+SceneOptions ParseScene(const recipe::Dict& root) {
+  if (!root.Has("version")) {
+    root.Fail("version", "the scene recipe has no 'version'", "add 'version: 1' at the top");
+  }
+  const int version = static_cast<int>(root.GetInt("version", 1));
+  if (version != 1) {
+    root.Fail("version", "unsupported scene version " + std::to_string(version),
+              "use 'version: 1'");
+  }
+  const int64_t seed = root.GetInt("seed", 0);
+  if (seed < 0) root.Fail("seed", "must be >= 0", "use a non-negative integer seed");
+  SceneOptions s = ParseSceneSection(root, static_cast<uint64_t>(seed), /*read_threads=*/true);
+  s.version = version;
   root.ReportUnused();
   return s;
 }
 
 SceneOptions LoadScene(const std::string& path) { return ParseScene(recipe::Dict::Load(path)); }
 
-BuiltScene BuildScene(const SceneOptions& options) {
+BuiltScene BuildScene(const SceneOptions& options, uint64_t sample_index) {
   BuiltScene b;
   geometry::TriangleMesh mesh = geometry::MakePart(options.part);
   mesh.EnsureDefectArrays();
   if (!options.defects.entries.empty()) {
-    b.defects = geometry::ApplyDefects(mesh, options.defects, options.seed, 0);
+    b.defects = geometry::ApplyDefects(mesh, options.defects, options.seed, sample_index);
   }
   b.num_triangles = mesh.num_triangles();
   b.device = std::make_unique<Device>(DeviceOptions{.threads = options.render.threads});

@@ -75,7 +75,13 @@ struct SceneOptions {
   SensorOptions sensor;
 };
 
-// Reads a scene from a parsed recipe, then root.ReportUnused().
+// Reads the scene keys (part, defects, refine, material, camera, lights,
+// render, sensor) of `section`, with `seed`. With `read_threads` false,
+// render.threads is left unread (so setting it is an unused-key error) and is 1:
+// for callers that run scenes in parallel themselves, such as a generator.
+SceneOptions ParseSceneSection(const recipe::Dict& section, uint64_t seed, bool read_threads);
+// Reads a scene file's root (version, seed and the scene keys), then
+// root.ReportUnused().
 SceneOptions ParseScene(const recipe::Dict& root);
 // Loads and parses a scene recipe file.
 SceneOptions LoadScene(const std::string& path);
@@ -92,9 +98,9 @@ struct BuiltScene {
   size_t num_triangles = 0;
 };
 
-// Builds the part, applies the defects (sample 0), builds the Embree scene,
-// the camera and the lights.
-BuiltScene BuildScene(const SceneOptions& options);
+// Builds the part, applies the defects drawn for `sample_index`, builds the
+// Embree scene (on options.render.threads), the camera and the lights.
+BuiltScene BuildScene(const SceneOptions& options, uint64_t sample_index = 0);
 
 // The integrator options a scene asks for.
 IntegratorOptions MakeIntegratorOptions(const SceneOptions& options);
