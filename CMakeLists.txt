@@ -33,6 +33,9 @@ pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(assimp REQUIRED)
 find_package(embree 3 REQUIRED)
+find_package(NLopt REQUIRED)
+# Debian's libtorch 1.13 (CPU); only src/flawforge/learn/ includes it.
+find_package(Torch REQUIRED)
 
 include(cmake/flawforge_helpers.cmake)
 

@@ -2,6 +2,9 @@
 file(GLOB_RECURSE FF_LIB_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 list(FILTER FF_LIB_SRCS EXCLUDE REGEX "_test\\.cc$")
 list(FILTER FF_LIB_SRCS EXCLUDE REGEX "/exe/")
+# learn/ is the only module that includes libtorch; it is a library of its own
+# so that the rest of the code base compiles and links without it.
+list(FILTER FF_LIB_SRCS EXCLUDE REGEX "/learn/")
 # Developer aid: leave out sources matching a regex (e.g. work in progress).
 set(FF_EXCLUDE_SRCS "" CACHE STRING "Regex of sources to leave out of the build")
 if(FF_EXCLUDE_SRCS)
@@ -20,11 +23,32 @@ ff_library(flawforge_lib
 add_library(flawforge::lib INTERFACE IMPORTED GLOBAL)
 target_link_libraries(flawforge::lib INTERFACE "$<LINK_LIBRARY:WHOLE_ARCHIVE,flawforge_lib>")
 
+# libtorch users: learn/ (models, training, feature extraction).
+file(GLOB_RECURSE FF_LEARN_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/learn/*.cc)
+list(FILTER FF_LEARN_SRCS EXCLUDE REGEX "_test\\.cc$")
+if(FF_EXCLUDE_SRCS)
+  list(FILTER FF_LEARN_SRCS EXCLUDE REGEX "${FF_EXCLUDE_SRCS}")
+endif()
+if(FF_LEARN_SRCS)
+  ff_library(flawforge_learn SRCS ${FF_LEARN_SRCS} DEPS flawforge::lib ${TORCH_LIBRARIES})
+  # Torch's headers are not warning-clean under our flags.
+  target_include_directories(flawforge_learn SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
+  target_compile_options(flawforge_learn PRIVATE -Wno-old-style-cast -Wno-shadow -Wno-pedantic
+                                                 -Wno-unused-parameter -Wno-cast-align)
+  add_library(flawforge::learn INTERFACE IMPORTED GLOBAL)
+  target_link_libraries(flawforge::learn INTERFACE "$<LINK_LIBRARY:WHOLE_ARCHIVE,flawforge_learn>"
+                                                   flawforge::lib ${TORCH_LIBRARIES})
+  target_include_directories(flawforge::learn SYSTEM INTERFACE ${TORCH_INCLUDE_DIRS})
+else()
+  add_library(flawforge::learn INTERFACE IMPORTED GLOBAL)
+  target_link_libraries(flawforge::learn INTERFACE flawforge::lib)
+endif()
+
 file(GLOB FF_EXE_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/exe/*.cc)
 list(FILTER FF_EXE_SRCS EXCLUDE REGEX "_test\\.cc$")
 add_executable(flawforge ${FF_EXE_SRCS})
 ff_target_defaults(flawforge)
-target_link_libraries(flawforge PRIVATE flawforge::lib CLI11::CLI11)
+target_link_libraries(flawforge PRIVATE flawforge::learn CLI11::CLI11)
 
 # One test target per *_test.cc.
 file(GLOB_RECURSE FF_TEST_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cc)
@@ -33,7 +57,11 @@ if(FF_EXCLUDE_SRCS)
 endif()
 foreach(test_src ${FF_TEST_SRCS})
   get_filename_component(test_name ${test_src} NAME_WE)
-  ff_test(${test_name} SRCS ${test_src} DEPS flawforge::lib)
+  if(test_src MATCHES "/learn/")
+    ff_test(${test_name} SRCS ${test_src} DEPS flawforge::learn)
+  else()
+    ff_test(${test_name} SRCS ${test_src} DEPS flawforge::lib)
+  endif()
   if(TARGET ${test_name})
     add_dependencies(${test_name} flawforge)
   endif()
