@@ -16,3 +16,35 @@ target_link_libraries(route1_bench PRIVATE flawforge::lib)
 add_executable(render_bench render_bench.cc)
 ff_target_defaults(render_bench)
 target_link_libraries(render_bench PRIVATE flawforge::lib)
+
+# Photometric stereo: least-squares normal solve (1024^2 x 8, 2048^2 x 96 lights)
+# and Poisson / Frankot-Chellappa integration (1024^2) on 2 threads;
+# bench/compare_ps.sh runs it beside the numpy / scipy peer bench/ps_numpy.py.
+add_executable(ps_bench ps_bench.cc)
+ff_target_defaults(ps_bench)
+target_link_libraries(ps_bench PRIVATE flawforge::lib)
+
+# Judge classifier: MobileNetV2 training and inference images/s (200 px, batch
+# 32, and the fast preset); bench/compare_train.sh runs it beside the PyTorch
+# peer bench/train_torch.py.
+add_executable(train_bench train_bench.cc)
+ff_target_defaults(train_bench)
+target_link_libraries(train_bench PRIVATE flawforge::learn)
+
+# Material-aware photometric stereo beside the Lambertian and robust solvers:
+# seconds per 8-light solve on 1 thread and angular errors, on a rendered scene.
+add_executable(ps_material_bench ps_material_bench.cc)
+ff_target_defaults(ps_material_bench)
+target_link_libraries(ps_material_bench PRIVATE flawforge::lib)
+
+# The flawforge side of bench/cycles_compare.sh: exports the displaced mesh and
+# the scene for Blender (bench/cycles_scene.py) and renders flawforge's images.
+add_executable(cycles_export cycles_export.cc)
+ff_target_defaults(cycles_export)
+target_link_libraries(cycles_export PRIVATE flawforge::lib)
+
+# SSIM at 1024² and 4096² on 2 threads beside OpenCV's five-GaussianBlur
+# recipe; bench/compare_ssim.sh adds scikit-image and checks the values agree.
+add_executable(ssim_bench ssim_bench.cc)
+ff_target_defaults(ssim_bench)
+target_link_libraries(ssim_bench PRIVATE flawforge::lib)

@@ -2,13 +2,17 @@
 // (examples/plate_dent_render.yaml: metal Principled plate with a 50 µm dent,
 // telecentric camera, a ring of 8 directional lights at 45°, shadows) at
 // 512² and 1024², on 2 threads, and rays per second (camera samples + shadow
-// rays). Medians of `reps` renders of the integrator alone (scene built once).
+// rays). Medians of `reps` renders of the integrator alone (scene built once;
+// its build time is printed too), wall and CPU seconds (the CPU time of both
+// threads: steadier than wall time on a loaded machine). bench/render_vs_cycles.sh runs this beside
+// Blender Cycles.
 //
 //   render_bench SCENE.yaml [spp=16] [reps=3]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <vector>
 
 #include "flawforge/render/integrator.h"
@@ -31,25 +35,33 @@ int main(int argc, char** argv) {
     options.render.height = size;
     options.render.spp = spp;
     options.render.threads = 2;
+    const auto b0 = std::chrono::steady_clock::now();
     const render::BuiltScene built = render::BuildScene(options);
+    // Part, defects, refinement and the Embree BVH: once per capture in a generator.
+    const double build_s =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - b0).count();
     ThreadPool pool(2);
-    std::vector<double> seconds;
+    std::vector<double> seconds, cpu_seconds;
     int64_t rays = 0;
     for (int r = 0; r < reps; ++r) {
+      const std::clock_t c0 = std::clock();
       const auto t0 = std::chrono::steady_clock::now();
       const render::RenderedImages images =
           render::RenderDirect(*built.scene, *built.camera, built.lights, options.material,
-                               render::MakeIntegratorOptions(options), pool);
+                               render::MakeIntegratorOptions(options), pool, &built.textures);
       seconds.push_back(
           std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      cpu_seconds.push_back(static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC);
       rays = static_cast<int64_t>(size) * size * spp + images.shadow_rays;
     }
     std::sort(seconds.begin(), seconds.end());
+    std::sort(cpu_seconds.begin(), cpu_seconds.end());
     const double median = seconds[seconds.size() / 2];
     std::printf(
         "render size=%d lights=%zu spp=%d threads=2 median_s_per_capture=%.3f "
-        "rays_per_s=%.3g (reps=%d)\n",
-        size, built.lights.size(), spp, median, static_cast<double>(rays) / median, reps);
+        "cpu_s_per_capture=%.3f rays_per_s=%.3g build_scene_s=%.3f (reps=%d)\n",
+        size, built.lights.size(), spp, median, cpu_seconds[cpu_seconds.size() / 2],
+        static_cast<double>(rays) / median, build_s, reps);
   }
   return 0;
 }

@@ -1,7 +1,8 @@
 // COCO instance segmentation (detectron2, mmdetection, YOLO converters):
 //   coco/annotations.json with file_name relative to the dataset root, one
 //   annotation per defect instance with a compressed-RLE mask and the defect's
-//   ground truth in "attributes".
+//   ground truth in "attributes". An image with extra layers (route 2) lists
+//   them in "layers": {name: file_name of the full-sample layer file}.
 #include <map>
 #include <set>
 
@@ -36,11 +37,17 @@ class CocoWriter : public Writer {
     int64_t annotation_id = 1;
     for (const auto& r : records) {
       const int64_t image_id = r.index + 1;
-      images.push_back({{"id", image_id},
-                        {"file_name", r.image_path},
-                        {"width", r.width},
-                        {"height", r.height},
-                        {"split", r.split}});
+      nlohmann::json image = {{"id", image_id},
+                              {"file_name", r.image_path},
+                              {"width", r.width},
+                              {"height", r.height},
+                              {"split", r.split}};
+      if (!r.layer_paths.empty()) {
+        nlohmann::json layers = nlohmann::json::object();
+        for (const auto& [name, path] : r.layer_paths) layers[name] = path;
+        image["layers"] = layers;
+      }
+      images.push_back(std::move(image));
       for (size_t k = 0; k < r.defects.size(); ++k) {
         const auto& d = r.defects[k];
         if (d.area_px == 0) continue;

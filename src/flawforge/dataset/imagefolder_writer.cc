@@ -1,5 +1,9 @@
 // ImageFolder layout (torchvision.datasets.ImageFolder, most classifiers):
 //   imagefolder/<split>/<OK|NG>/<stem>.png
+// and, for a sample with extra layers (route 2: height, curvature, captures),
+// a parallel tree per layer with the same relative paths, outside the class
+// folders so that ImageFolder never takes a layer for an item:
+//   imagefolder/layers/<layer>/<split>/<OK|NG>/<stem>.exr (or .png)
 #include "flawforge/dataset/writer.h"
 
 namespace flawforge::dataset {
@@ -17,17 +21,19 @@ class ImageFolderWriter : public Writer {
 
   void WriteSample(const fs::path& root, const SampleView& view,
                    SampleRecord* record) const override {
-    const std::string base = "imagefolder/" + record->split + "/";
     if (options_.unit == "sample") {
       const std::string label = record->defects.empty() ? "OK" : "NG";
-      WriteImageFile(root, base + label + "/" + SampleStem(record->index) + ".png",
-                     view.image_fixed, record);
+      const std::string item = record->split + "/" + label + "/" + SampleStem(record->index);
+      WriteImageFile(root, "imagefolder/" + item + ".png", view.image_fixed, record);
+      WriteLayerFiles(root, "imagefolder/", item, view, -1, {}, record);
       return;
     }
     for (size_t i = 0; i < record->patches.size(); ++i) {
       const auto& p = record->patches[i];
-      WriteEncodedFile(root, base + p.label + "/" + PatchStem(record->index, p.index) + ".png",
-                       view.PatchPng(i, p.rect), record);
+      const std::string item =
+          record->split + "/" + p.label + "/" + PatchStem(record->index, p.index);
+      WriteEncodedFile(root, "imagefolder/" + item + ".png", view.PatchPng(i, p.rect), record);
+      WriteLayerFiles(root, "imagefolder/", item, view, static_cast<int>(i), p.rect, record);
     }
   }
 

@@ -32,7 +32,7 @@ class MvtecWriter : public Writer {
       WriteItem(
           root, SampleStem(record->index), category,
           [&] { return image::Encode(view.image_fixed, ".png"); },
-          [&] { return image::Encode(view.union_mask, ".png"); }, record);
+          [&] { return image::Encode(view.union_mask, ".png"); }, view, -1, {}, record);
       return;
     }
     for (size_t i = 0; i < record->patches.size(); ++i) {
@@ -40,20 +40,25 @@ class MvtecWriter : public Writer {
       WriteItem(
           root, PatchStem(record->index, p.index), p.Category(),
           [&] { return view.PatchPng(i, p.rect); }, [&] { return view.PatchMaskPng(i, p.rect); },
-          record);
+          view, static_cast<int>(i), p.rect, record);
     }
   }
 
  private:
   template <typename ImageBytes, typename MaskBytes>
   void WriteItem(const fs::path& root, const std::string& stem, const std::string& category,
-                 ImageBytes image_png, MaskBytes mask_png, SampleRecord* record) const {
+                 ImageBytes image_png, MaskBytes mask_png, const SampleView& view, int patch,
+                 const cv::Rect& rect, SampleRecord* record) const {
     if (category == "good") {
       const std::string split = record->split == "train" ? "train" : "test";
-      WriteEncodedFile(root, "mvtec/" + split + "/good/" + stem + ".png", image_png(), record);
+      const std::string item = split + "/good/" + stem;
+      WriteEncodedFile(root, "mvtec/" + item + ".png", image_png(), record);
+      WriteLayerFiles(root, "mvtec/", item, view, patch, rect, record);
       return;
     }
-    WriteEncodedFile(root, "mvtec/test/" + category + "/" + stem + ".png", image_png(), record);
+    const std::string item = "test/" + category + "/" + stem;
+    WriteEncodedFile(root, "mvtec/" + item + ".png", image_png(), record);
+    WriteLayerFiles(root, "mvtec/", item, view, patch, rect, record);
     WriteEncodedFile(root, "mvtec/ground_truth/" + category + "/" + stem + "_mask.png", mask_png(),
                      record);
   }

@@ -39,20 +39,28 @@ nlohmann::json ToJson(const SampleRecord& r) {
   nlohmann::json files = nlohmann::json::array();
   for (const auto& f : r.files)
     files.push_back({{"path", f.path}, {"sha256", f.sha256}, {"bytes", f.bytes}});
-  return {{"index", r.index},
-          {"split", r.split},
-          {"source", r.source},
-          {"width", r.width},
-          {"height", r.height},
-          {"channels", r.channels},
-          {"bit_depth", r.bit_depth},
-          {"pixel_size_um", r.pixel_size_um},
-          {"image", r.image_path},
-          {"defects", defects},
-          {"patches", patches},
-          {"files", files},
-          {"rle", r.rle},
-          {"params", r.params}};
+  nlohmann::json out = {{"index", r.index},
+                        {"split", r.split},
+                        {"source", r.source},
+                        {"width", r.width},
+                        {"height", r.height},
+                        {"channels", r.channels},
+                        {"bit_depth", r.bit_depth},
+                        {"pixel_size_um", r.pixel_size_um},
+                        {"image", r.image_path},
+                        {"defects", defects},
+                        {"patches", patches},
+                        {"files", files},
+                        {"rle", r.rle},
+                        {"params", r.params}};
+  // Only where there are layers, so that records without them stay as they were.
+  if (!r.layer_paths.empty()) {
+    nlohmann::json layers = nlohmann::json::array();
+    for (const auto& [name, path] : r.layer_paths)
+      layers.push_back({{"name", name}, {"path", path}});
+    out["layers"] = layers;
+  }
+  return out;
 }
 
 SampleRecord SampleRecordFromJson(const nlohmann::json& j) {
@@ -74,6 +82,11 @@ SampleRecord SampleRecordFromJson(const nlohmann::json& j) {
   }
   r.rle = j.at("rle").get<std::vector<std::string>>();
   r.params = j.value("params", nlohmann::json::object());
+  if (j.contains("layers")) {
+    for (const auto& l : j.at("layers")) {
+      r.layer_paths.emplace_back(l.at("name").get<std::string>(), l.at("path").get<std::string>());
+    }
+  }
   return r;
 }
 

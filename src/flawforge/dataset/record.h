@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "flawforge/dataset/sample.h"
@@ -45,6 +46,9 @@ struct SampleRecord {
   std::vector<FileRecord> files;
   // The sample's image path relative to the root (for COCO), or empty.
   std::string image_path;
+  // The sample's extra layers (Sample::layers) in order: name and the path of
+  // the full-sample file relative to the root (for COCO's image records).
+  std::vector<std::pair<std::string, std::string>> layer_paths;
   // Per-instance COCO RLE (compressed counts), aligned with `defects`.
   std::vector<std::string> rle;
   // Generator parameters of the sample.

@@ -31,6 +31,24 @@ struct DefectRecord {
   nlohmann::json params = nlohmann::json::object();
 };
 
+// A named extra image of a sample, written beside the main image and cut with
+// the same patch grid (route 2: height, curvature, the raw captures).
+struct Layer {
+  // Name in file and folder names: lowercase letters, digits and '_' ("height").
+  std::string name;
+  // CV_32FC1 or CV_32FC3 (BGR). Float layers are written as they are (EXR);
+  // fixed-point layers hold values in [0, 1].
+  cv::Mat image;
+  // Written as 32-bit float EXR (true) or as a PNG with `encoding` and `bit_depth`.
+  bool float_exr = true;
+  image::ColorSpace encoding = image::ColorSpace::kLinear;
+  int bit_depth = 16;
+  // Unit of the values, for the docs and the record ("um", "1/um", "" for none).
+  std::string unit;
+  // The file extension the layer is written with: ".exr" or ".png".
+  std::string Extension() const { return float_exr ? ".exr" : ".png"; }
+};
+
 struct Sample {
   // Sample index within the recipe (0-based).
   int64_t index = 0;
@@ -51,6 +69,8 @@ struct Sample {
   int bit_depth = 8;
   // Sample-level parameters drawn by the generator (lights, finish, ...).
   nlohmann::json params = nlohmann::json::object();
+  // Extra named images of the image's size (route 2: height, curvature, captures).
+  std::vector<Layer> layers;
 };
 
 // Builds the record of one instance from its mask (and depth, if any).

@@ -78,6 +78,42 @@ const std::string& SampleView::PatchMaskPng(size_t i, const cv::Rect& rect) cons
   return mask_png_[i];
 }
 
+const cv::Mat& SampleView::LayerFixed(size_t k) const {
+  const Layer& layer = sample.layers.at(k);
+  if (layer_fixed_.at(k).empty()) {
+    layer_fixed_[k] = layer.float_exr
+                          ? layer.image
+                          : image::ToFixed(layer.image, layer.bit_depth, layer.encoding);
+  }
+  return layer_fixed_[k];
+}
+
+const std::string& SampleView::LayerBytes(size_t k) const {
+  if (layer_bytes_.at(k).empty()) {
+    layer_bytes_[k] = image::Encode(LayerFixed(k), sample.layers[k].Extension());
+  }
+  return layer_bytes_[k];
+}
+
+const std::string& SampleView::LayerPatchBytes(size_t k, size_t i, const cv::Rect& rect) const {
+  std::string& bytes = layer_patch_bytes_.at(k).at(i);
+  if (bytes.empty()) bytes = image::Encode(LayerFixed(k)(rect), sample.layers[k].Extension());
+  return bytes;
+}
+
+void WriteLayerFiles(const fs::path& root, const std::string& prefix, const std::string& item,
+                     const SampleView& view, int patch, const cv::Rect& rect,
+                     SampleRecord* record) {
+  for (size_t k = 0; k < view.sample.layers.size(); ++k) {
+    const Layer& layer = view.sample.layers[k];
+    const std::string path = prefix + "layers/" + layer.name + "/" + item + layer.Extension();
+    WriteEncodedFile(
+        root, path,
+        patch < 0 ? view.LayerBytes(k) : view.LayerPatchBytes(k, static_cast<size_t>(patch), rect),
+        record);
+  }
+}
+
 void WriteEncodedFile(const fs::path& root, const std::string& relative_path,
                       const std::string& bytes, SampleRecord* record) {
   record->files.push_back(WriteBytesFile(root, relative_path, bytes));

@@ -33,7 +33,10 @@ class SampleView {
         image_fixed(the_image_fixed),
         union_mask(the_union_mask),
         patch_png_(patches.size()),
-        mask_png_(patches.size()) {}
+        mask_png_(patches.size()),
+        layer_fixed_(the_sample.layers.size()),
+        layer_bytes_(the_sample.layers.size()),
+        layer_patch_bytes_(the_sample.layers.size(), std::vector<std::string>(patches.size())) {}
 
   const Sample& sample;
   // The image as it is written: 8/16-bit with the sample's encoding.
@@ -45,10 +48,28 @@ class SampleView {
   // shared by every writer (one sample is written by one thread).
   const std::string& PatchPng(size_t i, const cv::Rect& rect) const;
   const std::string& PatchMaskPng(size_t i, const cv::Rect& rect) const;
+  // Encoded bytes (EXR or PNG, Layer::Extension) of layer `k` of the sample,
+  // whole or of patch `i`, encoded once and shared by every writer.
+  const std::string& LayerBytes(size_t k) const;
+  const std::string& LayerPatchBytes(size_t k, size_t i, const cv::Rect& rect) const;
 
  private:
+  // Layer k as it is encoded: float as is, or fixed-point with its encoding.
+  const cv::Mat& LayerFixed(size_t k) const;
+
   mutable std::vector<std::string> patch_png_, mask_png_;
+  mutable std::vector<cv::Mat> layer_fixed_;
+  mutable std::vector<std::string> layer_bytes_;
+  mutable std::vector<std::vector<std::string>> layer_patch_bytes_;
 };
+
+// Writes every layer of the sample beside one item of a writer's tree, in a
+// parallel tree per layer: `prefix` + "layers/<name>/" + `item` + extension,
+// e.g. "imagefolder/" + "layers/height/" + "train/NG/00000042_p003" + ".exr".
+// `patch` is the patch's slot in the record (its rect `rect`), or -1 for the
+// whole sample.
+void WriteLayerFiles(const fs::path& root, const std::string& prefix, const std::string& item,
+                     const SampleView& view, int patch, const cv::Rect& rect, SampleRecord* record);
 
 // Writes already-encoded bytes under `root` and adds the file to `record`.
 void WriteEncodedFile(const fs::path& root, const std::string& relative_path,

@@ -13,5 +13,9 @@ void AddValidateCommand(CLI::App& app);
 void AddInfoCommand(CLI::App& app);
 void AddPsCommand(CLI::App& app);
 void AddRenderCommand(CLI::App& app);
+void AddTrainCommand(CLI::App& app);
+void AddEvaluateCommand(CLI::App& app);
+void AddTstrCommand(CLI::App& app);
+void AddMetricsCommand(CLI::App& app);
 
 }  // namespace flawforge::exe

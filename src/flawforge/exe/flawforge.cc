@@ -30,6 +30,10 @@ int main(int argc, char** argv) {
   flawforge::exe::AddInfoCommand(app);
   flawforge::exe::AddPsCommand(app);
   flawforge::exe::AddRenderCommand(app);
+  flawforge::exe::AddTrainCommand(app);
+  flawforge::exe::AddEvaluateCommand(app);
+  flawforge::exe::AddTstrCommand(app);
+  flawforge::exe::AddMetricsCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

@@ -14,6 +14,7 @@
 #include "flawforge/ps/ps_testing.h"
 #include "flawforge/testing/cli_runner.h"
 #include "flawforge/testing/test_util.h"
+#include "flawforge/util/file.h"
 
 namespace flawforge {
 namespace {
@@ -70,10 +71,22 @@ TEST(PsCli, WritesMapsAndMetrics) {
   const fs::path in = dir / "capture", out = dir / "out";
   fs::create_directories(in);
   WriteSphereCapture(in);
-  for (const char* solver : {"lambertian", "robust"}) {
-    const auto r = RunCli({"ps", in.string(), "-o", out.string(), "--solver", solver, "--gt",
-                           (in / "Normal_gt.mat").string(), "--pixel-size-um", "10"},
-                          dir.path());
+  // The sphere is Lambertian: the material solver given that material is exact too.
+  const fs::path material = dir / "lambert.yaml";
+  WriteFileAtomic(material, "{type: lambert, albedo: [0.9, 0.9, 0.9]}\n");
+  for (const std::string solver : {"lambertian", "robust", "material"}) {
+    std::vector<std::string> args = {"ps",
+                                     in.string(),
+                                     "-o",
+                                     out.string(),
+                                     "--solver",
+                                     solver,
+                                     "--gt",
+                                     (in / "Normal_gt.mat").string(),
+                                     "--pixel-size-um",
+                                     "10"};
+    if (solver == "material") args.insert(args.end(), {"--material", material.string()});
+    const auto r = RunCli(args, dir.path());
     ASSERT_EQ(r.exit_code, 0) << r.err;
     for (const char* f :
          {"normal.png", "normal.exr", "albedo.exr", "height.exr", "curvature_mean.exr",
@@ -81,8 +94,8 @@ TEST(PsCli, WritesMapsAndMetrics) {
       EXPECT_TRUE(fs::is_regular_file(out / f)) << f;
     }
     const auto j = nlohmann::json::parse(ReadFile(out / "metrics.json"));
-    std::printf("flawforge ps --solver %s: mean %.4f deg, median %.4f deg over %lld px\n", solver,
-                j["mean_angular_error_deg"].get<double>(),
+    std::printf("flawforge ps --solver %s: mean %.4f deg, median %.4f deg over %lld px\n",
+                solver.c_str(), j["mean_angular_error_deg"].get<double>(),
                 j["median_angular_error_deg"].get<double>(), j["pixels"].get<long long>());
     EXPECT_LT(j["mean_angular_error_deg"].get<double>(), 0.5) << solver;
     EXPECT_LT(j["median_angular_error_deg"].get<double>(), 0.5) << solver;
@@ -103,10 +116,24 @@ TEST(PsCli, UserErrorsExitTwo) {
   const fs::path in = dir / "capture";
   fs::create_directories(in);
   WriteSphereCapture(in);
+  // The material solver without a material, and a material for another solver.
   auto r =
       RunCli({"ps", in.string(), "-o", (dir / "o").string(), "--solver", "material"}, dir.path());
   EXPECT_EQ(r.exit_code, 2);
-  EXPECT_NE(r.err.find("not available in this build"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("needs the part's material"), std::string::npos) << r.err;
+  const fs::path material = dir / "metal.yaml";
+  WriteFileAtomic(material, "material: {type: principled, metallic: 1, roughness: 0.35}\n");
+  r = RunCli({"ps", in.string(), "-o", (dir / "o").string(), "--material", material.string()},
+             dir.path());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("only used by --solver material"), std::string::npos) << r.err;
+  // A bad key in the material file is reported with its location.
+  WriteFileAtomic(material, "material: {type: principled, metalic: 1}\n");
+  r = RunCli({"ps", in.string(), "-o", (dir / "o").string(), "--solver", "material", "--material",
+              material.string()},
+             dir.path());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("metal.yaml:1"), std::string::npos) << r.err;
   r = RunCli({"ps", (dir / "nothing").string(), "-o", (dir / "o").string()}, dir.path());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("does not exist"), std::string::npos) << r.err;

@@ -41,12 +41,28 @@ struct RenderCommandOptions {
 nlohmann::json ToJson(const Eigen::Vector3f& v) { return {v.x(), v.y(), v.z()}; }
 
 // The per-pixel albedo layer (BGR): the material's base colour (a conductor's
-// f0) where the camera sees the part.
-cv::Mat AlbedoImage(const render::AovImages& aov, const render::Material& material) {
+// f0), or its base-colour map, where the camera sees the part.
+cv::Mat AlbedoImage(const render::AovImages& aov, const render::Material& material,
+                    const render::TextureSet& textures) {
   const render::Rgb c = material.type == render::MaterialType::kConductor ? material.conductor_f0
                                                                           : material.base_color;
   cv::Mat out(aov.mask.size(), CV_32FC3, cv::Scalar::all(0));
   out.setTo(cv::Scalar(c[2], c[1], c[0]), aov.mask);
+  if (!textures.Lookup(render::SurfacePoint{}).has_base_color) return out;
+  for (int y = 0; y < out.rows; ++y) {
+    for (int x = 0; x < out.cols; ++x) {
+      if (aov.mask.at<uint8_t>(y, x) == 0) continue;
+      render::SurfacePoint p;
+      const cv::Vec3f& pos = aov.position_mm.at<cv::Vec3f>(y, x);
+      const cv::Vec3f& n = aov.normal_world.at<cv::Vec3f>(y, x);
+      const cv::Vec2f& uv = aov.uv.at<cv::Vec2f>(y, x);
+      p.position = render::Vec3f(pos[0], pos[1], pos[2]);
+      p.uv = render::Vec2f(uv[0], uv[1]);
+      p.frame = render::Frame::FromZ(render::Vec3f(n[0], n[1], n[2]));
+      const render::ShadingOverrides o = textures.Lookup(p);
+      out.at<cv::Vec3f>(y, x) = cv::Vec3f(o.base_color[2], o.base_color[1], o.base_color[0]);
+    }
+  }
   return out;
 }
 
@@ -74,7 +90,7 @@ RenderSummary RunRender(const RenderCommandOptions& opts) {
   render::WarnUnlitLights(aov, built.lights);
   const render::RenderedImages rendered =
       render::RenderDirect(*built.scene, *built.camera, built.lights, scene_options.material,
-                           render::MakeIntegratorOptions(scene_options), pool);
+                           render::MakeIntegratorOptions(scene_options), pool, &built.textures);
 
   fs::create_directories(out, ec);
   if (ec) throw Error("cannot create the output folder: " + ec.message(), out.string());
@@ -92,7 +108,8 @@ RenderSummary RunRender(const RenderCommandOptions& opts) {
   ps::WriteNormalPng((out / "normal.png").string(), aov.normal_camera);
   image::Write((out / "depth.exr").string(), aov.depth_mm);
   image::Write((out / "position.exr").string(), aov.position_mm);
-  image::Write((out / "albedo.exr").string(), AlbedoImage(aov, scene_options.material));
+  image::Write((out / "albedo.exr").string(),
+               AlbedoImage(aov, scene_options.material, built.textures));
   image::Write((out / "defect_depth_um.exr").string(), aov.defect_depth_um);
 
   cv::Mat mask(aov.mask.size(), CV_8U, cv::Scalar(0));

@@ -144,5 +144,35 @@ TEST(RenderCommand, OutputIsAPhotometricStereoCapture) {
   EXPECT_EQ(metrics["num_lights"].get<int>(), 8);
 }
 
+TEST(RenderCommand, TexturesReachTheImagesAndTheAlbedoLayer) {
+  ScratchDir dir;
+  // The textured example, its relative map paths made absolute for the scratch copy.
+  std::string text = ReadFile(SourceDir() / "examples" / "plate_textured_render.yaml");
+  const std::string pbr = (SourceDir() / "tests/data/pbr").string();
+  for (std::string::size_type pos; (pos = text.find("../tests/data/pbr")) != std::string::npos;) {
+    text.replace(pos, std::string("../tests/data/pbr").size(), pbr);
+  }
+  Replace(&text, "width: 256, height: 256, spp: 16", "width: 64, height: 64, spp: 4");
+  Replace(&text, "max_edge_um: 30", "max_edge_um: 100");
+  const auto textured = dir / "textured.yaml";
+  std::ofstream(textured) << text;
+  const std::string out = (dir / "out").string();
+  const auto r = RunCli({"render", textured.string(), "-o", out}, dir.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const cv::Mat albedo = image::Read(out + "/albedo.exr");
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(albedo, mean, stddev);
+  EXPECT_GT(stddev[1], 0.01) << "the albedo layer shows no map";
+
+  const std::string plain_out = (dir / "plain").string();
+  const auto coarse = [](std::string* t) { Replace(t, "max_edge_um: 30", "max_edge_um: 100"); };
+  const auto p =
+      RunCli({"render", SmallScene(dir, "plain.yaml", coarse), "-o", plain_out}, dir.path());
+  ASSERT_EQ(p.exit_code, 0) << p.err;
+  const cv::Mat a = image::Read(out + "/light_00.exr"),
+                b = image::Read(plain_out + "/light_00.exr");
+  EXPECT_GT(cv::norm(a, b, cv::NORM_L1), 0.05 * cv::norm(b, cv::NORM_L1));
+}
+
 }  // namespace
 }  // namespace flawforge

@@ -54,6 +54,14 @@ TEST(MeshValidateTest, ReportsEachProblem) {
   fin.triangles.push_back({0, 1, 4});  // a third face on edge 0-1
   fin.normals.clear();
   EXPECT_NE(ErrorText(fin).find("non-manifold"), std::string::npos);
+  MeshCheckOptions few;
+  few.max_triangles = 3;
+  try {
+    Validate(Tetra(), "part.stl", few);
+    ADD_FAILURE() << "no error for 4 triangles > max_triangles = 3";
+  } catch (const Error& e) {
+    EXPECT_NE(e.what_text().find("max_triangles = 3"), std::string::npos) << e.Format();
+  }
   TriangleMesh bad_size = Tetra();
   bad_size.uvs.resize(2);
   EXPECT_NE(ErrorText(bad_size).find("uv array"), std::string::npos);

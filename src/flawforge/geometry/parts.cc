@@ -69,6 +69,21 @@ TriangleMesh AxisFace(const std::vector<float>& us, int au, const std::vector<fl
   return f;
 }
 
+// Generated parts are bounded like read meshes (MeshCheckOptions::max_triangles
+// of the refinement): a tiny edge length on a large part would otherwise ask
+// for hundreds of millions of triangles and exhaust memory before any check.
+constexpr double kMaxGeneratedTriangles = 2e7;
+
+void CheckGeneratedTriangles(double triangles, const char* part) {
+  if (triangles > kMaxGeneratedTriangles) {
+    throw Error("the " + std::string(part) + " would have up to about " +
+                    std::to_string(static_cast<int64_t>(triangles)) +
+                    " triangles, more than 20000000",
+                {}, "raise edge_length_mm (defects refine the mesh locally where needed)")
+        .WithField("edge_length_mm");
+  }
+}
+
 }  // namespace
 
 void PlateOptions::Check() const {
@@ -79,6 +94,9 @@ void PlateOptions::Check() const {
   FF_CHECK_OPTION(edge_length_mm > 0, "edge_length_mm", "use a positive edge length in mm");
   FF_CHECK_OPTION(std::max(width_mm, height_mm) / edge_length_mm <= 1e4, "edge_length_mm",
                   "use at most 10000 segments per side (a coarser mesh; defects refine locally)");
+  // Two faces of (w / e) × (h / e) quads, two triangles each.
+  CheckGeneratedTriangles(
+      4.0 * std::ceil(width_mm / edge_length_mm) * std::ceil(height_mm / edge_length_mm), "plate");
 }
 
 void CylinderOptions::Check() const {
@@ -89,6 +107,9 @@ void CylinderOptions::Check() const {
   FF_CHECK_OPTION(edge_length_mm > 0, "edge_length_mm", "use a positive edge length in mm");
   FF_CHECK_OPTION(std::max(length_mm, radius_mm * angle_deg * M_PI / 180) / edge_length_mm <= 1e4,
                   "edge_length_mm", "use at most 10000 segments per side");
+  CheckGeneratedTriangles(2.0 * std::ceil(length_mm / edge_length_mm) *
+                              std::ceil(radius_mm * angle_deg * M_PI / 180 / edge_length_mm),
+                          "cylinder");
 }
 
 void BladeOptions::Check() const {

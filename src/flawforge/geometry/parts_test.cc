@@ -151,6 +151,21 @@ TEST(PartsTest, RecipeParsing) {
       ParsePart(recipe::Dict::Parse("type: mesh\nmesh: {path: x.stl, units: ft}\n", "r.yaml")),
       Error);
   EXPECT_THROW(ParsePart(recipe::Dict::Parse("type: blade\nnaca: \"12\"\n", "r.yaml")), Error);
+  // A generated part too fine to hold in memory is refused before it is built.
+  const recipe::Dict fine = recipe::Dict::Parse(
+      "type: plate\nwidth_mm: 5000\nheight_mm: 5000\nedge_length_mm: 0.5\n", "r.yaml");
+  try {
+    ParsePart(fine);
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(e.what_text().find("triangles"), std::string::npos) << e.Format();
+    EXPECT_EQ(e.where(), "r.yaml:4:1") << e.Format();
+  }
+  EXPECT_THROW(
+      ParsePart(recipe::Dict::Parse(
+          "type: cylinder\nradius_mm: 1000\nangle_deg: 360\nlength_mm: 5000\nedge_length_mm: 1\n",
+          "r.yaml")),
+      Error);
 }
 
 }  // namespace

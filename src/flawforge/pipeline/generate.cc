@@ -160,6 +160,18 @@ dataset::SampleRecord WriteSample(const fs::path& root, const Plan& plan,
 
   r.patches = dataset::CutPatches(sample, plan.dataset.patches, plan.recipe.seed);
   const dataset::SampleView view(sample, image_fixed, union_mask, r.patches);
+  for (size_t k = 0; k < sample.layers.size(); ++k) {
+    const dataset::Layer& layer = sample.layers[k];
+    FF_CHECK_MSG(layer.image.size() == sample.image.size(), "a layer has the image's size");
+    FF_CHECK_MSG(!layer.name.empty() && layer.name != "image" && layer.name != "depth" &&
+                     layer.name.rfind("mask", 0) != 0 &&
+                     layer.name.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_") ==
+                         std::string::npos,
+                 "layer names are [a-z0-9_] and not image, depth or mask*");
+    const std::string path = stem + "_" + layer.name + layer.Extension();
+    dataset::WriteEncodedFile(root, path, view.LayerBytes(k), &r);
+    r.layer_paths.emplace_back(layer.name, path);
+  }
   for (const auto& w : plan.writers) w->WriteSample(root, view, &r);
   std::sort(r.files.begin(), r.files.end(),
             [](const FileRecord& a, const FileRecord& b) { return a.path < b.path; });

@@ -1,9 +1,11 @@
 #include "flawforge/pipeline/info.h"
 
+#include <cmath>
 #include <sstream>
 
 #include "flawforge/dataset/manifest.h"
 #include "flawforge/dataset/options.h"
+#include "flawforge/dataset/patcher.h"
 #include "flawforge/recipe/recipe.h"
 #include "flawforge/util/error.h"
 
@@ -57,7 +59,15 @@ DatasetInfo ReadDatasetInfo(const std::filesystem::path& root) {
   }
   for (const auto& r : records) {
     ++info.samples_by_split[r.split];
-    for (const auto& d : r.defects) ++info.defects_by_type[d.type];
+    for (const auto& d : r.defects) {
+      ++info.defects_by_type[d.type];
+      const int bin = std::isfinite(d.max_depth_um)
+                          ? dataset::DepthBin(d.max_depth_um, info.depth_bins_um)
+                          : -1;
+      ++info.defects_by_depth_bin[bin];
+      ++info.defects_by_type_and_bin[d.type][bin];
+    }
+    for (const auto& [name, path] : r.layer_paths) ++info.samples_by_layer[name];
     for (const auto& p : r.patches) {
       ++info.patches_by_label[p.label];
       ++info.patches_by_split[r.split][p.label];
@@ -86,7 +96,28 @@ std::string FormatInfo(const DatasetInfo& info) {
   os << "\n  defects";
   if (info.defects_by_type.empty()) os << " none";
   for (const auto& [type, n] : info.defects_by_type) os << "  " << type << " " << n;
-  os << "\n  patches";
+  os << "\n";
+  auto bins = [&](const std::map<int, int64_t>& by_bin) {
+    for (const auto& [bin, n] : by_bin) {
+      os << "  [" << bin << "] " << (bin < 0 ? "no depth" : info.BinLabel(bin)) << ": " << n;
+    }
+  };
+  if (!info.defects_by_depth_bin.empty()) {
+    os << "  defects by depth bin (max depth)";
+    bins(info.defects_by_depth_bin);
+    os << "\n";
+    for (const auto& [type, by_bin] : info.defects_by_type_and_bin) {
+      os << "    " << type << ":";
+      bins(by_bin);
+      os << "\n";
+    }
+  }
+  if (!info.samples_by_layer.empty()) {
+    os << "  layers";
+    for (const auto& [name, n] : info.samples_by_layer) os << "  " << name << " " << n;
+    os << "\n";
+  }
+  os << "  patches";
   if (info.patches_by_label.empty()) os << " none";
   for (const auto& [label, n] : info.patches_by_label) os << "  " << label << " " << n;
   os << "\n";
@@ -99,9 +130,7 @@ std::string FormatInfo(const DatasetInfo& info) {
     os << "  NG patches by type";
     for (const auto& [type, n] : info.ng_patches_by_type) os << "  " << type << " " << n;
     os << "\n  NG patches by depth bin (max depth)";
-    for (const auto& [bin, n] : info.ng_patches_by_depth_bin) {
-      os << "  [" << bin << "] " << (bin < 0 ? "no depth" : info.BinLabel(bin)) << ": " << n;
-    }
+    bins(info.ng_patches_by_depth_bin);
     os << "\n";
   }
   os << "  files " << info.files << " (" << (info.bytes / 1024) << " KiB)\n";
@@ -113,6 +142,17 @@ nlohmann::json InfoToJson(const DatasetInfo& info) {
   for (const auto& [bin, n] : info.ng_patches_by_depth_bin) {
     bins.push_back(
         {{"bin", bin}, {"label", bin < 0 ? "no depth" : info.BinLabel(bin)}, {"ng_patches", n}});
+  }
+  auto bin_list = [&](const std::map<int, int64_t>& by_bin, const char* key) {
+    nlohmann::json out = nlohmann::json::array();
+    for (const auto& [bin, n] : by_bin) {
+      out.push_back({{"bin", bin}, {"label", bin < 0 ? "no depth" : info.BinLabel(bin)}, {key, n}});
+    }
+    return out;
+  };
+  nlohmann::json by_type_and_bin = nlohmann::json::object();
+  for (const auto& [type, by_bin] : info.defects_by_type_and_bin) {
+    by_type_and_bin[type] = bin_list(by_bin, "defects");
   }
   return {{"root", info.root},
           {"complete", info.complete},
@@ -130,6 +170,9 @@ nlohmann::json InfoToJson(const DatasetInfo& info) {
           {"patches_by_split", info.patches_by_split},
           {"ng_patches_by_type", info.ng_patches_by_type},
           {"ng_patches_by_depth_bin", bins},
+          {"defects_by_depth_bin", bin_list(info.defects_by_depth_bin, "defects")},
+          {"defects_by_type_and_depth_bin", by_type_and_bin},
+          {"samples_by_layer", info.samples_by_layer},
           {"depth_bins_um", info.depth_bins_um},
           {"files", info.files},
           {"bytes", info.bytes}};

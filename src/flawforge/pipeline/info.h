@@ -23,6 +23,12 @@ struct DatasetInfo {
   std::map<std::string, std::map<std::string, int64_t>> patches_by_split;  // split -> label -> n
   std::map<std::string, int64_t> ng_patches_by_type;                       // MVTec category
   std::map<int, int64_t> ng_patches_by_depth_bin;
+  // Defect instances by the depth bin of their max depth (-1: depth not modelled),
+  // overall and per defect type.
+  std::map<int, int64_t> defects_by_depth_bin;
+  std::map<std::string, std::map<int, int64_t>> defects_by_type_and_bin;
+  // Samples carrying each extra layer (route 2: height, curvature_mean, ...).
+  std::map<std::string, int64_t> samples_by_layer;
   std::vector<double> depth_bins_um;  // edges, from the recipe
   int64_t files = 0;
   int64_t bytes = 0;

@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "flawforge/image/io.h"
+#include "flawforge/ps/material_solver.h"
 #include "flawforge/recipe/dict.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
@@ -224,6 +225,29 @@ Capture ReadRigCapture(const std::string& rig_path) {
   }
   const std::vector<std::string> names = rig.GetStrings("images", {});
   const std::string mask_name = rig.GetString("mask", "");
+  if (rig.Has("material")) {
+    capture.material =
+        std::make_shared<const render::Material>(ParsePsMaterial(rig.Child("material")));
+  }
+  // The camera only matters to the material solver (its view directions).
+  const recipe::Dict camera = rig.Child("camera");
+  const std::string camera_type = camera.GetEnum("type", "telecentric", {"telecentric", "pinhole"});
+  const bool pinhole = camera_type == "pinhole";
+  double fx = 0.0, fy = 0.0, cx = -1.0, cy = -1.0;
+  if (pinhole) {
+    if (!camera.Has("fx_px")) {
+      camera.Fail("fx_px", "a pinhole camera needs its focal length in pixels",
+                  "add fx_px (and fy_px, cx_px, cy_px if they differ from the defaults)");
+    }
+    fx = camera.GetDouble("fx_px", 0.0);
+    fy = camera.GetDouble("fy_px", fx);
+    cx = camera.GetDouble("cx_px", -1.0);
+    cy = camera.GetDouble("cy_px", -1.0);
+    if (!(fx > 0.0 && fy > 0.0 && std::isfinite(fx + fy))) {
+      camera.Fail(fx > 0.0 ? "fy_px" : "fx_px", "must be a positive focal length in pixels",
+                  "give e.g. fx_px: 2000");
+    }
+  }
   rig.ReportUnused();
   if (names.size() != lights.size()) {
     rig.Fail("images",
@@ -249,6 +273,20 @@ Capture ReadRigCapture(const std::string& rig_path) {
                "fix the name or remove 'mask' to use every pixel");
     }
     capture.mask = ReadMask(p, capture.images[0].size());
+  }
+  if (pinhole) {
+    // Unit directions toward the camera centre; pixel centres at integers, image y down.
+    const cv::Size size = capture.images[0].size();
+    if (cx < 0.0) cx = (size.width - 1) / 2.0;
+    if (cy < 0.0) cy = (size.height - 1) / 2.0;
+    capture.view_directions.create(size, CV_32FC3);
+    for (int r = 0; r < size.height; ++r) {
+      auto* v = capture.view_directions.ptr<cv::Vec3f>(r);
+      for (int c = 0; c < size.width; ++c) {
+        const cv::Vec3d d(-(c - cx) / fx, (r - cy) / fy, 1.0);
+        v[c] = cv::Vec3f(d / cv::norm(d));
+      }
+    }
   }
   CheckCapture(capture);
   return capture;

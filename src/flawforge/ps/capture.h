@@ -17,10 +17,16 @@
 //     - {azimuth_deg: 45, elevation_deg: 45, intensity: 1.0}
 //   images: [img0.png, img1.png]   # one per light, relative to the rig file
 //   mask: mask.png                 # optional
+//   material: {type: principled, metallic: 1, roughness: 0.35}   # optional
+//   camera: {type: telecentric}    # or {type: pinhole, fx_px, fy_px, cx_px, cy_px}
 // Azimuth is measured in the image plane from +x toward +y (counter-clockwise
 // as seen from the camera), elevation from the image plane toward the camera:
 // direction = (cos el cos az, cos el sin az, sin el). Directions are normalised.
-// Unknown keys are errors with file:line.
+// `material` (the keys of a scene's `material:`) is the material solver's
+// default material; `camera` gives it the view directions (telecentric, the
+// default: +z everywhere; pinhole: toward the camera centre, principal point
+// by default the image centre, distortion ignored). Unknown keys are errors
+// with file:line.
 #pragma once
 
 #include <string>

@@ -6,6 +6,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "flawforge/image/io.h"
+#include "flawforge/render/bsdf.h"
 #include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
 
@@ -136,6 +137,43 @@ TEST(Capture, ReadsRigFile) {
   EXPECT_EQ(cv::countNonZero(cap.mask), 24);
   // Reading the .yaml itself works too.
   EXPECT_EQ(ReadCapture((dir / "rig.yaml").string()).images.size(), 4u);
+  // Telecentric and without a material unless the rig says otherwise.
+  EXPECT_TRUE(cap.view_directions.empty());
+  EXPECT_EQ(cap.material, nullptr);
+}
+
+TEST(Capture, RigMaterialAndPinholeCamera) {
+  ScratchDir dir;
+  WriteFixture(dir.path());
+  fs::remove(dir / "light_directions.txt");  // the folder is then read through rig.yaml
+  const std::string lights =
+      "lights:\n"
+      "  - {direction: [0, 0, 1]}\n"
+      "  - {azimuth_deg: 90, elevation_deg: 45}\n"
+      "  - {azimuth_deg: 0, elevation_deg: 45}\n"
+      "  - {azimuth_deg: 180, elevation_deg: 60}\n"
+      "images: [img0.png, img1.png, img2.png, img3.png]\n";
+  WriteText(dir / "rig.yaml", lights +
+                                  "material: {type: principled, metallic: 1, roughness: 0.35}\n"
+                                  "camera: {type: pinhole, fx_px: 10, cx_px: 3.5, cy_px: 2.5}\n");
+  const Capture cap = ReadCapture(dir.path().string());
+  ASSERT_NE(cap.material, nullptr);
+  EXPECT_FLOAT_EQ(cap.material->roughness, 0.35f);
+  ASSERT_EQ(cap.view_directions.size(), cv::Size(8, 6));
+  // Toward the camera centre: the image's right edge looks back left (-x),
+  // its bottom edge up (+y, image rows run down).
+  const cv::Vec3f right = cap.view_directions.at<cv::Vec3f>(2, 7);
+  const cv::Vec3f bottom = cap.view_directions.at<cv::Vec3f>(5, 3);
+  EXPECT_NEAR(right[0] / right[2], -3.5 / 10.0, 1e-6);
+  EXPECT_NEAR(bottom[1] / bottom[2], 2.5 / 10.0, 1e-6);
+  EXPECT_NEAR(cv::norm(right), 1.0, 1e-6);
+  // A bad material key and a pinhole without a focal length are errors at their line.
+  WriteText(dir / "rig.yaml", lights + "material: {type: principled, rougness: 0.3}\n");
+  Error e = ErrorOf([&] { ReadCapture(dir.path().string()); });
+  EXPECT_NE(e.where().find("rig.yaml:7"), std::string::npos) << e.Format();
+  WriteText(dir / "rig.yaml", lights + "camera: {type: pinhole}\n");
+  e = ErrorOf([&] { ReadCapture(dir.path().string()); });
+  EXPECT_NE(e.Format().find("fx_px"), std::string::npos) << e.Format();
 }
 
 TEST(Capture, RigErrorsHaveFileAndLine) {

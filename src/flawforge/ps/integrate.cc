@@ -2,8 +2,11 @@
 
 #include <cmath>
 #include <numbers>
+#include <opencv2/core/utility.hpp>
+#include <vector>
 
 #include "flawforge/util/error.h"
+#include "flawforge/util/huge_pages.h"
 
 namespace flawforge::ps {
 namespace {
@@ -28,25 +31,81 @@ cv::Mat Mirror(const cv::Mat& src, double sign_x, double sign_y) {
 // Eigenvalue of the grid graph Laplacian for DCT frequency k of n samples.
 double LaplaceEigen(int k, int n) { return 2.0 * std::cos(std::numbers::pi * k / n) - 2.0; }
 
+// Orthonormal DCT-II (or, inverse, DCT-III) of every row of a CV_32FC1 image,
+// in place, rows split over OpenCV's threads. Each row is transformed on its
+// own, so the result does not depend on the thread count.
+void DctRows(cv::Mat& image, bool inverse) {
+  const int flags = cv::DCT_ROWS | (inverse ? cv::DCT_INVERSE : 0);
+  cv::parallel_for_(
+      cv::Range(0, image.rows),
+      [&](const cv::Range& r) {
+        cv::Mat rows = image.rowRange(r.start, r.end);
+        cv::dct(rows, rows, flags);
+      },
+      16);
+}
+
+// Transposes a single-channel image into `dst` (allocated here if it is not
+// of the right size), in row blocks over OpenCV's threads.
+void Transpose(const cv::Mat& src, cv::Mat& dst) {
+  if (dst.rows != src.cols || dst.cols != src.rows || dst.type() != src.type()) {
+    dst = MakeHugePageMat(src.cols, src.rows, src.type());
+  }
+  cv::parallel_for_(
+      cv::Range(0, src.rows),
+      [&](const cv::Range& r) {
+        cv::Mat out = dst.colRange(r.start, r.end);
+        cv::transpose(src.rowRange(r.start, r.end), out);
+      },
+      16);
+}
+
+// The 2-D orthonormal DCT-II of a CV_32FC1 image (overwritten), returned
+// TRANSPOSED (row = x frequency, column = y frequency): OpenCV's 2-D DCT
+// transforms columns far slower than rows, so the columns are done as rows of
+// the transpose.
+cv::Mat Dct2Transposed(cv::Mat& image) {
+  DctRows(image, false);
+  cv::Mat spec_t;
+  Transpose(image, spec_t);
+  DctRows(spec_t, false);
+  return spec_t;
+}
+
+// Inverse of Dct2Transposed: `spec_t` (overwritten) back to an image, written
+// to `out` (allocated if needed).
+void Idct2FromTransposed(cv::Mat& spec_t, cv::Mat& out) {
+  DctRows(spec_t, true);
+  Transpose(spec_t, out);
+  DctRows(out, true);
+}
+
 // Solves sum_{neighbours}(z_n - z) = rhs on the grid with reflecting (Neumann)
-// boundary, mean 0. rhs is CV_64FC1.
+// boundary, mean 0; even sizes, CV_32FC1, through the real DCT.
+cv::Mat SolveNeumannPoissonEven(cv::Mat& rhs) {
+  const int h = rhs.rows, w = rhs.cols;
+  cv::Mat spec_t = Dct2Transposed(rhs);
+  std::vector<float> ey(h);
+  for (int r = 0; r < h; ++r) ey[r] = static_cast<float>(LaplaceEigen(r, h));
+  spec_t.at<float>(0, 0) = 0.0f;  // the mean, free under Neumann boundaries: 0
+  cv::parallel_for_(
+      cv::Range(0, w),
+      [&](const cv::Range& cols) {
+        for (int c = cols.start; c < cols.end; ++c) {
+          float* row = spec_t.ptr<float>(c);
+          const float ex = static_cast<float>(LaplaceEigen(c, w));
+          for (int r = (c == 0 ? 1 : 0); r < h; ++r) row[r] /= ex + ey[r];
+        }
+      },
+      16);
+  Idct2FromTransposed(spec_t, rhs);
+  return rhs;
+}
+
+// Solves sum_{neighbours}(z_n - z) = rhs on the grid with reflecting (Neumann)
+// boundary, mean 0. rhs is CV_64FC1; any size.
 cv::Mat SolveNeumannPoisson(const cv::Mat& rhs) {
   const int h = rhs.rows, w = rhs.cols;
-  if (h % 2 == 0 && w % 2 == 0) {
-    cv::Mat spec;
-    cv::dct(rhs, spec);
-    for (int r = 0; r < h; ++r) {
-      double* row = spec.ptr<double>(r);
-      const double ey = LaplaceEigen(r, h);
-      for (int c = 0; c < w; ++c) {
-        const double lambda = ey + LaplaceEigen(c, w);
-        row[c] = (r == 0 && c == 0) ? 0.0 : row[c] / lambda;
-      }
-    }
-    cv::Mat z;
-    cv::idct(spec, z);
-    return z;
-  }
   // OpenCV's DCT takes even sizes only; the DFT of the symmetric extension is
   // the same transform (DCT-II) for any size, so the solution is identical.
   const cv::Mat ext = Mirror(rhs, 1.0, 1.0);
@@ -63,6 +122,55 @@ cv::Mat SolveNeumannPoisson(const cv::Mat& rhs) {
   cv::Mat z;
   cv::idft(spec, z, cv::DFT_REAL_OUTPUT | cv::DFT_SCALE);
   return z(cv::Rect(0, 0, w, h)).clone();
+}
+
+// Frankot-Chellappa on the mirrored field for even sizes, without building
+// the mirror: the even extension of z transforms as the DCT-II of z, and the
+// odd extensions of its derivatives as DST-II along their own axis, which is
+// the DCT-II of the field with alternating signs read backwards
+// (S[k] = C[(-1)^n g][N - k]). So Z = -(wx S_x + wy S_y) / (wx^2 + wy^2) with
+// wx = pi kx / W, wy = pi ky / H, all in real transforms of the original size.
+// The Nyquist terms (kx = W or ky = H) have no DCT-II counterpart and are
+// dropped, as the real inverse of the mirrored spectrum drops them.
+cv::Mat FrankotChellappaEven(const cv::Mat& gradients) {
+  const int h = gradients.rows, w = gradients.cols;
+  cv::Mat ax = MakeHugePageMat(h, w, CV_32FC1), ay = MakeHugePageMat(h, w, CV_32FC1);
+  for (int r = 0; r < h; ++r) {
+    const cv::Vec2f* g = gradients.ptr<cv::Vec2f>(r);
+    float* px = ax.ptr<float>(r);
+    float* py = ay.ptr<float>(r);
+    const float row_sign = (r % 2 == 0) ? 1.0f : -1.0f;
+    for (int c = 0; c < w; ++c) {
+      px[c] = (c % 2 == 0) ? g[c][0] : -g[c][0];
+      py[c] = row_sign * g[c][1];
+    }
+  }
+  const cv::Mat dx = Dct2Transposed(ax), dy = Dct2Transposed(ay);  // [kx][ky]
+  cv::Mat spec_t = MakeHugePageMat(w, h, CV_32FC1);
+  std::vector<float> wy(h), wy2(h);
+  for (int ky = 0; ky < h; ++ky) {
+    wy[ky] = static_cast<float>(std::numbers::pi * ky / h);
+    wy2[ky] = wy[ky] * wy[ky];
+  }
+  cv::parallel_for_(
+      cv::Range(0, w),
+      [&](const cv::Range& rows) {
+        for (int kx = rows.start; kx < rows.end; ++kx) {
+          const float wx = static_cast<float>(std::numbers::pi * kx / w), wx2 = wx * wx;
+          const float* sx = dx.ptr<float>(kx > 0 ? w - kx : 0);
+          const float* sy = dy.ptr<float>(kx);
+          float* z = spec_t.ptr<float>(kx);
+          // ky = 0: no y term (and at kx = 0 the mean, 0).
+          z[0] = kx > 0 ? -sx[0] / wx : 0.0f;
+          for (int ky = 1; ky < h; ++ky) {
+            const float term_x = kx > 0 ? wx * sx[ky] : 0.0f;
+            z[ky] = -(term_x + wy[ky] * sy[h - ky]) / (wx2 + wy2[ky]);
+          }
+        }
+      },
+      16);
+  Idct2FromTransposed(spec_t, ax);
+  return ax;
 }
 
 void CheckGradients(const cv::Mat& gradients) {
@@ -107,34 +215,37 @@ cv::Mat IntegratePoisson(const cv::Mat& gradients) {
   CheckGradients(gradients);
   const int h = gradients.rows, w = gradients.cols;
   // Divergence of the edge gradients: edge (c, c+1) carries the mean of its ends.
-  cv::Mat rhs = cv::Mat::zeros(h, w, CV_64FC1);
+  cv::Mat rhs = MakeHugePageMat(h, w, CV_32FC1);
+  rhs.setTo(0);
   for (int r = 0; r < h; ++r) {
     const cv::Vec2f* g = gradients.ptr<cv::Vec2f>(r);
     const cv::Vec2f* g_down = r + 1 < h ? gradients.ptr<cv::Vec2f>(r + 1) : nullptr;
-    double* d = rhs.ptr<double>(r);
-    double* d_down = r + 1 < h ? rhs.ptr<double>(r + 1) : nullptr;
-    for (int c = 0; c < w; ++c) {
-      if (c + 1 < w) {
-        const double e = 0.5 * (static_cast<double>(g[c][0]) + g[c + 1][0]);
-        d[c] += e;
-        d[c + 1] -= e;
-      }
-      if (g_down != nullptr) {
-        const double e = 0.5 * (static_cast<double>(g[c][1]) + g_down[c][1]);
+    float* d = rhs.ptr<float>(r);
+    float* d_down = r + 1 < h ? rhs.ptr<float>(r + 1) : nullptr;
+    for (int c = 0; c + 1 < w; ++c) {
+      const float e = 0.5f * (g[c][0] + g[c + 1][0]);
+      d[c] += e;
+      d[c + 1] -= e;
+    }
+    if (g_down != nullptr) {
+      for (int c = 0; c < w; ++c) {
+        const float e = 0.5f * (g[c][1] + g_down[c][1]);
         d[c] += e;
         d_down[c] -= e;
       }
     }
   }
-  cv::Mat z = SolveNeumannPoisson(rhs);
-  cv::Mat out;
-  z.convertTo(out, CV_32F);
+  if (h % 2 == 0 && w % 2 == 0) return SolveNeumannPoissonEven(rhs);
+  cv::Mat rhs64, out;
+  rhs.convertTo(rhs64, CV_64F);
+  SolveNeumannPoisson(rhs64).convertTo(out, CV_32F);
   return out;
 }
 
 cv::Mat IntegrateFrankotChellappa(const cv::Mat& gradients) {
   CheckGradients(gradients);
   const int h = gradients.rows, w = gradients.cols;
+  if (h % 2 == 0 && w % 2 == 0) return FrankotChellappaEven(gradients);
   cv::Mat gc, gr;
   {
     cv::Mat ch[2];

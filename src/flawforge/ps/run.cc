@@ -6,6 +6,7 @@
 #include "flawforge/ps/capture.h"
 #include "flawforge/ps/curvature.h"
 #include "flawforge/ps/integrate.h"
+#include "flawforge/ps/material_solver.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
 #include "flawforge/util/log.h"
@@ -15,14 +16,12 @@ namespace flawforge::ps {
 void PsRunOptions::Check() const {
   FF_CHECK_OPTION(!input.empty(), "input", "give the capture folder");
   FF_CHECK_OPTION(!output_dir.empty(), "output_dir", "give the output folder with -o");
-  if (solver == "material") {
-    throw Error(
-        "the material-aware solver is not available in this build yet: it needs the renderer's "
-        "BSDFs (issue 4, item 1)",
-        {}, "use --solver lambertian or --solver robust for now");
+  FF_CHECK_OPTION(solver == "lambertian" || solver == "robust" || solver == "material", "solver",
+                  "use --solver lambertian, robust or material");
+  if (!material_path.empty() && solver != "material") {
+    throw Error("--material is only used by --solver material (the solver is '" + solver + "')",
+                material_path, "add --solver material, or drop --material");
   }
-  FF_CHECK_OPTION(solver == "lambertian" || solver == "robust", "solver",
-                  "use --solver lambertian or --solver robust");
   FF_CHECK_OPTION(pixel_size_um >= 0.0, "pixel_size_um",
                   "give the pixel size on the part in micrometres (> 0)");
   FF_CHECK_OPTION(integrator == "poisson" || integrator == "frankot_chellappa", "integrator",
@@ -40,6 +39,16 @@ PsRunResult RunPs(const PsRunOptions& options) {
   SolverOptions solver_options;
   solver_options.solver = options.solver;
   solver_options.threads = options.threads;
+  if (options.solver == "material") {
+    if (!options.material_path.empty()) {
+      solver_options.material =
+          std::make_shared<const render::Material>(LoadMaterialFile(options.material_path));
+    } else if (!capture.material) {
+      throw Error("--solver material needs the part's material", options.input,
+                  "give --material FILE (a material mapping, or a scene recipe with "
+                  "'material:'), or add 'material:' to the capture's rig.yaml");
+    }
+  }
   const SolverResult solved = Solve(capture, solver_options);
   const cv::Mat& mask = solved.valid;
 

@@ -16,8 +16,11 @@ struct PsRunOptions {
   std::string input;
   // Output folder (created if absent; files in it are replaced).
   std::string output_dir;
-  // Normal solver: "lambertian", "robust" ("material" is not in this build yet).
+  // Normal solver: "lambertian", "robust" or "material".
   std::string solver = "lambertian";
+  // Material file for solver "material" (material_solver.h's LoadMaterialFile);
+  // empty: the capture's rig.yaml `material:`.
+  std::string material_path;
   // Ground-truth normals (.png, .exr, .pfm, .mat) to score against; empty: none.
   std::string gt_path;
   // Pixel size on the part in micrometres (heights in um); 0: heights in pixels.

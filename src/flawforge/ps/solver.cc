@@ -4,8 +4,11 @@
 #include <array>
 #include <cmath>
 #include <numeric>
+#include <opencv2/core/hal/intrin.hpp>
 
+#include "flawforge/ps/material_solver.h"
 #include "flawforge/util/error.h"
+#include "flawforge/util/huge_pages.h"
 #include "flawforge/util/thread_pool.h"
 
 namespace flawforge::ps {
@@ -23,6 +26,8 @@ struct LightTable {
   std::vector<float> inv_intensity;  // [i * channels + c]
   // Per light and channel: luminance weight / intensity.
   std::vector<float> luma_coeff;  // [i * channels + c]
+  // The light matrix's Gram matrix L^T L: {g00, g01, g02, g11, g12, g22}.
+  double gram[6] = {0, 0, 0, 0, 0, 0};
 };
 
 LightTable MakeLightTable(const Capture& capture) {
@@ -45,6 +50,8 @@ LightTable MakeLightTable(const Capture& capture) {
     t.px.push_back(static_cast<float>(pinv.at<double>(0, i)));
     t.py.push_back(static_cast<float>(pinv.at<double>(1, i)));
     t.pz.push_back(static_cast<float>(pinv.at<double>(2, i)));
+    t.gram[0] += l[0] * l[0], t.gram[1] += l[0] * l[1], t.gram[2] += l[0] * l[2];
+    t.gram[3] += l[1] * l[1], t.gram[4] += l[1] * l[2], t.gram[5] += l[2] * l[2];
     const cv::Vec3d& e = capture.light_intensities[i];  // (r, g, b)
     if (t.channels == 1) {
       // A grey camera sees the light's luminance.
@@ -89,79 +96,211 @@ void WritePixel(const RowOut& out, int x, const float n[3], const float* rho, fl
   out.valid[x] = 255;
 }
 
-// Least squares on all lights, one row: light-outer loops so that the inner
-// loops run over contiguous pixels.
+// Per-pixel sums of one tile of a row, for the least-squares solver. Every
+// quantity the fit needs is linear in the observations, so one pass over the
+// images suffices: b = L+ Y gives the normal n = b / |b| and the luminance
+// albedo |b| (the least-squares albedo given n), and with the Gram matrix
+// G = L^T L the fit's sums are sum s^2 = n^T G n and sum s Y = |b| n^T G n
+// (s = n.l), so the residual needs only sum Y and sum Y^2 besides.
+struct LambertianSums {
+  // b = L+ Y, max Y, sum Y^2, sum Y.
+  float* bx;
+  float* by;
+  float* bz;
+  float* ymax;
+  float* yy;
+  float* ysum;
+  // Colour albedo: per channel c and axis k, sum_i l_ik I_ic / e_ic: [(3 * c + k) * tile + x].
+  float* q;
+};
+
+// Lights added per pass over a tile's sums: their rows are read side by side
+// and the sums stay in registers, so the sums are loaded and stored once per
+// group instead of once per light.
+constexpr int kLightGroup = 8;
+
+// Adds the lights [i0, i1) (at most kLightGroup) of a grey capture to the sums
+// of pixels [0, n) of a tile; rows[i] points at pixel 0 of the tile in image i.
+void AccumulateGrey(const LightTable& t, const float* const* rows, int i0, int i1, int n,
+                    const LambertianSums& s) {
+  int x = 0;
+#if CV_SIMD128
+  cv::v_float32x4 lc[kLightGroup], p0[kLightGroup], p1[kLightGroup], p2[kLightGroup];
+  for (int i = i0; i < i1; ++i) {
+    lc[i - i0] = cv::v_setall_f32(t.luma_coeff[static_cast<size_t>(i)]);
+    p0[i - i0] = cv::v_setall_f32(t.px[i]);
+    p1[i - i0] = cv::v_setall_f32(t.py[i]);
+    p2[i - i0] = cv::v_setall_f32(t.pz[i]);
+  }
+  for (; x + 4 <= n; x += 4) {
+    cv::v_float32x4 bx = cv::v_load(s.bx + x), by = cv::v_load(s.by + x), bz = cv::v_load(s.bz + x),
+                    ymax = cv::v_load(s.ymax + x), yy = cv::v_load(s.yy + x),
+                    ysum = cv::v_load(s.ysum + x);
+    for (int i = i0; i < i1; ++i) {
+      const int k = i - i0;
+      const cv::v_float32x4 y = cv::v_load(rows[i] + x) * lc[k];
+      bx += p0[k] * y;
+      by += p1[k] * y;
+      bz += p2[k] * y;
+      ymax = cv::v_max(ymax, y);
+      yy += y * y;
+      ysum += y;
+    }
+    cv::v_store(s.bx + x, bx);
+    cv::v_store(s.by + x, by);
+    cv::v_store(s.bz + x, bz);
+    cv::v_store(s.ymax + x, ymax);
+    cv::v_store(s.yy + x, yy);
+    cv::v_store(s.ysum + x, ysum);
+  }
+#endif
+  for (; x < n; ++x) {
+    for (int i = i0; i < i1; ++i) {
+      const float y = rows[i][x] * t.luma_coeff[static_cast<size_t>(i)];
+      s.bx[x] += t.px[i] * y;
+      s.by[x] += t.py[i] * y;
+      s.bz[x] += t.pz[i] * y;
+      s.ymax[x] = std::max(s.ymax[x], y);
+      s.yy[x] += y * y;
+      s.ysum[x] += y;
+    }
+  }
+}
+
+// Turns the sums of pixels [0, n) of a tile into normals (in bx, by, bz), the
+// luminance albedo |b| (in ymax) and the residual (in yy); ss (in ysum) is
+// n^T G n, and 0 marks a pixel without a solution.
+void FinishSums(const LightTable& t, float min_intensity, int n, const LambertianSums& s) {
+  const float g00 = static_cast<float>(t.gram[0]), g11 = static_cast<float>(t.gram[3]),
+              g22 = static_cast<float>(t.gram[5]), g01 = static_cast<float>(2.0 * t.gram[1]),
+              g02 = static_cast<float>(2.0 * t.gram[2]), g12 = static_cast<float>(2.0 * t.gram[4]);
+  const float inv_m = 1.0f / static_cast<float>(t.num_lights);
+  int x = 0;
+#if CV_SIMD128
+  const cv::v_float32x4 zero = cv::v_setzero_f32(), one = cv::v_setall_f32(1.0f),
+                        vmin = cv::v_setall_f32(min_intensity), vinv_m = cv::v_setall_f32(inv_m);
+  for (; x + 4 <= n; x += 4) {
+    const cv::v_float32x4 bx = cv::v_load(s.bx + x), by = cv::v_load(s.by + x),
+                          bz = cv::v_load(s.bz + x);
+    const cv::v_float32x4 len2 = bx * bx + by * by + bz * bz;
+    const cv::v_float32x4 len = cv::v_sqrt(len2);
+    const cv::v_float32x4 ok_b = (len2 > zero) & (cv::v_load(s.ymax + x) > vmin);
+    const cv::v_float32x4 inv = cv::v_select(ok_b, one / cv::v_select(ok_b, len, one), zero);
+    const cv::v_float32x4 nx = bx * inv, ny = by * inv, nz = bz * inv;
+    const cv::v_float32x4 ss = cv::v_setall_f32(g00) * nx * nx + cv::v_setall_f32(g11) * ny * ny +
+                               cv::v_setall_f32(g22) * nz * nz + cv::v_setall_f32(g01) * nx * ny +
+                               cv::v_setall_f32(g02) * nx * nz + cv::v_setall_f32(g12) * ny * nz;
+    const cv::v_float32x4 ok = ok_b & (ss > zero);
+    // sum (Y - |b| s)^2 = sum Y^2 - |b|^2 n^T G n; RMS over the mean of Y.
+    const cv::v_float32x4 sq = cv::v_max(zero, cv::v_load(s.yy + x) - len2 * ss);
+    const cv::v_float32x4 mean_y = cv::v_load(s.ysum + x) * vinv_m;
+    const cv::v_float32x4 residual = cv::v_select(
+        mean_y > zero, cv::v_sqrt(sq * vinv_m) / cv::v_select(mean_y > zero, mean_y, one), one);
+    cv::v_store(s.bx + x, cv::v_select(ok, nx, zero));
+    cv::v_store(s.by + x, cv::v_select(ok, ny, zero));
+    cv::v_store(s.bz + x, cv::v_select(ok, nz, zero));
+    cv::v_store(s.ymax + x, cv::v_select(ok, len, zero));
+    cv::v_store(s.yy + x, residual);
+    cv::v_store(s.ysum + x, cv::v_select(ok, ss, zero));
+  }
+#endif
+  for (; x < n; ++x) {
+    const float bx = s.bx[x], by = s.by[x], bz = s.bz[x];
+    const float len2 = bx * bx + by * by + bz * bz, len = std::sqrt(len2);
+    bool ok = len2 > 0.0f && s.ymax[x] > min_intensity;
+    const float inv = ok ? 1.0f / len : 0.0f;
+    const float nx = bx * inv, ny = by * inv, nz = bz * inv;
+    const float ss = g00 * nx * nx + g11 * ny * ny + g22 * nz * nz + g01 * nx * ny + g02 * nx * nz +
+                     g12 * ny * nz;
+    ok = ok && ss > 0.0f;
+    const float sq = std::max(0.0f, s.yy[x] - len2 * ss);
+    const float mean_y = s.ysum[x] * inv_m;
+    s.yy[x] = mean_y > 0.0f ? std::sqrt(sq * inv_m) / mean_y : 1.0f;
+    s.bx[x] = ok ? nx : 0.0f;
+    s.by[x] = ok ? ny : 0.0f;
+    s.bz[x] = ok ? nz : 0.0f;
+    s.ymax[x] = ok ? len : 0.0f;
+    s.ysum[x] = ok ? ss : 0.0f;
+  }
+}
+
+// Least squares on all lights, one row, in one pass over the images: tiles of
+// columns whose sums stay in the L1 cache while every light's row is added.
 void SolveRowLambertian(const Capture& capture, const LightTable& t, const SolverOptions& opt,
                         int r, const RowOut& out) {
+  constexpr int kTile = 512;
   const int w = capture.images[0].cols, m = t.num_lights, nc = t.channels;
   const int ac = out.albedo_channels;
-  // b (3), max Y, then second pass: ss, sY, YY, sumY, s*I per channel (up to 3).
-  std::vector<float> buf(static_cast<size_t>(w) * 12, 0.0f);
-  float* bx = buf.data();
-  float* by = bx + w;
-  float* bz = by + w;
-  float* ymax = bz + w;
-  float* ss = ymax + w;
-  float* sy = ss + w;
-  float* yy = sy + w;
-  float* ysum = yy + w;
-  float* si = ysum + w;  // 3 * w, interleaved by channel
-  for (int i = 0; i < m; ++i) {
-    const float* img = capture.images[i].ptr<float>(r);
-    const float* lc = &t.luma_coeff[static_cast<size_t>(i) * nc];
-    const float p0 = t.px[i], p1 = t.py[i], p2 = t.pz[i];
-    for (int x = 0; x < w; ++x) {
-      float y = 0.0f;
-      for (int c = 0; c < nc; ++c) y += lc[c] * img[nc * x + c];
-      bx[x] += p0 * y;
-      by[x] += p1 * y;
-      bz[x] += p2 * y;
-      ymax[x] = std::max(ymax[x], y);
+  thread_local std::vector<float> buf;
+  thread_local std::vector<const float*> rows;
+  buf.assign(static_cast<size_t>(kTile) * (6 + (ac == 3 ? 9 : 0)), 0.0f);
+  rows.resize(static_cast<size_t>(m));
+  float* base = buf.data();
+  const LambertianSums s{base,
+                         base + kTile,
+                         base + 2 * kTile,
+                         base + 3 * kTile,
+                         base + 4 * kTile,
+                         base + 5 * kTile,
+                         base + 6 * kTile};
+  for (int x0 = 0; x0 < w; x0 += kTile) {
+    const int n = std::min(kTile, w - x0);
+    std::fill(buf.begin(), buf.end(), 0.0f);
+    for (int i = 0; i < m; ++i) {
+      rows[i] = capture.images[i].ptr<float>(r) + static_cast<size_t>(nc) * x0;
     }
-  }
-  // Unit normals in place of b; zero where unsolvable.
-  for (int x = 0; x < w; ++x) {
-    const float len = std::sqrt(bx[x] * bx[x] + by[x] * by[x] + bz[x] * bz[x]);
-    if (len > 0.0f && ymax[x] > opt.min_intensity) {
-      bx[x] /= len;
-      by[x] /= len;
-      bz[x] /= len;
+    if (nc == 1) {
+      for (int i0 = 0; i0 < m; i0 += kLightGroup) {
+        AccumulateGrey(t, rows.data(), i0, std::min(m, i0 + kLightGroup), n, s);
+      }
     } else {
-      bx[x] = by[x] = bz[x] = 0.0f;
-    }
-  }
-  for (int i = 0; i < m; ++i) {
-    const float* img = capture.images[i].ptr<float>(r);
-    const float* lc = &t.luma_coeff[static_cast<size_t>(i) * nc];
-    const float* ic = &t.inv_intensity[static_cast<size_t>(i) * nc];
-    const float l0 = t.lx[i], l1 = t.ly[i], l2 = t.lz[i];
-    for (int x = 0; x < w; ++x) {
-      const float s = bx[x] * l0 + by[x] * l1 + bz[x] * l2;
-      float y = 0.0f;
-      for (int c = 0; c < nc; ++c) y += lc[c] * img[nc * x + c];
-      ss[x] += s * s;
-      sy[x] += s * y;
-      yy[x] += y * y;
-      ysum[x] += y;
-      if (ac == 3) {
-        for (int c = 0; c < 3; ++c) si[3 * x + c] += s * ic[c] * img[3 * x + c];
+      for (int i = 0; i < m; ++i) {
+        const float* img = rows[i];
+        const float* lc = &t.luma_coeff[static_cast<size_t>(i) * nc];
+        const float* ic = &t.inv_intensity[static_cast<size_t>(i) * nc];
+        const float l[3] = {t.lx[i], t.ly[i], t.lz[i]};
+        for (int x = 0; x < n; ++x) {
+          const float* px = img + 3 * x;
+          const float y = lc[0] * px[0] + lc[1] * px[1] + lc[2] * px[2];
+          s.bx[x] += t.px[i] * y;
+          s.by[x] += t.py[i] * y;
+          s.bz[x] += t.pz[i] * y;
+          s.ymax[x] = std::max(s.ymax[x], y);
+          s.yy[x] += y * y;
+          s.ysum[x] += y;
+          if (ac == 3) {
+            for (int c = 0; c < 3; ++c) {
+              const float v = ic[c] * px[c];
+              for (int k = 0; k < 3; ++k) s.q[(3 * c + k) * kTile + x] += l[k] * v;
+            }
+          }
+        }
       }
     }
-  }
-  for (int x = 0; x < w; ++x) {
-    if (out.mask != nullptr && out.mask[x] == 0) continue;
-    if (bx[x] == 0.0f && by[x] == 0.0f && bz[x] == 0.0f) continue;
-    if (ss[x] <= 0.0f) continue;
-    const float n[3] = {bx[x], by[x], bz[x]};
-    const float rho_y = sy[x] / ss[x];
-    float rho[3] = {rho_y, rho_y, rho_y};
-    if (ac == 3) {
-      for (int c = 0; c < 3; ++c) rho[c] = si[3 * x + c] / ss[x];
+    FinishSums(t, static_cast<float>(opt.min_intensity), n, s);
+    // Every output pixel is written (zero where unsolved), so the outputs need no clearing.
+    for (int x = 0; x < n; ++x) {
+      const int xo = x0 + x;
+      const float ss = s.ysum[x];
+      const bool solved = ss > 0.0f && (out.mask == nullptr || out.mask[xo] != 0);
+      const float k = solved ? 1.0f : 0.0f;
+      out.normal[3 * xo] = k * s.bx[x];
+      out.normal[3 * xo + 1] = k * s.by[x];
+      out.normal[3 * xo + 2] = k * s.bz[x];
+      if (ac == 3) {
+        for (int c = 0; c < 3; ++c) {
+          const float* qc = s.q + 3 * c * kTile + x;
+          out.albedo[3 * xo + c] =
+              solved ? (s.bx[x] * qc[0] + s.by[x] * qc[kTile] + s.bz[x] * qc[2 * kTile]) / ss
+                     : 0.0f;
+        }
+      } else {
+        out.albedo[xo] = k * s.ymax[x];
+      }
+      out.residual[xo] = k * s.yy[x];
+      out.confidence[xo] = k * std::max(0.0f, 1.0f - s.yy[x]);
+      out.valid[xo] = solved ? 255 : 0;
     }
-    const float sq = std::max(0.0f, yy[x] - 2.0f * rho_y * sy[x] + rho_y * rho_y * ss[x]);
-    const float mean_y = ysum[x] / static_cast<float>(m);
-    const float residual = mean_y > 0.0f ? std::sqrt(sq / static_cast<float>(m)) / mean_y : 1.0f;
-    WritePixel(out, x, n, rho, residual);
   }
 }
 
@@ -297,8 +436,8 @@ void SolveRowRobust(const Capture& capture, const LightTable& t, const SolverOpt
 }  // namespace
 
 void SolverOptions::Check() const {
-  FF_CHECK_OPTION(solver == "lambertian" || solver == "robust", "solver",
-                  "use 'lambertian' or 'robust' (the material-aware solver needs the renderer)");
+  FF_CHECK_OPTION(solver == "lambertian" || solver == "robust" || solver == "material", "solver",
+                  "use 'lambertian', 'robust' or 'material'");
   FF_CHECK_OPTION(dark_fraction >= 0.0 && dark_fraction < 1.0, "dark_fraction",
                   "use a fraction in [0, 1), e.g. 0.25");
   FF_CHECK_OPTION(bright_fraction >= 0.0 && bright_fraction < 1.0, "bright_fraction",
@@ -310,6 +449,11 @@ void SolverOptions::Check() const {
   FF_CHECK_OPTION(shadow_cos >= -1.0 && shadow_cos < 1.0, "shadow_cos",
                   "use a small cosine, e.g. 0.02");
   FF_CHECK_OPTION(min_intensity >= 0.0, "min_intensity", "use 0 or a small positive value");
+  FF_CHECK_OPTION(material_shadow_ratio >= 0.0 && material_shadow_ratio < 1.0,
+                  "material_shadow_ratio",
+                  "use a fraction in [0, 1), e.g. 0.3 (0: no shadow test)");
+  FF_CHECK_OPTION(material_iterations >= 0, "material_iterations",
+                  "use 0 (lookup only) or e.g. 12");
 }
 
 void CheckCapture(const Capture& capture) {
@@ -378,17 +522,24 @@ void CheckCapture(const Capture& capture) {
 
 SolverResult Solve(const Capture& capture, const SolverOptions& options) {
   options.Check();
+  if (options.solver == "material") return SolveMaterial(capture, options);
   CheckCapture(capture);
   const LightTable table = MakeLightTable(capture);
   const cv::Size size = capture.images[0].size();
   const int m = table.num_lights;
+  const bool robust = options.solver == "robust";
   SolverResult res;
-  res.normal = cv::Mat::zeros(size, CV_32FC3);
-  res.albedo =
-      cv::Mat::zeros(size, table.channels == 3 && options.color_albedo ? CV_32FC3 : CV_32FC1);
-  res.residual = cv::Mat::zeros(size, CV_32FC1);
-  res.confidence = cv::Mat::zeros(size, CV_32FC1);
-  res.valid = cv::Mat::zeros(size, CV_8UC1);
+  // The least-squares solver writes every pixel; the robust one only those it solves.
+  auto make = [&](int type) {
+    cv::Mat mat = MakeHugePageMat(size, type);
+    if (robust) mat.setTo(0);
+    return mat;
+  };
+  res.normal = make(CV_32FC3);
+  res.albedo = make(table.channels == 3 && options.color_albedo ? CV_32FC3 : CV_32FC1);
+  res.residual = make(CV_32FC1);
+  res.confidence = make(CV_32FC1);
+  res.valid = make(CV_8UC1);
 
   int drop_dark = static_cast<int>(std::floor(options.dark_fraction * m));
   int drop_bright = static_cast<int>(std::floor(options.bright_fraction * m));
@@ -403,7 +554,6 @@ SolverResult Solve(const Capture& capture, const SolverOptions& options) {
   }
 
   ThreadPool pool(options.threads);
-  const bool robust = options.solver == "robust";
   ParallelFor(pool, 0, size.height, [&](int64_t row) {
     const int r = static_cast<int>(row);
     const RowOut out = OutRow(res, capture.mask, r);

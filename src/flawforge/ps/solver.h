@@ -11,9 +11,14 @@
 //    order), all the same size; light intensities are given as (r, g, b).
 #pragma once
 
+#include <memory>
 #include <opencv2/core.hpp>
 #include <string>
 #include <vector>
+
+namespace flawforge::render {
+struct Material;
+}  // namespace flawforge::render
 
 namespace flawforge::ps {
 
@@ -29,6 +34,12 @@ struct Capture {
   cv::Mat mask;
   // Where each image came from (for messages); may be empty.
   std::vector<std::string> image_paths;
+  // Material solver only: unit directions from the surface toward the camera,
+  // CV_32FC3 (x, y, z) per pixel; empty means a telecentric camera, (0, 0, 1).
+  cv::Mat view_directions;
+  // The part's material when the capture names one (rig.yaml `material:`):
+  // the material solver's default; null: none.
+  std::shared_ptr<const render::Material> material;
 };
 
 // Checks that `capture` is consistent (counts, sizes, types, unit lights,
@@ -37,7 +48,8 @@ void CheckCapture(const Capture& capture);
 
 // How the normals and albedo are solved.
 struct SolverOptions {
-  // "lambertian" (least squares on every light) or "robust" (rank trimming).
+  // "lambertian" (least squares on every light), "robust" (rank trimming) or
+  // "material" (fit of the part's BSDF, material_solver.h).
   std::string solver = "lambertian";
   // Albedo per colour channel (true) or of the luminance only (false).
   bool color_albedo = true;
@@ -56,6 +68,12 @@ struct SolverOptions {
   double min_intensity = 1e-6;
   // Worker threads; <= 0 means all cores.
   int threads = 0;
+  // Material: the part's BSDF; null: the capture's (Capture::material).
+  std::shared_ptr<const render::Material> material;
+  // Material: an observation below this fraction of its prediction is a cast shadow.
+  double material_shadow_ratio = 0.3;
+  // Material: most Levenberg-Marquardt iterations of the per-pixel refinement.
+  int material_iterations = 12;
 
   // Throws flawforge::Error naming the first invalid field.
   void Check() const;
@@ -77,7 +95,8 @@ struct SolverResult {
 };
 
 // Solves the capture with the solver `options.solver` names. Every pixel in
-// the mask is solved; pixels outside it are zero.
+// the mask is solved; pixels outside it are zero. "material" is SolveMaterial
+// (material_solver.h).
 //
 // Both solvers divide each image by its light's intensity and solve the normal
 // on the luminance (Rec. 709 weights) of the normalised images. "lambertian"

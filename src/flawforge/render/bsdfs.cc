@@ -230,13 +230,19 @@ namespace {
 float IsotropicAlpha(const GgxDistribution& g) { return std::sqrt(g.alpha_x * g.alpha_y); }
 }  // namespace
 
-PrincipledBsdf::Lobes PrincipledBsdf::ComputeLobes(const Vec3f& wo) const {
-  Lobes l;
-  const float cos_o = std::clamp(wo.z(), 0.0f, 1.0f);
+namespace {
+
+// The lobe weights of ComputeLobes (not the selection probabilities, which
+// Eval does not need), and the two directional albedos they used.
+PrincipledBsdf::Lobes LobeWeights(const PrincipledBsdf& b, float cos_o, float* coat_albedo_out,
+                                  float* spec_albedo_out) {
+  const float metallic = b.metallic, coat_weight = b.coat_weight, coat_eta = b.coat_eta;
+  const Rgb& coat_tint = b.coat_tint;
+  PrincipledBsdf::Lobes l;
   Rgb base_weight = Rgb::Constant(1.0f);
   float coat_albedo = 0.0f;
   if (coat_weight > 0.0f) {
-    coat_albedo = coat_weight * DielectricAlbedo(cos_o, IsotropicAlpha(coat_ggx), coat_eta);
+    coat_albedo = coat_weight * DielectricAlbedo(cos_o, IsotropicAlpha(b.coat_ggx), coat_eta);
     l.coat = Rgb::Constant(coat_weight);
     base_weight *= 1.0f - coat_albedo;
     if ((coat_tint < 1.0f).any()) {
@@ -250,10 +256,21 @@ PrincipledBsdf::Lobes PrincipledBsdf::ComputeLobes(const Vec3f& wo) const {
   l.metal = base_weight * metallic;
   const float dielectric = 1.0f - metallic;
   const float spec_albedo =
-      dielectric > 0.0f ? DielectricAlbedo(cos_o, IsotropicAlpha(ggx), specular_eta) : 0.0f;
-  l.spec = base_weight * dielectric * specular_tint;
-  l.diffuse =
-      base_weight * dielectric * (Rgb::Constant(1.0f) - spec_albedo * specular_tint) * base_color;
+      dielectric > 0.0f ? DielectricAlbedo(cos_o, IsotropicAlpha(b.ggx), b.specular_eta) : 0.0f;
+  l.spec = base_weight * dielectric * b.specular_tint;
+  l.diffuse = base_weight * dielectric * (Rgb::Constant(1.0f) - spec_albedo * b.specular_tint) *
+              b.base_color;
+  *coat_albedo_out = coat_albedo;
+  *spec_albedo_out = spec_albedo;
+  return l;
+}
+
+}  // namespace
+
+PrincipledBsdf::Lobes PrincipledBsdf::ComputeLobes(const Vec3f& wo) const {
+  const float cos_o = std::clamp(wo.z(), 0.0f, 1.0f);
+  float coat_albedo = 0.0f, spec_albedo = 0.0f;
+  Lobes l = LobeWeights(*this, cos_o, &coat_albedo, &spec_albedo);
   // Choose lobes in proportion to their expected contribution for this wo.
   l.p[0] = coat_albedo;
   l.p[1] =
@@ -273,13 +290,19 @@ PrincipledBsdf::Lobes PrincipledBsdf::ComputeLobes(const Vec3f& wo) const {
 Rgb PrincipledBsdf::Eval(const Vec3f& wo, const Vec3f& wi) const {
   Vec3f wm;
   if (!BothAbove(wo, wi) || !HalfVector(wo, wi, &wm)) return Rgb::Zero();
-  const Lobes l = ComputeLobes(wo);
   const float cos_h = wo.dot(wm);
+  const float mf = MicrofacetTerm(ggx, wo, wi, wm);
+  // A bare metal (the usual inspected part): one lobe of weight 1, the same
+  // value as the general sum below without its zero terms.
+  if (metallic >= 1.0f && coat_weight <= 0.0f) {
+    return FresnelF82Tint(cos_h, base_color, specular_tint) * mf;
+  }
+  float coat_albedo = 0.0f, spec_albedo = 0.0f;
+  const Lobes l = LobeWeights(*this, std::clamp(wo.z(), 0.0f, 1.0f), &coat_albedo, &spec_albedo);
   Rgb f = l.diffuse * kInvPi;
   if (coat_weight > 0.0f) {
     f += l.coat * (FresnelDielectric(cos_h, coat_eta) * MicrofacetTerm(coat_ggx, wo, wi, wm));
   }
-  const float mf = MicrofacetTerm(ggx, wo, wi, wm);
   if (metallic > 0.0f) f += l.metal * FresnelF82Tint(cos_h, base_color, specular_tint) * mf;
   if (metallic < 1.0f) f += l.spec * (FresnelDielectric(cos_h, specular_eta) * mf);
   return f;

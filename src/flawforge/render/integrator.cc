@@ -4,6 +4,7 @@
 #include <atomic>
 #include <cmath>
 
+#include "flawforge/render/texture.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/rng.h"
 
@@ -25,6 +26,8 @@ struct ShadingPoint {
   Vec3f position = Vec3f::Zero();
   // Geometric normal on the side the ray came from.
   Vec3f geometric_normal = Vec3f::UnitZ();
+  // Interpolated texture coordinates (0 without mesh UVs).
+  Vec2f uv = Vec2f::Zero();
   Frame frame;
 };
 
@@ -49,6 +52,7 @@ ShadingPoint MakeShadingPoint(const Scene& scene, const Ray& ray, const Hit& hit
   sp.geometric_normal = ng;
   Vec3f tangent = Vec3f::UnitX();
   if (!mesh.uvs.empty()) {
+    sp.uv = w0 * mesh.uvs[tri[0]] + hit.u * mesh.uvs[tri[1]] + hit.v * mesh.uvs[tri[2]];
     const Vec3f e1 = mesh.positions[tri[1]] - mesh.positions[tri[0]];
     const Vec3f e2 = mesh.positions[tri[2]] - mesh.positions[tri[0]];
     const Vec2f d1 = mesh.uvs[tri[1]] - mesh.uvs[tri[0]];
@@ -75,6 +79,16 @@ Ray SpawnRay(const ShadingPoint& sp, const Vec3f& dir, float offset, float dista
   return r;
 }
 
+// The power heuristic (β = 2) weight of a sample drawn with density `pdf_a`
+// when `pdf_b` is the other technique's density for the same direction.
+float PowerHeuristic(float pdf_a, float pdf_b) {
+  const float a = pdf_a * pdf_a, b = pdf_b * pdf_b;
+  if (!(a > 0.0f)) return 0.0f;
+  // Guards overflow for the huge densities of near-mirror lobes.
+  if (!std::isfinite(a)) return 1.0f;
+  return a / (a + b);
+}
+
 }  // namespace
 
 void IntegratorOptions::Check() const {
@@ -86,7 +100,8 @@ void IntegratorOptions::Check() const {
 
 RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
                             const std::vector<Light>& lights, const Material& material,
-                            const IntegratorOptions& options, ThreadPool& pool) {
+                            const IntegratorOptions& options, ThreadPool& pool,
+                            const TextureSet* textures) {
   options.Check();
   if (lights.empty()) {
     throw Error("the scene has no lights", {}, "add at least one item to 'lights:'");
@@ -98,12 +113,18 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
   const float offset = options.ray_offset_mm > 0.0
                            ? static_cast<float>(options.ray_offset_mm)
                            : std::max(1e-6f, 1e-5f * scene.bounds().diagonal());
-  const Bsdf bsdf = MakeBsdf(material);
-  const bool specular_only = (bsdf.Flags() & (kBsdfDiffuse | kBsdfGlossy)) == 0;
+  const bool textured = textures != nullptr && !textures->empty();
+  const Bsdf constant_bsdf = MakeBsdf(material);
+  // Area lights and the dome can be reached by BSDF rays (MIS); delta lights cannot.
+  std::vector<size_t> area_lights;
+  for (size_t k = 0; k < num_lights; ++k) {
+    if (!lights[k].is_delta()) area_lights.push_back(k);
+  }
 
   RenderedImages out;
   out.images.resize(num_lights);
-  for (auto& img : out.images) img = cv::Mat(height, width, CV_32FC3, cv::Scalar::all(0));
+  // Every pixel is written below, so no zero fill (it cost ~4% of a 1-spp capture).
+  for (auto& img : out.images) img = cv::Mat(height, width, CV_32FC3);
   std::atomic<int64_t> hits{0}, shadow_rays{0};
   const float inv_spp = 1.0f / static_cast<float>(options.spp);
 
@@ -120,17 +141,32 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
         Ray ray =
             camera.GenerateRay(col - 0.5 + cell.x(), static_cast<double>(row) - 0.5 + cell.y());
         Rgb throughput = Rgb::Ones();
+        Hit hit = scene.Intersect(ray);
         for (int depth = 0; depth <= options.bounces; ++depth) {
-          const Hit hit = scene.Intersect(ray);
           if (!hit.valid) break;
           if (depth == 0) ++row_hits;
-          const ShadingPoint sp = MakeShadingPoint(scene, ray, hit);
+          ShadingPoint sp = MakeShadingPoint(scene, ray, hit);
+          // Untextured: the one constant Bsdf, not copied per hit.
+          Bsdf textured_bsdf;
+          if (textured) {
+            SurfacePoint p;
+            p.position = sp.position;
+            p.uv = sp.uv;
+            p.frame = sp.frame;
+            const ShadingOverrides overrides = textures->Lookup(p);
+            textured_bsdf = MakeBsdf(material, &overrides);
+            sp.frame = textures->PerturbFrame(p);
+          }
+          const Bsdf& bsdf = textured ? textured_bsdf : constant_bsdf;
           const Vec3f wo = sp.frame.ToLocal(-ray.direction);
           // Drawn whether used or not, so that the stream never depends on the lights.
           const Vec2f u_light(rng.UniformF(), rng.UniformF());
           const Vec2f u_bsdf(rng.UniformF(), rng.UniformF());
           const float u_lobe = rng.UniformF();
           if (wo.z() <= 0.0f) break;
+          // Near-mirror lobes only: light samples would (almost) never land in
+          // the lobe, so BSDF sampling alone carries area lights and the dome.
+          const bool specular_only = (bsdf.Flags() & (kBsdfDiffuse | kBsdfGlossy)) == 0;
           if (!specular_only) {
             for (size_t k = 0; k < num_lights; ++k) {
               const LightSample ls = lights[k].SampleLi(sp.position, sp.frame.z, u_light);
@@ -141,16 +177,33 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
               if ((f <= 0.0f).all()) continue;
               ++row_shadow;
               if (scene.Occluded(SpawnRay(sp, ls.wi, offset, ls.distance))) continue;
-              sum[k] += throughput * f * (wi.z() * ls.radiance / ls.pdf);
+              // MIS with the BSDF sample below (power heuristic); delta lights
+              // are found by light sampling only.
+              const float w = ls.delta ? 1.0f : PowerHeuristic(ls.pdf, bsdf.Pdf(wo, wi));
+              sum[k] += throughput * f * (w * wi.z() * ls.radiance / ls.pdf);
             }
           }
-          if (depth == options.bounces) break;
+          if (depth == options.bounces && area_lights.empty()) break;
           const BsdfSample bs = bsdf.Sample(wo, u_bsdf, u_lobe);
           if (!bs.valid()) break;
-          throughput *= bs.f * (std::abs(bs.wi.z()) / bs.pdf);
-          if (!(throughput > 0.0f).any() || !throughput.allFinite()) break;
+          const Rgb weight = throughput * bs.f * (std::abs(bs.wi.z()) / bs.pdf);
+          if (!(weight > 0.0f).any() || !weight.allFinite()) break;
           const Vec3f wi_world = sp.frame.FromLocal(bs.wi);
           ray = SpawnRay(sp, wi_world, offset, std::numeric_limits<float>::infinity());
+          // One ray serves the next vertex and the emission of every area light.
+          hit = scene.Intersect(ray);
+          for (const size_t k : area_lights) {
+            float distance = 0.0f;
+            const Eigen::Array3f le = lights[k].Le(sp.position, wi_world, &distance);
+            if ((le <= 0.0f).all()) continue;
+            if (hit.valid && hit.t < distance) continue;  // the part is in the way
+            const float w =
+                specular_only
+                    ? 1.0f
+                    : PowerHeuristic(bs.pdf, lights[k].PdfLi(sp.position, sp.frame.z, wi_world));
+            sum[k] += weight * le * w;
+          }
+          throughput = weight;
         }
       }
       for (size_t k = 0; k < num_lights; ++k) {

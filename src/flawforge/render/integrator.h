@@ -6,12 +6,14 @@
 // each hit the shading frame (interpolated normal, tangent along the UV's u
 // direction or world x projected onto the tangent plane), the Bsdf of the
 // Material (MakeBsdf) and, for EACH light, one light sample Li with a shadow
-// ray; f · |cosθi| · Li / pdf goes into that light's own image. With
-// `bounces` > 0 the path continues by BSDF sampling and does next-event
-// estimation per light at every vertex, so each image still holds only its
-// own light (no emission is added when a BSDF ray reaches an area light or
-// the dome: light sampling alone carries it, so nothing is counted twice;
-// near-mirror lobes therefore miss area lights, a known limit).
+// ray; f · |cosθi| · Li / pdf goes into that light's own image. Area lights
+// (rect) and the dome are also reached by one BSDF-sampled ray per vertex,
+// and the two estimates are combined by multiple importance sampling with the
+// power heuristic (Veach), so near-mirror metals under a rect light or a dome
+// converge without fireflies; delta lights (directional, point, spot) use
+// light sampling alone. With `bounces` > 0 the path continues along that
+// same BSDF ray and does next-event estimation per light at every vertex, so
+// each image still holds only its own light.
 //
 // Randomness. Every uniform is drawn from flawforge::Rng keyed by
 // (seed, pixel index, kRenderStream) forked by the sample index, in a fixed
@@ -33,6 +35,8 @@
 #include "flawforge/util/thread_pool.h"
 
 namespace flawforge::render {
+
+class TextureSet;
 
 // The Rng stream of the integrator's samples.
 inline constexpr uint32_t kRenderStream = 1001;
@@ -64,10 +68,13 @@ struct RenderedImages {
 };
 
 // Renders one image per light of `lights`, seen by `camera`, with every mesh
-// of `scene` made of `material`. Rows in parallel on `pool`; the result does
-// not depend on the thread count. Throws flawforge::Error if `lights` is empty.
+// of `scene` made of `material` (its constants replaced per point by the maps
+// of `textures`, if given, and its shading normal tilted by their normal map).
+// Rows in parallel on `pool`; the result does not depend on the thread count.
+// Throws flawforge::Error if `lights` is empty.
 RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
                             const std::vector<Light>& lights, const Material& material,
-                            const IntegratorOptions& options, ThreadPool& pool);
+                            const IntegratorOptions& options, ThreadPool& pool,
+                            const TextureSet* textures = nullptr);
 
 }  // namespace flawforge::render

@@ -6,7 +6,11 @@
 #include <cstring>
 
 #include "flawforge/geometry/parts.h"
+#include "flawforge/image/io.h"
+#include "flawforge/render/texture.h"
+#include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
+#include "flawforge/util/rng.h"
 
 namespace flawforge::render {
 namespace {
@@ -231,6 +235,258 @@ TEST(IntegratorTest, BouncesAddLightInsideAConcavity) {
   const double indirect =
       cv::sum(RenderDirect(rig.scene, cam, light, Lambert(0.8f), o, pool).images[0])[1];
   EXPECT_GT(indirect, direct * 1.1);
+}
+
+// ------------------------------------------------------------------ MIS ----
+
+Material NearMirror(float roughness) {
+  Material m;
+  m.type = MaterialType::kConductor;
+  m.roughness = roughness;
+  m.conductor_f0 = Rgb::Constant(0.9f);
+  return m;
+}
+
+// A square rect light of half edge `half_mm` at height `z_mm`, facing down.
+Light RectAbove(float z_mm, float half_mm, float radiance) {
+  Light l;
+  l.kind = LightKind::kRect;
+  l.position = Vec3f(0, 0, z_mm);
+  l.direction = -Vec3f::UnitZ();
+  l.edge_u = Vec3f(half_mm, 0, 0);
+  l.edge_v = Vec3f(0, half_mm, 0);
+  l.power = Rgb::Constant(radiance);
+  return l;
+}
+
+Light Dome(float radiance, DomeSampling sampling) {
+  Light l;
+  l.kind = LightKind::kDome;
+  l.power = Rgb::Constant(radiance);
+  l.dome_sampling = sampling;
+  return l;
+}
+
+// Mean and standard deviation of the green channel.
+void MeanStd(const cv::Mat& img, double* mean, double* stddev) {
+  cv::Scalar m, s;
+  cv::meanStdDev(img, m, s);
+  *mean = m[1];
+  *stddev = s[1];
+}
+
+TEST(IntegratorTest, MisConvergesOnANearMirrorUnderARectLight) {
+  // A roughness-0.05 metal plate (α = 0.0025) seen straight down under an
+  // 8 × 8 mm light 20 mm above it: every pixel's mirror direction hits the
+  // light well inside its edge, so every pixel's true value is the same,
+  // L · (directional albedo of the lobe) ≈ f0 · L.
+  Rig rig({Plate(20)});
+  const Camera cam = Telecentric(16, 4);
+  const Light light = RectAbove(20.0f, 4.0f, 1.0f);
+  const Material metal = NearMirror(0.05f);
+  ThreadPool pool(2);
+  IntegratorOptions o;
+  o.spp = 4;
+  double mis_mean = 0, mis_std = 0;
+  const cv::Mat mis = RenderDirect(rig.scene, cam, {light}, metal, o, pool).images[0];
+  MeanStd(mis, &mis_mean, &mis_std);
+  double mis_max = 0;
+  cv::minMaxLoc(mis.reshape(1), nullptr, &mis_max);
+  o.spp = 256;
+  o.seed = 99;
+  double ref_mean = 0, ref_std = 0;
+  MeanStd(RenderDirect(rig.scene, cam, {light}, metal, o, pool).images[0], &ref_mean, &ref_std);
+  EXPECT_NEAR(ref_mean, 0.9, 0.02);  // single-scattering GGX loses < 1% at this α
+  // At 4 spp the power heuristic leaves a bounded noise (light samples that
+  // land where both densities are similar), ~8% here, and no fireflies.
+  EXPECT_NEAR(mis_mean, ref_mean, 0.02 * ref_mean);
+  EXPECT_LT(mis_std, 0.12 * ref_mean);
+  EXPECT_LT(mis_max, 1.5 * ref_mean);
+  EXPECT_LT(ref_std, 0.02 * ref_mean);
+
+  // Light sampling alone, same points and sample count: f · cos · L / pdf.
+  const Bsdf bsdf = MakeBsdf(metal);
+  const Frame frame = Frame::FromZ(Vec3f::UnitZ());
+  const Vec3f wo = Vec3f::UnitZ();
+  std::vector<float> light_only;
+  for (int i = 0; i < 16 * 16; ++i) {
+    const Vec3f p(-2.0f + 4.0f * ((i % 16) + 0.5f) / 16, -2.0f + 4.0f * ((i / 16) + 0.5f) / 16,
+                  0.0f);
+    Rng rng(7, static_cast<uint64_t>(i), 1);
+    double sum = 0;
+    for (int s = 0; s < 4; ++s) {
+      const Vec2f u(rng.UniformF(), rng.UniformF());
+      const LightSample ls = light.SampleLi(p, Vec3f::UnitZ(), u);
+      if (!(ls.pdf > 0)) continue;
+      const Vec3f wi = frame.ToLocal(ls.wi);
+      sum += bsdf.Eval(wo, wi)[1] * wi.z() * ls.radiance[1] / ls.pdf;
+    }
+    light_only.push_back(static_cast<float>(sum / 4));
+  }
+  cv::Scalar m, sd;
+  cv::meanStdDev(cv::Mat(light_only), m, sd);
+  std::printf(
+      "4 spp: MIS mean %.4f std %.4f max %.4f; light sampling alone mean %.4f std %.4f; "
+      "256-spp reference %.4f\n",
+      mis_mean, mis_std, mis_max, m[0], sd[0], ref_mean);
+  EXPECT_GT(sd[0], 5.0 * mis_std);
+}
+
+TEST(IntegratorTest, NearMirrorUnderADomeReflectsF0) {
+  Rig rig({Plate(20)});
+  const Camera cam = Telecentric(8, 4);
+  ThreadPool pool(2);
+  IntegratorOptions o;
+  o.spp = 4;
+  for (const float roughness : {0.0f, 0.05f}) {
+    double mean = 0, stddev = 0;
+    MeanStd(RenderDirect(rig.scene, cam, {Dome(1.0f, DomeSampling::kCosine)}, NearMirror(roughness),
+                         o, pool)
+                .images[0],
+            &mean, &stddev);
+    EXPECT_NEAR(mean, 0.9, 0.02) << "roughness " << roughness;
+    EXPECT_LT(stddev, 0.02) << "roughness " << roughness;
+  }
+}
+
+TEST(IntegratorTest, WhiteFurnaceUnderADomeStaysOne) {
+  Rig rig({Plate(20)});
+  const Camera cam = Telecentric(8, 4);
+  ThreadPool pool(2);
+  IntegratorOptions o;
+  o.spp = 64;
+  for (const DomeSampling sampling : {DomeSampling::kCosine, DomeSampling::kUniformSphere}) {
+    double mean = 0, stddev = 0;
+    MeanStd(RenderDirect(rig.scene, cam, {Dome(1.0f, sampling)}, Lambert(1.0f), o, pool).images[0],
+            &mean, &stddev);
+    EXPECT_NEAR(mean, 1.0, 0.01);
+  }
+}
+
+TEST(IntegratorTest, DeltaLightsAreUnchangedByAreaLightsInTheRig) {
+  Rig rig({Plate(20)});
+  const Camera cam = Telecentric(8, 4);
+  ThreadPool pool(2);
+  IntegratorOptions o;
+  o.spp = 4;
+  const std::vector<Light> rig_lights = {Directional(Vec3f(1, 0, 1), 1.0f),
+                                         RectAbove(20.0f, 4.0f, 1.0f),
+                                         Dome(0.5f, DomeSampling::kCosine)};
+  const RenderedImages all = RenderDirect(rig.scene, cam, rig_lights, NearMirror(0.3f), o, pool);
+  for (size_t k = 0; k < rig_lights.size(); ++k) {
+    const RenderedImages one =
+        RenderDirect(rig.scene, cam, {rig_lights[k]}, NearMirror(0.3f), o, pool);
+    EXPECT_TRUE(SameBytes(all.images[k], one.images[0])) << "light " << k;
+  }
+}
+
+// --------------------------------------------------------------- textures ----
+
+// A texture set of one EXR map (linear), written to `dir`.
+TextureSet OneMap(const flawforge::testing::ScratchDir& dir, const std::string& field,
+                  const cv::Mat& bgr,
+                  NormalMapConvention convention = NormalMapConvention::kOpenGl) {
+  const std::string file = (dir / (field + ".exr")).string();
+  image::Write(file, bgr);
+  TextureOptions o;
+  if (field == "base_color") o.base_color = file;
+  if (field == "roughness") o.roughness = file;
+  if (field == "normal") o.normal = file;
+  o.normal_convention = convention;
+  return TextureSet::Load(o);
+}
+
+TEST(IntegratorTest, BaseColorMapChangesTheHalfItCovers) {
+  // The plate's UVs run with x and y (u = 0 at x = -5), so the map's left
+  // half (albedo 0.2) covers x < 0 and the right half (0.8) x > 0.
+  Rig rig({Plate(10)});
+  const Camera cam = Telecentric(16, 10);
+  ThreadPool pool(1);
+  IntegratorOptions o;
+  o.spp = 1;
+  const std::vector<Light> light = {Directional(Vec3f::UnitZ(), kPi)};
+  flawforge::testing::ScratchDir dir;
+  cv::Mat map(4, 4, CV_32FC3, cv::Scalar::all(0.8));
+  map(cv::Rect(0, 0, 2, 4)).setTo(cv::Scalar::all(0.2));
+  const TextureSet tex = OneMap(dir, "base_color", map);
+  const cv::Mat img = RenderDirect(rig.scene, cam, light, Lambert(0.5f), o, pool, &tex).images[0];
+  const cv::Mat flat = RenderDirect(rig.scene, cam, light, Lambert(0.5f), o, pool).images[0];
+  // E = π on a facing Lambertian: the image is the albedo. Away from the
+  // bilinear seams (at x = 0 and at the wrap, x = ±5) the map holds exactly.
+  for (int row = 2; row < 14; ++row) {
+    EXPECT_NEAR(img.at<cv::Vec3f>(row, 4)[1], 0.2f, 1e-4f);
+    EXPECT_NEAR(img.at<cv::Vec3f>(row, 11)[1], 0.8f, 1e-4f);
+    EXPECT_NEAR(flat.at<cv::Vec3f>(row, 4)[1], 0.5f, 1e-4f);
+  }
+}
+
+TEST(IntegratorTest, FlatNormalMapEqualsNoNormalMap) {
+  Rig rig({Sphere(5, 128, 64)});
+  const Camera cam = Telecentric(16, 12);
+  ThreadPool pool(1);
+  IntegratorOptions o;
+  o.spp = 4;
+  const std::vector<Light> light = {Directional(Vec3f(0.3f, 0.5f, 1.0f), 1.0f)};
+  flawforge::testing::ScratchDir dir;
+  // Stored (0.5, 0.5, 1) is n = (0, 0, 1); BGR on disk.
+  const TextureSet flat_map =
+      OneMap(dir, "normal", cv::Mat(4, 4, CV_32FC3, cv::Scalar(1, 0.5, 0.5)));
+  const cv::Mat a =
+      RenderDirect(rig.scene, cam, light, NearMirror(0.4f), o, pool, &flat_map).images[0];
+  const cv::Mat b = RenderDirect(rig.scene, cam, light, NearMirror(0.4f), o, pool).images[0];
+  EXPECT_GT(cv::norm(b, cv::NORM_L1), 1.0);
+  EXPECT_LT(cv::norm(a, b, cv::NORM_INF), 1e-4);
+}
+
+TEST(IntegratorTest, DirectXNormalMapFlipsTheYGradient) {
+  // A map tilted toward +y (OpenGL), a Lambertian plate lit from +y at 45°:
+  // OpenGL tilts the normal toward the light, DirectX away from it.
+  Rig rig({Plate(10)});
+  const Camera cam = Telecentric(8, 6);
+  ThreadPool pool(1);
+  IntegratorOptions o;
+  o.spp = 1;
+  const Vec3f l = Vec3f(0, 1, 1).normalized();
+  const std::vector<Light> light = {Directional(l, kPi)};
+  const Vec3f n = Vec3f(0.0f, 0.3f, 1.0f).normalized();
+  const cv::Mat stored(4, 4, CV_32FC3,
+                       cv::Scalar((n.z() + 1) / 2, (n.y() + 1) / 2, (n.x() + 1) / 2));
+  flawforge::testing::ScratchDir dir;
+  const TextureSet gl = OneMap(dir, "normal", stored, NormalMapConvention::kOpenGl);
+  const TextureSet dx = OneMap(dir, "normal", stored, NormalMapConvention::kDirectX);
+  const float v_gl = RenderDirect(rig.scene, cam, light, Lambert(1.0f), o, pool, &gl)
+                         .images[0]
+                         .at<cv::Vec3f>(4, 4)[1];
+  const float v_dx = RenderDirect(rig.scene, cam, light, Lambert(1.0f), o, pool, &dx)
+                         .images[0]
+                         .at<cv::Vec3f>(4, 4)[1];
+  // E = π: the value is n · l.
+  EXPECT_NEAR(v_gl, n.dot(l), 1e-4f);
+  EXPECT_NEAR(v_dx, Vec3f(n.x(), -n.y(), n.z()).dot(l), 1e-4f);
+  EXPECT_GT(v_gl, l.z() + 0.1f);
+  EXPECT_LT(v_dx, l.z() - 0.1f);
+}
+
+TEST(IntegratorTest, RoughnessMapBlursTheHighlight) {
+  // A metal plate under a small rect light: a rough map spreads the
+  // highlight, so fewer pixels reach half the peak than with the constant.
+  Rig rig({Plate(20)});
+  const Camera cam = Telecentric(16, 16);
+  ThreadPool pool(1);
+  IntegratorOptions o;
+  o.spp = 16;
+  const std::vector<Light> light = {RectAbove(20.0f, 2.0f, 1.0f)};
+  flawforge::testing::ScratchDir dir;
+  const TextureSet rough = OneMap(dir, "roughness", cv::Mat(2, 2, CV_32FC3, cv::Scalar::all(0.6)));
+  const cv::Mat sharp = RenderDirect(rig.scene, cam, light, NearMirror(0.1f), o, pool).images[0];
+  const cv::Mat blurred =
+      RenderDirect(rig.scene, cam, light, NearMirror(0.1f), o, pool, &rough).images[0];
+  double sharp_max = 0, blurred_max = 0;
+  cv::minMaxLoc(sharp.reshape(1), nullptr, &sharp_max);
+  cv::minMaxLoc(blurred.reshape(1), nullptr, &blurred_max);
+  EXPECT_GT(sharp_max, 2.0 * blurred_max);
+  // The rough plate still returns light at the image corners, the sharp one hardly.
+  EXPECT_GT(blurred.at<cv::Vec3f>(0, 0)[1], 2.0f * sharp.at<cv::Vec3f>(0, 0)[1]);
 }
 
 TEST(IntegratorTest, RejectsBadOptions) {

@@ -12,7 +12,8 @@
 //     lights: [{type: ring, count: 8, elevation_deg: 45, irradiance: 1}]
 //     render: {width: 256, height: 256, spp: 8, bounces: 0}
 //     sensor: {enabled: true, bit_depth: 16}
-//     ps: {solver: robust}
+//     ps: {solver: robust}          # or lambertian, or material (fits the scene's material)
+//     outputs: {height: true, curvature: true, captures: false}
 //
 // The keys are those of a `flawforge render` scene (render/scene.h) minus
 // version and seed (the recipe's seed is used) and minus render.threads: each
@@ -24,8 +25,16 @@
 // 1 = y, 0 = z), linear, written with 16 bits; a pixel without a normal
 // (background, unsolvable) encodes the zero vector, i.e. 0.5 grey. Masks,
 // depth and records are the exact ground truth of the geometry pass.
+//
+// Extra layers (dataset::Layer, written beside the image and cut with the same
+// patches), as `outputs:` asks: "height" (float EXR, µm toward the camera, the
+// DCT Poisson integral of the solved normals over the part's silhouette, mean 0
+// on the part, 0 off it), "curvature_mean" and "curvature_gauss" (float EXR, 1/µm
+// and 1/µm², from that height), and "capture_KK" (16-bit linear PNG, the sensor
+// image of light KK).
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
@@ -35,6 +44,8 @@
 #include "flawforge/dataset/generator.h"
 #include "flawforge/geometry/defects3d.h"
 #include "flawforge/geometry/parts.h"
+#include "flawforge/ps/curvature.h"
+#include "flawforge/ps/integrate.h"
 #include "flawforge/ps/solver.h"
 #include "flawforge/render/aov.h"
 #include "flawforge/render/integrator.h"
@@ -53,6 +64,10 @@ struct OpticalOptions {
   SceneOptions scene;
   // The photometric-stereo solver.
   ps::SolverOptions solver;
+  // Extra layers per sample (`outputs:`): height, mean and Gaussian curvature, raw captures.
+  bool output_height = true;
+  bool output_curvature = true;
+  bool output_captures = false;
 };
 
 // Reads the scene keys of `section` (those of a `flawforge render` scene, the
@@ -63,9 +78,18 @@ OpticalOptions ParseOpticalOptions(const recipe::Dict& section, uint64_t seed) {
   s = ParseSceneSection(section, seed, /*read_threads=*/false);
 
   const recipe::Dict p = section.Child("ps");
-  o.solver.solver = p.GetEnum("solver", o.solver.solver, {"lambertian", "robust"});
+  o.solver.solver = p.GetEnum("solver", o.solver.solver, {"lambertian", "robust", "material"});
+  // The material solver fits the scene's own material (its constants; texture maps are not
+  // modelled).
+  if (o.solver.solver == "material")
+    o.solver.material = std::make_shared<const Material>(s.material);
   o.solver.threads = 1;
   p.Checked([&] { o.solver.Check(); });
+
+  const recipe::Dict outputs = section.Child("outputs");
+  o.output_height = outputs.GetBool("height", o.output_height);
+  o.output_curvature = outputs.GetBool("curvature", o.output_curvature);
+  o.output_captures = outputs.GetBool("captures", o.output_captures);
 
   // Photometric stereo needs known directions: directional lights only, and
   // at least three of them (CheckCapture later checks that they span 3-D).
@@ -107,13 +131,16 @@ class OpticalGenerator : public dataset::Generator {
     IntegratorOptions integrator = MakeIntegratorOptions(so);
     integrator.seed = MixSeed(seed_, idx);
     const RenderedImages rendered =
-        RenderDirect(scene, camera, lights, so.material, integrator, pool);
+        RenderDirect(scene, camera, lights, so.material, integrator, pool, &built.textures);
     SensorOptions sensor = so.sensor;
     sensor.seed = MixSeed(seed_ + 1, idx);
 
     ps::Capture capture;
     capture.mask = aov.mask;
     const Eigen::Matrix3f camera_from_world = camera.camera_from_world().rotation().cast<float>();
+    if (!camera.orthographic() && o_.solver.solver == "material") {
+      capture.view_directions = ViewDirections(camera, aov);
+    }
     for (size_t k = 0; k < rendered.images.size(); ++k) {
       capture.images.push_back(ApplySensor(rendered.images[k], sensor, k));
       const Eigen::Vector3f d = (camera_from_world * lights[k].direction).normalized();
@@ -131,6 +158,7 @@ class OpticalGenerator : public dataset::Generator {
     sample.source = "optical:" + so.part.type;
     sample.pixel_size_um = PixelSizeUm(camera, aov);
     sample.depth_um = aov.defect_depth_um.clone();
+    AddLayers(capture, solved, sample.pixel_size_um, &sample);
 
     for (size_t id = 0; id < drawn.size(); ++id) {
       cv::Mat mask = aov.defect_id == static_cast<int>(id);
@@ -158,6 +186,35 @@ class OpticalGenerator : public dataset::Generator {
   }
 
  private:
+  // The layers `outputs:` asks for, from the solved normals over the part's silhouette.
+  void AddLayers(const ps::Capture& capture, const ps::SolverResult& solved, double pixel_size_um,
+                 dataset::Sample* sample) const {
+    if (o_.output_height || o_.output_curvature) {
+      ps::IntegrateOptions integrate;
+      integrate.pixel_size_um = pixel_size_um;
+      const cv::Mat height = ps::HeightFromNormals(solved.normal, capture.mask, integrate);
+      if (o_.output_height)
+        sample->layers.push_back({"height", height, true, image::ColorSpace::kLinear, 32, "um"});
+      if (o_.output_curvature) {
+        ps::CurvatureOptions curvature;
+        curvature.pixel_size = pixel_size_um;
+        ps::CurvatureMaps maps = ps::ComputeCurvature(height, capture.mask, curvature);
+        sample->layers.push_back(
+            {"curvature_mean", std::move(maps.mean), true, image::ColorSpace::kLinear, 32, "1/um"});
+        sample->layers.push_back({"curvature_gauss", std::move(maps.gauss), true,
+                                  image::ColorSpace::kLinear, 32, "1/um^2"});
+      }
+    }
+    if (o_.output_captures) {
+      for (size_t k = 0; k < capture.images.size(); ++k) {
+        char name[32];
+        std::snprintf(name, sizeof(name), "capture_%02zu", k);
+        sample->layers.push_back(
+            {name, capture.images[k], false, image::ColorSpace::kLinear, 16, ""});
+      }
+    }
+  }
+
   // The solver's (x, y, z) normals as a BGR image of (n + 1) / 2.
   static cv::Mat EncodeNormals(const cv::Mat& normal) {
     cv::Mat out(normal.size(), CV_32FC3);
@@ -166,6 +223,27 @@ class OpticalGenerator : public dataset::Generator {
       auto* o = out.ptr<cv::Vec3f>(y);
       for (int x = 0; x < normal.cols; ++x) {
         o[x] = cv::Vec3f((n[x][2] + 1.0f) * 0.5f, (n[x][1] + 1.0f) * 0.5f, (n[x][0] + 1.0f) * 0.5f);
+      }
+    }
+    return out;
+  }
+
+  // Unit directions from each hit toward a pinhole's centre, camera frame
+  // (the material solver's per-pixel view); zero where nothing is hit.
+  static cv::Mat ViewDirections(const Camera& camera, const AovImages& aov) {
+    cv::Mat out = cv::Mat::zeros(aov.mask.size(), CV_32FC3);
+    const Eigen::Isometry3d& camera_from_world = camera.camera_from_world();
+    for (int y = 0; y < out.rows; ++y) {
+      const auto* p = aov.position_mm.ptr<cv::Vec3f>(y);
+      const uint8_t* m = aov.mask.ptr<uint8_t>(y);
+      auto* o = out.ptr<cv::Vec3f>(y);
+      for (int x = 0; x < out.cols; ++x) {
+        if (m[x] == 0) continue;
+        // The camera centre is the origin of the camera frame.
+        const Eigen::Vector3d q = camera_from_world * Eigen::Vector3d(p[x][0], p[x][1], p[x][2]);
+        const Eigen::Vector3d v = -q.normalized();
+        o[x] = cv::Vec3f(static_cast<float>(v.x()), static_cast<float>(v.y()),
+                         static_cast<float>(v.z()));
       }
     }
     return out;

@@ -23,7 +23,10 @@ SceneOptions ParseSceneSection(const recipe::Dict& section, uint64_t seed, bool 
     section.Fail("material", "the scene has no 'material:'",
                  "add e.g. 'material: {type: lambert}'");
   }
-  s.material = ParseMaterial(section.Child("material"));
+  const recipe::Dict material = section.Child("material");
+  s.material = ParseMaterial(material);
+  // Paths relative to the recipe file; every map is loaded once here to check it.
+  if (material.Has("textures")) s.textures = ParseTextureOptions(material.Child("textures"));
   if (!section.Has("camera")) section.Fail("camera", "the scene has no 'camera:'", "add a camera");
   const recipe::Dict camera = section.Child("camera");
   s.camera = ParseCamera(camera);
@@ -100,6 +103,7 @@ BuiltScene BuildScene(const SceneOptions& options, uint64_t sample_index) {
   const Eigen::Vector3d look_at =
       la.size() == 3 ? Eigen::Vector3d(la[0], la[1], la[2]) : Eigen::Vector3d::Zero();
   b.lights = MakeLights(options.lights, *b.camera, look_at);
+  b.textures = TextureSet::Load(options.textures);
   return b;
 }
 

@@ -7,7 +7,8 @@
 //   defects:
 //     - {type: dent, depth_um: 50, radius_mm: 1.5}
 //   refine: {max_edge_um: 40}
-//   material: {type: principled, base_color: [0.9, 0.9, 0.9], metallic: 1, roughness: 0.3}
+//   material: {type: principled, base_color: [0.9, 0.9, 0.9], metallic: 1, roughness: 0.3,
+//              textures: {normal: maps/normal.png, mapping: triplanar, scale_mm: 10}}
 //   camera: {type: orthographic, width_px: 256, height_px: 256, field_of_view_mm: 16,
 //            position_mm: [0, 0, 100]}
 //   lights:
@@ -34,6 +35,7 @@
 #include "flawforge/render/integrator.h"
 #include "flawforge/render/light.h"
 #include "flawforge/render/sensor.h"
+#include "flawforge/render/texture.h"
 
 namespace flawforge::render {
 
@@ -65,6 +67,8 @@ struct SceneOptions {
   geometry::DefectSet3d defects;
   // The part's material.
   Material material;
+  // Its texture maps (`material.textures`; no paths: none).
+  TextureOptions textures;
   // The camera (its size after `render:` was applied).
   CameraOptions camera;
   // The lights of the rig.
@@ -94,6 +98,8 @@ struct BuiltScene {
   std::unique_ptr<Camera> camera;
   std::vector<Light> lights;
   std::vector<geometry::Defect3dRecord> defects;
+  // The material's texture maps, loaded (empty without `material.textures`).
+  TextureSet textures;
   // Triangles of the (refined) mesh.
   size_t num_triangles = 0;
 };

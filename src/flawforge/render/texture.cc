@@ -25,8 +25,30 @@ Texture Texture::Load(const std::string& path, bool srgb) {
   if (linear.empty() || linear.cols < 1 || linear.rows < 1) {
     throw Error("texture image is empty", path, "use a non-empty PNG, JPEG, TIFF or EXR");
   }
+  if (linear.cols > kMaxTextureSize || linear.rows > kMaxTextureSize) {
+    throw Error("texture image is " + std::to_string(linear.cols) + " x " +
+                    std::to_string(linear.rows) + " texels, more than " +
+                    std::to_string(kMaxTextureSize) + " on a side",
+                path, "downsize the texture");
+  }
+  if (!cv::checkRange(linear)) {
+    throw Error("texture image holds NaN or infinite values", path,
+                "write finite values (EXR textures)");
+  }
   if (linear.channels() == 3) cv::cvtColor(linear, linear, cv::COLOR_BGR2RGB);
   return Texture(std::move(linear));
+}
+
+bool Texture::IsGrey(float tolerance) const {
+  if (image_.channels() == 1) return true;
+  for (int y = 0; y < image_.rows; ++y) {
+    const cv::Vec3f* row = image_.ptr<cv::Vec3f>(y);
+    for (int x = 0; x < image_.cols; ++x) {
+      const cv::Vec3f& v = row[x];
+      if (std::abs(v[0] - v[1]) > tolerance || std::abs(v[0] - v[2]) > tolerance) return false;
+    }
+  }
+  return true;
 }
 
 Rgb Texture::LookupRgb(const Vec2f& uv) const {
@@ -52,19 +74,24 @@ Rgb Texture::LookupRgb(const Vec2f& uv) const {
 void TextureOptions::Check() const {
   FF_CHECK_OPTION(normal_strength >= 0 && normal_strength <= 10, "normal_strength",
                   "use 0..10 (1 is the map as stored)");
-  FF_CHECK_OPTION(scale > 0 && std::isfinite(scale), "scale", "use a positive repeat count");
+  FF_CHECK_OPTION(uv_scale > 0 && std::isfinite(uv_scale), "uv_scale",
+                  "use a positive repeat count per UV unit");
+  FF_CHECK_OPTION(scale_mm > 0 && std::isfinite(scale_mm), "scale_mm",
+                  "use a positive tile size in mm");
   FF_CHECK_OPTION(triplanar_sharpness >= 1 && triplanar_sharpness <= 64, "triplanar_sharpness",
                   "use 1..64 (4 is the default)");
 }
 
 TextureOptions ParseTextureOptions(const recipe::Dict& dict, const std::string& base_dir) {
+  const std::string dir =
+      base_dir.empty() ? fs::path(dict.file()).parent_path().string() : base_dir;
   auto resolve = [&](const std::string& key) {
     const std::string p = dict.GetString(key, "");
-    if (p.empty() || fs::path(p).is_absolute() || base_dir.empty()) return p;
-    return (fs::path(base_dir) / p).lexically_normal().string();
+    if (p.empty() || fs::path(p).is_absolute() || dir.empty()) return p;
+    return (fs::path(dir) / p).lexically_normal().string();
   };
   TextureOptions o;
-  o.albedo = resolve("albedo");
+  o.base_color = resolve("base_color");
   o.roughness = resolve("roughness");
   o.metallic = resolve("metallic");
   o.normal = resolve("normal");
@@ -76,10 +103,24 @@ TextureOptions ParseTextureOptions(const recipe::Dict& dict, const std::string& 
   o.mapping = dict.GetEnum("mapping", "uv", {"uv", "triplanar"}) == "triplanar"
                   ? TextureMapping::kTriplanar
                   : TextureMapping::kUv;
-  o.scale = static_cast<float>(dict.GetDouble("scale", o.scale));
-  o.triplanar_sharpness =
-      static_cast<float>(dict.GetDouble("triplanar_sharpness", o.triplanar_sharpness));
+  // Each mapping reads only its own keys, so the other's is an unused-key error.
+  if (o.mapping == TextureMapping::kUv) {
+    o.uv_scale = static_cast<float>(dict.GetDouble("uv_scale", o.uv_scale));
+  } else {
+    o.scale_mm = static_cast<float>(dict.GetDouble("scale_mm", o.scale_mm));
+    o.triplanar_sharpness =
+        static_cast<float>(dict.GetDouble("triplanar_sharpness", o.triplanar_sharpness));
+  }
   dict.Checked([&] { o.Check(); });
+  // Load once now, so that a bad map is reported at its key before rendering.
+  try {
+    TextureSet::Load(o);
+  } catch (const Error& e) {
+    const std::string prefix = dict.path().empty() ? "" : dict.path() + ".";
+    throw Error(prefix + e.field() + ": " + e.what_text(),
+                dict.LocationOf(e.field()) + " (" + e.where() + ")", e.fix())
+        .WithField(e.field());
+  }
   return o;
 }
 
@@ -87,14 +128,40 @@ TextureSet TextureSet::Load(const TextureOptions& options) {
   options.Check();
   TextureSet set;
   set.options_ = options;
-  if (!options.albedo.empty()) set.albedo_ = Texture::Load(options.albedo, true);
-  if (!options.roughness.empty()) set.roughness_ = Texture::Load(options.roughness, false);
-  if (!options.metallic.empty()) set.metallic_ = Texture::Load(options.metallic, false);
+  // Loads one map; its errors name the field.
+  auto load = [](const char* field, const std::string& path, bool srgb) {
+    try {
+      return Texture::Load(path, srgb);
+    } catch (const Error& e) {
+      throw e.WithField(field);
+    }
+  };
+  auto grey = [](const char* field, const Texture& t, const std::string& path) {
+    // 8-bit data rounds each channel on its own: allow two code values.
+    if (!t.IsGrey(2.0f / 255.0f)) {
+      throw Error(std::string("the ") + field + " map has channels that differ", path,
+                  "use a grey map (packed occlusion-roughness-metallic maps are not supported; "
+                  "split the channel out)")
+          .WithField(field);
+    }
+  };
+  if (!options.base_color.empty()) {
+    set.base_color_ = load("base_color", options.base_color, true);
+  }
+  if (!options.roughness.empty()) {
+    set.roughness_ = load("roughness", options.roughness, false);
+    grey("roughness", set.roughness_, options.roughness);
+  }
+  if (!options.metallic.empty()) {
+    set.metallic_ = load("metallic", options.metallic, false);
+    grey("metallic", set.metallic_, options.metallic);
+  }
   if (!options.normal.empty()) {
-    set.normal_ = Texture::Load(options.normal, false);
+    set.normal_ = load("normal", options.normal, false);
     if (set.normal_.channels() != 3) {
       throw Error("normal map must have three channels", options.normal,
-                  "use an RGB tangent-space normal map");
+                  "use an RGB tangent-space normal map")
+          .WithField("normal");
     }
   }
   return set;
@@ -107,10 +174,10 @@ Vec3f TextureSet::TriplanarWeights(const Vec3f& n) const {
 }
 
 Rgb TextureSet::Sample(const Texture& tex, const SurfacePoint& p) const {
-  if (options_.mapping == TextureMapping::kUv) return tex.LookupRgb(p.uv * options_.scale);
+  if (options_.mapping == TextureMapping::kUv) return tex.LookupRgb(p.uv * options_.uv_scale);
   // Triplanar: project onto the three axis planes and blend by the normal.
   const Vec3f w = TriplanarWeights(p.frame.z);
-  const Vec3f q = p.position * options_.scale;
+  const Vec3f q = p.position / options_.scale_mm;
   Rgb out = Rgb::Zero();
   if (w.x() > 0) out += w.x() * tex.LookupRgb(Vec2f(q.y(), q.z()));
   if (w.y() > 0) out += w.y() * tex.LookupRgb(Vec2f(q.x(), q.z()));
@@ -120,9 +187,9 @@ Rgb TextureSet::Sample(const Texture& tex, const SurfacePoint& p) const {
 
 ShadingOverrides TextureSet::Lookup(const SurfacePoint& p) const {
   ShadingOverrides o;
-  if (albedo_.Valid()) {
+  if (base_color_.Valid()) {
     o.has_base_color = true;
-    o.base_color = Sample(albedo_, p);
+    o.base_color = Sample(base_color_, p);
   }
   if (roughness_.Valid()) {
     o.has_roughness = true;
@@ -159,7 +226,7 @@ Frame TextureSet::PerturbFrame(const SurfacePoint& p) const {
   // side); blend the three world-space normals by the projection weights.
   const Vec3f nz = p.frame.z;
   const Vec3f w = TriplanarWeights(nz);
-  const Vec3f q = p.position * options_.scale;
+  const Vec3f q = p.position / options_.scale_mm;
   Vec3f n = Vec3f::Zero();
   const Vec2f uvs[3] = {Vec2f(q.y(), q.z()), Vec2f(q.x(), q.z()), Vec2f(q.x(), q.y())};
   const int u_axis[3] = {1, 0, 0}, v_axis[3] = {2, 2, 1};

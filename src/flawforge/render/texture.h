@@ -28,8 +28,11 @@ class Texture {
   explicit Texture(cv::Mat rgb_or_gray);
   // Loads `path`; `srgb` decodes 8/16-bit data with the sRGB curve (colour
   // maps), otherwise as linear (data maps: roughness, metallic, normals).
-  // Throws flawforge::Error naming the path if it is missing or unreadable.
+  // Throws flawforge::Error naming the path if it is missing, unreadable,
+  // larger than kMaxTextureSize on a side, or holds non-finite values.
   static Texture Load(const std::string& path, bool srgb);
+  // Largest accepted width or height, texels.
+  static constexpr int kMaxTextureSize = 16384;
 
   // Whether an image is held.
   bool Valid() const { return !image_.empty(); }
@@ -37,6 +40,8 @@ class Texture {
   int channels() const { return image_.channels(); }
   // Bilinear, wrapped lookup as RGB (a 1-channel image is grey).
   Rgb LookupRgb(const Vec2f& uv) const;
+  // Whether all texels have equal channels within `tolerance` (1 channel: true).
+  bool IsGrey(float tolerance) const;
   // Bilinear, wrapped lookup of the first (red) channel.
   float LookupFloat(const Vec2f& uv) const { return LookupRgb(uv)[0]; }
 
@@ -55,10 +60,10 @@ enum class TextureMapping { kUv, kTriplanar };
 // Where a material's textures come from and how they are mapped.
 struct TextureOptions {
   // Paths of the maps; empty = not used (the material's constant applies).
-  std::string albedo;     // sRGB colour
-  std::string roughness;  // linear, first channel
-  std::string metallic;   // linear, first channel
-  std::string normal;     // tangent-space, linear RGB = (n + 1) / 2
+  std::string base_color;  // sRGB colour (a conductor's f0)
+  std::string roughness;   // linear, grey
+  std::string metallic;    // linear, grey
+  std::string normal;      // tangent-space, linear RGB = (n + 1) / 2
   // Green-channel convention of the normal map.
   NormalMapConvention normal_convention = NormalMapConvention::kOpenGl;
   // Scale of the normal map's tangential part (Blender's Normal Map
@@ -66,8 +71,11 @@ struct TextureOptions {
   float normal_strength = 1.0f;
   // UV or triplanar mapping.
   TextureMapping mapping = TextureMapping::kUv;
-  // Repeats per unit: UV is multiplied by it; triplanar uses position (mm) × scale.
-  float scale = 1.0f;
+  // UV mapping: repeats per UV unit (the UV is multiplied by it).
+  float uv_scale = 1.0f;
+  // Triplanar mapping: size of one texture tile on the part, mm (texture
+  // coordinates are world position / scale_mm).
+  float scale_mm = 10.0f;
   // Triplanar blend sharpness: weights ∝ |n_axis|^sharpness.
   float triplanar_sharpness = 4.0f;
 
@@ -75,10 +83,13 @@ struct TextureOptions {
   void Check() const;
 };
 
-// Parses a `textures:` mapping (albedo, roughness, metallic, normal,
+// Parses a `textures:` mapping (base_color, roughness, metallic, normal,
 // normal_convention: opengl|directx, normal_strength, mapping: uv|triplanar,
-// scale, triplanar_sharpness); relative paths are taken from `base_dir`.
-TextureOptions ParseTextureOptions(const recipe::Dict& dict, const std::string& base_dir);
+// uv_scale (uv only), scale_mm and triplanar_sharpness (triplanar only));
+// relative paths are taken from `base_dir` (empty: the recipe file's folder).
+// Every map is loaded once to check it, so a missing or invalid file is an
+// error at the key's file:line that names the field and the path.
+TextureOptions ParseTextureOptions(const recipe::Dict& dict, const std::string& base_dir = {});
 
 // What a texture lookup needs to know about the surface point.
 struct SurfacePoint {
@@ -92,8 +103,17 @@ class TextureSet {
  public:
   // No maps: Lookup returns no overrides and the frame unchanged.
   TextureSet() = default;
-  // Loads every map named in `options` (throws flawforge::Error on a bad path).
+  // Loads every map named in `options`. Throws flawforge::Error naming the
+  // field (Error::field(): base_color, roughness, metallic, normal) and the
+  // path for a missing or unreadable file, a normal map without three
+  // channels, or a roughness / metallic map whose channels differ (a packed
+  // map such as glTF's occlusion-roughness-metallic, which is not supported).
   static TextureSet Load(const TextureOptions& options);
+
+  // Whether any map is held.
+  bool empty() const {
+    return !base_color_.Valid() && !roughness_.Valid() && !metallic_.Valid() && !normal_.Valid();
+  }
 
   // The per-point values that replace the material's constants.
   ShadingOverrides Lookup(const SurfacePoint& p) const;
@@ -112,7 +132,7 @@ class TextureSet {
   Vec3f DecodeNormal(const Rgb& stored) const;
 
   TextureOptions options_;
-  Texture albedo_, roughness_, metallic_, normal_;
+  Texture base_color_, roughness_, metallic_, normal_;
 };
 
 // A normal `n_ts` given in `frame`'s tangent space, taken to world space and

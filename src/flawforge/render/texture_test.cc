@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <opencv2/core.hpp>
 
 #include "flawforge/image/io.h"
@@ -35,7 +36,7 @@ TEST(TextureTest, BilinearLookupWrapsAndUsesBottomLeftOrigin) {
 
 TEST(TextureTest, LoadsThePbrSetAndDecodesAlbedoFromSrgb) {
   TextureOptions o;
-  o.albedo = Data("metal_albedo.png");
+  o.base_color = Data("metal_albedo.png");
   o.roughness = Data("metal_roughness.png");
   o.metallic = Data("metal_metallic.png");
   o.normal = Data("metal_normal.png");
@@ -48,8 +49,8 @@ TEST(TextureTest, LoadsThePbrSetAndDecodesAlbedoFromSrgb) {
   EXPECT_GE(s.roughness, 0.0f);
   EXPECT_LE(s.roughness, 1.0f);
   // The albedo lookup at a texel centre equals the sRGB-decoded texel.
-  const cv::Mat raw = image::Read(o.albedo);  // 8-bit BGR
-  const int col = 38, row = 51;               // u = (col + .5)/128, v = 1 - (row + .5)/128
+  const cv::Mat raw = image::Read(o.base_color);  // 8-bit BGR
+  const int col = 38, row = 51;                   // u = (col + .5)/128, v = 1 - (row + .5)/128
   SurfacePoint q;
   q.uv = Vec2f((col + 0.5f) / 128.0f, 1.0f - (row + 0.5f) / 128.0f);
   const cv::Vec3b bgr = raw.at<cv::Vec3b>(row, col);
@@ -125,7 +126,7 @@ TEST(TextureTest, TriplanarPicksTheFacingPlane) {
   TextureOptions o;
   o.roughness = file;
   o.mapping = TextureMapping::kTriplanar;
-  o.scale = 0.1f;  // one repeat per 10 mm
+  o.scale_mm = 10.0f;  // one repeat per 10 mm
   const TextureSet set = TextureSet::Load(o);
   SurfacePoint p;
   p.frame = Frame::FromZ(Vec3f(0, 0, 1));  // facing +z: u = x
@@ -137,19 +138,85 @@ TEST(TextureTest, TriplanarPicksTheFacingPlane) {
 }
 
 TEST(TextureTest, ParsesOptionsAndRejectsBadValues) {
-  const recipe::Dict d = recipe::Dict::Parse(
-      "albedo: a.png\nnormal: /abs/n.png\nnormal_convention: directx\nmapping: triplanar\n"
-      "scale: 2\n",
-      "m.yaml");
-  const TextureOptions o = ParseTextureOptions(d, "/base");
+  const recipe::Dict d =
+      recipe::Dict::Parse("base_color: metal_albedo.png\nnormal: " + Data("metal_normal.png") +
+                              "\nnormal_convention: directx\nmapping: triplanar\nscale_mm: 2\n",
+                          "m.yaml");
+  const TextureOptions o = ParseTextureOptions(d, Data(""));
   d.ReportUnused();
-  EXPECT_EQ(o.albedo, "/base/a.png");
-  EXPECT_EQ(o.normal, "/abs/n.png");
+  auto normal = [](const std::string& p) {
+    return std::filesystem::path(p).lexically_normal().string();
+  };
+  EXPECT_EQ(normal(o.base_color), normal(Data("metal_albedo.png")));
+  EXPECT_EQ(normal(o.normal), normal(Data("metal_normal.png")));
   EXPECT_EQ(o.normal_convention, NormalMapConvention::kDirectX);
   EXPECT_EQ(o.mapping, TextureMapping::kTriplanar);
-  EXPECT_FLOAT_EQ(o.scale, 2.0f);
-  EXPECT_THROW(ParseTextureOptions(recipe::Dict::Parse("scale: -1\n", "m.yaml"), ""), Error);
-  EXPECT_THROW(ParseTextureOptions(recipe::Dict::Parse("mapping: cubic\n", "m.yaml"), ""), Error);
+  EXPECT_FLOAT_EQ(o.scale_mm, 2.0f);
+  EXPECT_THROW(
+      ParseTextureOptions(recipe::Dict::Parse("mapping: triplanar\nscale_mm: -1\n", "m.yaml")),
+      Error);
+  EXPECT_THROW(ParseTextureOptions(recipe::Dict::Parse("uv_scale: 0\n", "m.yaml")), Error);
+  EXPECT_THROW(ParseTextureOptions(recipe::Dict::Parse("mapping: cubic\n", "m.yaml")), Error);
+  // A key of the other mapping is an unused-key error.
+  const recipe::Dict uv = recipe::Dict::Parse("scale_mm: 3\n", "m.yaml");
+  ParseTextureOptions(uv);
+  EXPECT_THROW(uv.ReportUnused(), Error);
+}
+
+// The error a `textures:` mapping with `yaml` gives, formatted ("" if none).
+std::string TexturesError(const std::string& yaml) {
+  try {
+    const recipe::Dict root = recipe::Dict::Parse(yaml, "scene.yaml");
+    ParseTextureOptions(root.Child("material").Child("textures"), Data(""));
+  } catch (const Error& e) {
+    return e.Format();
+  }
+  return "";
+}
+
+TEST(TextureTest, InvalidMapsNameTheFieldTheLineAndThePath) {
+  flawforge::testing::ScratchDir dir;
+  const std::string missing =
+      TexturesError("material:\n  textures:\n    roughness: no_such_map.png\n");
+  EXPECT_NE(missing.find("material.textures.roughness"), std::string::npos) << missing;
+  EXPECT_NE(missing.find("scene.yaml:3"), std::string::npos) << missing;
+  EXPECT_NE(missing.find("no_such_map.png"), std::string::npos) << missing;
+  EXPECT_NE(missing.find("does not exist"), std::string::npos) << missing;
+
+  // A grey image as a normal map.
+  const std::string grey = (dir / "grey.png").string();
+  image::Write(grey, cv::Mat(4, 4, CV_8UC1, cv::Scalar(128)));
+  const std::string bad_normal = TexturesError("material: {textures: {normal: " + grey + "}}\n");
+  EXPECT_NE(bad_normal.find("material.textures.normal"), std::string::npos) << bad_normal;
+  EXPECT_NE(bad_normal.find("three channels"), std::string::npos) << bad_normal;
+  EXPECT_NE(bad_normal.find("grey.png"), std::string::npos) << bad_normal;
+
+  // A packed (coloured) map as roughness.
+  const std::string packed = (dir / "orm.png").string();
+  image::Write(packed, cv::Mat(4, 4, CV_8UC3, cv::Scalar(10, 128, 250)));
+  const std::string bad_rough = TexturesError("material: {textures: {metallic: " + packed + "}}\n");
+  EXPECT_NE(bad_rough.find("material.textures.metallic"), std::string::npos) << bad_rough;
+  EXPECT_NE(bad_rough.find("channels that differ"), std::string::npos) << bad_rough;
+
+  // NaN texels.
+  const std::string nan_file = (dir / "nan.exr").string();
+  cv::Mat nan_img(4, 4, CV_32FC1, cv::Scalar(0.5));
+  nan_img.at<float>(1, 2) = std::numeric_limits<float>::quiet_NaN();
+  image::Write(nan_file, nan_img);
+  const std::string bad_nan =
+      TexturesError("material: {textures: {roughness: " + nan_file + "}}\n");
+  EXPECT_NE(bad_nan.find("NaN"), std::string::npos) << bad_nan;
+
+  // Not an image.
+  const std::string not_image = TexturesError("material: {textures: {base_color: SOURCE.md}}\n");
+  EXPECT_NE(not_image.find("material.textures.base_color"), std::string::npos) << not_image;
+  EXPECT_NE(not_image.find("SOURCE.md"), std::string::npos) << not_image;
+
+  // Valid maps give no error.
+  EXPECT_EQ(TexturesError("material: {textures: {base_color: metal_albedo.png, roughness: "
+                          "metal_roughness.png, metallic: metal_metallic.png, normal: "
+                          "metal_normal.png}}\n"),
+            "");
 }
 
 }  // namespace

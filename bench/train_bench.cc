@@ -1,0 +1,78 @@
+// Judge classifier throughput (learn/models.h): training (forward, backward,
+// AdamW step) and inference images/s of MobileNetV2 on random batches, as
+// the paper's setting (200x200 patches, batch 32, 2 classes) and the fast
+// preset (128 px, width 0.5). bench/compare_train.sh runs it beside the
+// PyTorch peer bench/train_torch.py. Prints medians over repetitions.
+//
+//   train_bench [threads=2] [reps=5] [steps=3]
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <vector>
+
+#include "flawforge/learn/models.h"
+
+namespace {
+
+using flawforge::learn::ClassifierNet;
+using flawforge::learn::MakeClassifier;
+using flawforge::learn::ModelSpec;
+
+double Median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+
+void Run(const char* name, double width, int size, int batch, int reps, int steps) {
+  ModelSpec spec;
+  spec.width = width;
+  torch::manual_seed(0);
+  ClassifierNet net = MakeClassifier(spec);
+  torch::optim::AdamW opt(net->parameters(), torch::optim::AdamWOptions(1e-3).weight_decay(1e-4));
+  const torch::Tensor x = torch::randn({batch, 3, size, size});
+  const torch::Tensor y = torch::randint(0, 2, {batch}, torch::kLong);
+  auto train_step = [&] {
+    opt.zero_grad();
+    torch::Tensor loss = torch::nn::functional::cross_entropy(net->forward(x), y);
+    loss.backward();
+    opt.step();
+  };
+  net->train();
+  train_step();  // warm-up
+  std::vector<double> train_rates, infer_rates;
+  for (int r = 0; r < reps; ++r) {
+    const auto t0 = std::chrono::steady_clock::now();
+    for (int s = 0; s < steps; ++s) train_step();
+    const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    train_rates.push_back(steps * batch / sec);
+  }
+  net->eval();
+  {
+    torch::NoGradGuard no_grad;
+    net->forward(x);  // warm-up
+    for (int r = 0; r < reps; ++r) {
+      const auto t0 = std::chrono::steady_clock::now();
+      for (int s = 0; s < steps; ++s) net->forward(x);
+      const double sec =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      infer_rates.push_back(steps * batch / sec);
+    }
+  }
+  std::printf("%-28s train %8.1f img/s   inference %8.1f img/s\n", name, Median(train_rates),
+              Median(infer_rates));
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const int threads = argc > 1 ? std::atoi(argv[1]) : 2;
+  const int reps = argc > 2 ? std::atoi(argv[2]) : 5;
+  const int steps = argc > 3 ? std::atoi(argv[3]) : 3;
+  torch::set_num_threads(threads);
+  std::printf("flawforge (libtorch C++), %d thread(s), batch 32, median of %d x %d steps\n",
+              threads, reps, steps);
+  Run("mobilenet_v2 w1.0 200px", 1.0, 200, 32, reps, steps);
+  Run("fast preset w0.5 128px", 0.5, 128, 32, reps, steps);
+  return 0;
+}

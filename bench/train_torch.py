@@ -1,0 +1,62 @@
+#!/usr/bin/python3
+"""PyTorch peer of bench/train_bench.cc: torchvision's MobileNetV2 (2 classes)
+on random batches, training (forward, backward, AdamW step) and inference
+images/s, as the paper's setting (200x200, batch 32) and the fast preset
+(128 px, width 0.5). Prints medians over repetitions.
+
+    train_torch.py [threads=2] [reps=5] [steps=3]
+"""
+import sys
+import time
+
+import torch
+import torchvision
+
+
+def run(name, width, size, batch, reps, steps):
+    torch.manual_seed(0)
+    net = torchvision.models.mobilenet_v2(num_classes=2, width_mult=width)
+    opt = torch.optim.AdamW(net.parameters(), lr=1e-3, weight_decay=1e-4)
+    x = torch.randn(batch, 3, size, size)
+    y = torch.randint(0, 2, (batch,))
+
+    def train_step():
+        opt.zero_grad()
+        loss = torch.nn.functional.cross_entropy(net(x), y)
+        loss.backward()
+        opt.step()
+
+    net.train()
+    train_step()
+    train_rates = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            train_step()
+        train_rates.append(steps * batch / (time.perf_counter() - t0))
+    net.eval()
+    infer_rates = []
+    with torch.no_grad():
+        net(x)
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                net(x)
+            infer_rates.append(steps * batch / (time.perf_counter() - t0))
+    med = lambda v: sorted(v)[len(v) // 2]
+    print("%-28s train %8.1f img/s   inference %8.1f img/s" % (name, med(train_rates), med(infer_rates)))
+
+
+def main():
+    threads = int(sys.argv[1]) if len(sys.argv) > 1 else 2
+    reps = int(sys.argv[2]) if len(sys.argv) > 2 else 5
+    steps = int(sys.argv[3]) if len(sys.argv) > 3 else 3
+    torch.set_num_threads(threads)
+    print("PyTorch %s (Python), %d thread(s), batch 32, median of %d x %d steps"
+          % (torch.__version__, threads, reps, steps))
+    run("mobilenet_v2 w1.0 200px", 1.0, 200, 32, reps, steps)
+    run("fast preset w0.5 128px", 0.5, 128, 32, reps, steps)
+
+
+if __name__ == "__main__":
+    main()

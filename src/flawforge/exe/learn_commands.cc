@@ -1,0 +1,137 @@
+// `flawforge train`, `evaluate` and `tstr`: the judge's classifier (paper §5).
+#include <cstdio>
+#include <memory>
+
+#include "flawforge/exe/commands.h"
+#include "flawforge/learn/train.h"
+#include "flawforge/util/error.h"
+
+namespace flawforge::exe {
+namespace {
+
+// The training flags shared by train and tstr. Returns a function that, after
+// parsing, applies --preset to the flags the user did not give.
+std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
+  auto preset = std::make_shared<std::string>();
+  auto rule = std::make_shared<std::string>();
+  auto seed = std::make_shared<int64_t>(0);
+  cmd->add_option("--arch", o->arch, "Classifier: mobilenet_v2 or resnet18");
+  auto* width = cmd->add_option("--width", o->width, "MobileNetV2 width multiplier");
+  auto* input = cmd->add_option("--input-size", o->input_size, "Input side in pixels");
+  cmd->add_option("--channels", o->channels, "Input channels: 1, 3, or 0 = from the images");
+  auto* epochs = cmd->add_option("--epochs", o->epochs, "Epochs (at most, with early stopping)");
+  auto* batch = cmd->add_option("--batch", o->batch_size, "Batch size");
+  cmd->add_option("--lr", o->lr, "Peak learning rate (0: adamw 1e-3, sgd 0.05)");
+  cmd->add_option("--optimizer", o->optimizer, "adamw or sgd (momentum 0.9)");
+  cmd->add_option("--weight-decay", o->weight_decay, "Weight decay");
+  cmd->add_option("--warmup-epochs", o->warmup_epochs, "Linear warm-up before the cosine decay");
+  cmd->add_option("--seed", *seed, "Seed of weights, sampling, augmentation, validation split");
+  cmd->add_option("--threads", o->threads,
+                  "Threads (default: all cores; results repeat for one thread count)");
+  cmd->add_option("--balance", o->balance, "Class imbalance: sampler, loss or none");
+  cmd->add_option("--augment", o->augment, "flip_rot, flip or none");
+  cmd->add_option("--normal-map", o->normal_map,
+                  "Images are normal maps (vector-aware flips): auto, yes, no");
+  cmd->add_option("--val-fraction", o->val_fraction,
+                  "Share of each class held out for validation when there is no val split");
+  cmd->add_option("--patience", o->patience, "Early stopping patience in epochs (0: off)");
+  cmd->add_option("--threshold-rule", *rule,
+                  "Threshold on validation: max_f1, target_tpr:0.9 or fixed:0.5");
+  cmd->add_option("--cache-mb", o->cache_mb, "Memory for decoded training images, MiB");
+  cmd->add_option("--max-epochs-this-run", o->max_epochs_this_run,
+                  "Stop after this many epochs (checkpointed; continue with --resume)");
+  cmd->add_option("--preset", *preset, "fast (128 px, width 0.5, 15 epochs) or paper (200 px)");
+  return [=] {
+    if (*seed < 0) throw Error("--seed must be >= 0", {}, "use a non-negative integer");
+    o->seed = static_cast<uint64_t>(*seed);
+    if (!rule->empty()) o->threshold_rule = learn::ParseThresholdRule(*rule);
+    if (preset->empty()) return;
+    const learn::TrainOptions p = learn::ApplyPreset(*preset, *o);
+    if (!width->count()) o->width = p.width;
+    if (!input->count()) o->input_size = p.input_size;
+    if (!epochs->count()) o->epochs = p.epochs;
+    if (!batch->count()) o->batch_size = p.batch_size;
+  };
+}
+
+void PrintTrainResult(const learn::TrainResult& r, const std::string& dir) {
+  if (!r.finished) {
+    std::printf("stopped after epoch %zu; continue with: flawforge train ... -o %s --resume\n",
+                r.history.size(), dir.c_str());
+    return;
+  }
+  std::printf(
+      "trained on %lld item(s), best epoch %d of %zu, validation AUROC %.4f, threshold %.4f\n",
+      static_cast<long long>(r.train_items), r.best_epoch, r.history.size(), r.val_auroc,
+      r.threshold);
+  std::printf("model in %s (model.json, weights.pt, TorchScript model.pt)\n", dir.c_str());
+}
+
+void PrintEvaluateResult(const learn::EvaluateResult& r, const std::string& dir) {
+  const auto& c = r.report.confusion;
+  std::printf(
+      "TP %lld  FN %lld  FP %lld  TN %lld  TPR %.3f  FPR %.3f  precision %.3f  AUROC %.4f\n",
+      static_cast<long long>(c.tp), static_cast<long long>(c.fn), static_cast<long long>(c.fp),
+      static_cast<long long>(c.tn), c.tpr(), c.fpr(), c.precision(), r.report.auroc);
+  std::printf("wrote %s/metrics.json and %s/report.html\n", dir.c_str(), dir.c_str());
+}
+
+}  // namespace
+
+void AddTrainCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand("train", "Train an OK/NG classifier (MobileNetV2 or ResNet-18)");
+  auto o = std::make_shared<learn::TrainOptions>();
+  cmd->add_option("dataset", o->dataset,
+                  "Dataset: ImageFolder (OK/, NG/), MVTec AD folder, or flawforge dataset")
+      ->required();
+  cmd->add_option("-o,--output", o->output_dir, "Model folder")->required();
+  cmd->add_flag("--resume", o->resume, "Continue from the model folder's checkpoint");
+  auto finish = AddTrainFlags(cmd, o.get());
+  cmd->callback([o, finish] {
+    finish();
+    PrintTrainResult(learn::Train(*o), o->output_dir);
+  });
+}
+
+void AddEvaluateCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "evaluate",
+      "Test a trained classifier: metrics.json (confusion, TPR/FPR, ROC, TPR per "
+      "depth bin) and report.html");
+  auto o = std::make_shared<learn::EvaluateOptions>();
+  cmd->add_option("model", o->model_dir, "Model folder written by flawforge train")->required();
+  cmd->add_option("dataset", o->dataset, "Test dataset (its test split if it has one)")->required();
+  cmd->add_option("-o,--output", o->output_dir, "Output folder")->required();
+  cmd->add_option("--threshold-rule", o->threshold_rule,
+                  "max_f1 or target_tpr:0.9 (on the model's validation scores), fixed:0.5; "
+                  "default: the model's threshold");
+  cmd->add_option("--normal-map", o->normal_map, "auto, yes or no");
+  cmd->add_option("--depth-bins", o->depth_edges_um,
+                  "Depth-bin edges in um for TPR per bin (default: the dataset's)")
+      ->delimiter(',');
+  cmd->add_option("--threads", o->threads, "Threads (default: all cores)");
+  cmd->add_option("--batch", o->batch_size, "Batch size");
+  cmd->add_option("--gallery", o->gallery_per_outcome, "Report patches per outcome");
+  cmd->callback([o] { PrintEvaluateResult(learn::Evaluate(*o), o->output_dir); });
+}
+
+void AddTstrCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "tstr", "Train on synthetic, test on real (or --protocol trts: the reverse)");
+  auto o = std::make_shared<learn::TstrOptions>();
+  cmd->add_option("--synthetic", o->synthetic, "Synthetic dataset")->required();
+  cmd->add_option("--real", o->real, "Real dataset (ImageFolder OK/NG or MVTec layout)")
+      ->required();
+  cmd->add_option("-o,--output", o->output_dir, "Output folder (model/, metrics.json, report.html)")
+      ->required();
+  cmd->add_option("--protocol", o->protocol, "tstr or trts");
+  auto finish = AddTrainFlags(cmd, &o->train);
+  cmd->callback([o, finish] {
+    finish();
+    const learn::TstrResult r = learn::RunTstr(*o);
+    PrintTrainResult(r.train, o->output_dir + "/model");
+    PrintEvaluateResult(r.evaluate, o->output_dir);
+  });
+}
+
+}  // namespace flawforge::exe

@@ -1,0 +1,313 @@
+#include "flawforge/learn/data.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <functional>
+#include <opencv2/imgcodecs.hpp>
+
+#include "flawforge/dataset/manifest.h"
+#include "flawforge/image/io.h"
+#include "flawforge/testing/test_util.h"
+#include "flawforge/util/error.h"
+#include "flawforge/util/rng.h"
+
+namespace flawforge::learn {
+namespace {
+
+using testing::ScratchDir;
+
+// A normal map (RGB = (n + 1) / 2, x right, y up) of the height field h(u, v)
+// on a square grid centred on the image (u right, v up, in pixels).
+cv::Mat NormalMapOf(const std::function<double(double, double)>& h, int size) {
+  cv::Mat img(size, size, CV_32FC3);
+  const double c = (size - 1) / 2.0, e = 1e-4;
+  for (int row = 0; row < size; ++row) {
+    for (int col = 0; col < size; ++col) {
+      const double u = col - c, v = c - row;
+      const double hu = (h(u + e, v) - h(u - e, v)) / (2 * e);
+      const double hv = (h(u, v + e) - h(u, v - e)) / (2 * e);
+      const double len = std::sqrt(hu * hu + hv * hv + 1.0);
+      const double n[3] = {-hu / len, -hv / len, 1.0 / len};
+      for (int k = 0; k < 3; ++k) {
+        img.at<cv::Vec3f>(row, col)[k] = static_cast<float>((n[k] + 1.0) * 0.5);
+      }
+    }
+  }
+  return img;
+}
+
+double MaxAbsDiff(const cv::Mat& a, const cv::Mat& b) { return cv::norm(a, b, cv::NORM_INF); }
+
+TEST(Augment, NormalMapVectorsTurnWithTheImage) {
+  // An off-centre bump on a tilted plane: no symmetry that could hide a wrong sign.
+  const auto h = [](double u, double v) {
+    return 6.0 * std::exp(-((u - 5) * (u - 5) + (v - 2) * (v - 2)) / 20.0) + 0.3 * u - 0.1 * v;
+  };
+  const int size = 21;
+  const cv::Mat base = NormalMapOf(h, size);
+  for (int hflip = 0; hflip < 2; ++hflip) {
+    for (int vflip = 0; vflip < 2; ++vflip) {
+      for (int rot = 0; rot < 4; ++rot) {
+        Augment a;
+        a.hflip = hflip != 0;
+        a.vflip = vflip != 0;
+        a.rot90 = rot;
+        // The transformed surface: h'(p) = h(T^-1 p), T = rot^k . vflip . hflip.
+        const auto h2 = [&](double u, double v) {
+          for (int k = 0; k < rot; ++k) {  // undo a counter-clockwise quarter turn
+            const double t = u;
+            u = v;
+            v = -t;
+          }
+          if (vflip) v = -v;
+          if (hflip) u = -u;
+          return h(u, v);
+        };
+        const cv::Mat want = NormalMapOf(h2, size);
+        const cv::Mat got = ApplyAugment(base, a, /*normal_map=*/true);
+        EXPECT_LT(MaxAbsDiff(got, want), 1e-5) << hflip << vflip << rot;
+        // (Two flips are a half turn; with two more quarter turns nothing moves.)
+        const bool identity = hflip == vflip && (rot + 2 * hflip) % 4 == 0;
+        if (!identity) {
+          // Moving pixels without turning the vectors is wrong for normal maps.
+          EXPECT_GT(MaxAbsDiff(ApplyAugment(base, a, false), want), 0.05) << hflip << vflip << rot;
+        }
+      }
+    }
+  }
+}
+
+TEST(Augment, PlainImagesOnlyMove) {
+  cv::Mat img(4, 6, CV_32FC3);
+  cv::randu(img, 0.0f, 1.0f);
+  Augment a;
+  a.hflip = true;
+  cv::Mat want;
+  cv::flip(img, want, 1);
+  EXPECT_EQ(MaxAbsDiff(ApplyAugment(img, a, false), want), 0.0);
+  a = Augment();
+  a.rot90 = 1;
+  cv::rotate(img, want, cv::ROTATE_90_COUNTERCLOCKWISE);
+  EXPECT_EQ(MaxAbsDiff(ApplyAugment(img, a, false), want), 0.0);
+}
+
+TEST(Augment, DrawIsDeterministicAndCoversEveryCase) {
+  Rng r1(7, 3, Stream::kInput), r2(7, 3, Stream::kInput);
+  int seen[2][2][4] = {};
+  for (int i = 0; i < 400; ++i) {
+    const Augment a = DrawAugment(r1, "flip_rot"), b = DrawAugment(r2, "flip_rot");
+    EXPECT_EQ(a.hflip, b.hflip);
+    EXPECT_EQ(a.rot90, b.rot90);
+    ++seen[a.hflip][a.vflip][a.rot90];
+  }
+  for (auto& x : seen)
+    for (auto& y : x)
+      for (int n : y) EXPECT_GT(n, 0);
+  Rng r3(7, 3, Stream::kInput);
+  const Augment f = DrawAugment(r3, "flip");
+  EXPECT_EQ(f.rot90, 0);
+  const Augment none = DrawAugment(r3, "none");
+  EXPECT_FALSE(none.hflip || none.vflip || none.rot90);
+}
+
+void WritePng(const fs::path& p, const cv::Mat& m) {
+  fs::create_directories(p.parent_path());
+  ASSERT_TRUE(cv::imwrite(p.string(), m));
+}
+
+cv::Mat Solid(int value, int size = 8, int type = CV_8UC3) {
+  return cv::Mat(size, size, type, cv::Scalar::all(value));
+}
+
+TEST(OpenDataset, ImageFolder) {
+  ScratchDir dir;
+  WritePng(dir / "OK/a.png", Solid(10));
+  WritePng(dir / "OK/b.png", Solid(20));
+  WritePng(dir / "NG/c.png", Solid(200));
+  fs::create_directories(dir / "NG/.hidden");
+  const Dataset ds = OpenDataset(dir.path().string());
+  EXPECT_EQ(ds.layout, "imagefolder");
+  ASSERT_EQ(ds.items.size(), 3u);
+  EXPECT_EQ(ClassCounts(ds.items)[0], 2);
+  EXPECT_EQ(ClassCounts(ds.items)[1], 1);
+  EXPECT_EQ(ds.items[0].name, "OK/a.png");
+  EXPECT_FALSE(ds.normal_map);
+  EXPECT_EQ(TestItems(ds).size(), 3u);
+}
+
+TEST(OpenDataset, BadFoldersAreErrors) {
+  ScratchDir dir;
+  EXPECT_THROW(OpenDataset((dir / "missing").string()), Error);
+  WritePng(dir / "only_ok/OK/a.png", Solid(1));
+  EXPECT_THROW(OpenDataset((dir / "only_ok").string()), Error);  // no NG/
+  fs::create_directories(dir / "empty/OK");
+  fs::create_directories(dir / "empty/NG");
+  EXPECT_THROW(OpenDataset((dir / "empty").string()), Error);
+  fs::create_directories(dir / "nothing/xyz");
+  EXPECT_THROW(OpenDataset((dir / "nothing").string()), Error);
+  // Training needs both classes.
+  WritePng(dir / "one_class/OK/a.png", Solid(1));
+  WritePng(dir / "one_class/OK/b.png", Solid(1));
+  fs::create_directories(dir / "one_class/NG");
+  EXPECT_THROW(SplitTrainVal(OpenDataset((dir / "one_class").string()), 0, 0.2), Error);
+}
+
+TEST(OpenDataset, ImageFolderWithSplitsAsFlawforgeWritesIt) {
+  ScratchDir dir;
+  for (const char* split : {"train", "val", "test"}) {
+    for (int i = 0; i < 3; ++i) {
+      WritePng(dir / "imagefolder" / split / "OK" / ("o" + std::to_string(i) + ".png"), Solid(1));
+      WritePng(dir / "imagefolder" / split / "NG" / ("n" + std::to_string(i) + ".png"), Solid(9));
+    }
+  }
+  const Dataset ds = OpenDataset(dir.path().string());
+  EXPECT_EQ(ds.layout, "imagefolder_splits");
+  EXPECT_EQ(ds.items.size(), 18u);
+  const TrainValSplit s = SplitTrainVal(ds, 1, 0.2);
+  EXPECT_EQ(s.train.size(), 6u);
+  EXPECT_EQ(s.val.size(), 6u);
+  for (const auto& it : s.val) EXPECT_EQ(it.split, "val");
+  const auto test = TestItems(ds);
+  EXPECT_EQ(test.size(), 6u);
+  for (const auto& it : test) EXPECT_EQ(it.split, "test");
+}
+
+TEST(OpenDataset, MvtecLayoutAndDeterministicHoldOut) {
+  ScratchDir dir;
+  for (int i = 0; i < 10; ++i)
+    WritePng(dir / "mvtec/train/good" / (std::to_string(i) + ".png"), Solid(1));
+  for (int i = 0; i < 5; ++i)
+    WritePng(dir / "mvtec/test/good" / (std::to_string(i) + ".png"), Solid(1));
+  for (int i = 0; i < 5; ++i)
+    WritePng(dir / "mvtec/test/dent" / (std::to_string(i) + ".png"), Solid(9));
+  WritePng(dir / "mvtec/ground_truth/dent/0_mask.png", Solid(255, 8, CV_8UC1));
+  const Dataset ds = OpenDataset(dir.path().string());
+  EXPECT_EQ(ds.layout, "mvtec");
+  ASSERT_EQ(ds.items.size(), 20u);  // masks are not items
+  EXPECT_EQ(ClassCounts(ds.items)[1], 5);
+  EXPECT_EQ(TestItems(ds).size(), 10u);
+  const TrainValSplit a = SplitTrainVal(ds, 5, 0.2), b = SplitTrainVal(ds, 5, 0.2);
+  ASSERT_EQ(a.val.size(), 4u);  // 3 of 15 OK, 1 of 5 NG
+  EXPECT_EQ(ClassCounts(a.val)[1], 1);
+  EXPECT_EQ(a.train.size(), 16u);
+  for (size_t i = 0; i < a.val.size(); ++i) EXPECT_EQ(a.val[i].name, b.val[i].name);
+  bool differs = false;
+  for (uint64_t seed = 6; seed < 12 && !differs; ++seed) {
+    const TrainValSplit c = SplitTrainVal(ds, seed, 0.2);
+    for (size_t i = 0; i < c.val.size(); ++i) differs |= c.val[i].name != a.val[i].name;
+  }
+  EXPECT_TRUE(differs);
+}
+
+TEST(LoadInput, SixteenBitColourAndGrey) {
+  ScratchDir dir;
+  cv::Mat m(4, 4, CV_16UC3, cv::Scalar(1000, 30000, 65535));  // BGR
+  WritePng(dir / "n.png", m);
+  Item it;
+  it.path = (dir / "n.png").string();
+  const cv::Mat in = LoadInput(it, MakeInputSpec(4, 3, true));
+  ASSERT_EQ(in.type(), CV_32FC3);
+  const cv::Vec3f p = in.at<cv::Vec3f>(1, 2);
+  EXPECT_FLOAT_EQ(p[0], 1.0f);  // R
+  EXPECT_NEAR(p[1], 30000.0 / 65535.0, 1e-6);
+  EXPECT_NEAR(p[2], 1000.0 / 65535.0, 1e-6);
+  // Resizing.
+  EXPECT_EQ(LoadInput(it, MakeInputSpec(9, 3, false)).size(), cv::Size(9, 9));
+  // Grey to 3 channels is replicated; colour to 1 channel is an error.
+  WritePng(dir / "g.png", Solid(51, 4, CV_8UC1));
+  it.path = (dir / "g.png").string();
+  const cv::Mat g = LoadInput(it, MakeInputSpec(4, 3, false));
+  EXPECT_NEAR(g.at<cv::Vec3f>(0, 0)[2], 0.2, 1e-6);
+  it.path = (dir / "n.png").string();
+  EXPECT_THROW(LoadInput(it, MakeInputSpec(4, 1, false)), Error);
+  // Unreadable image.
+  WriteFileAtomic(dir / "bad.png", "not a png");
+  it.path = (dir / "bad.png").string();
+  EXPECT_THROW(LoadInput(it, MakeInputSpec(4, 3, false)), Error);
+}
+
+TEST(BatchLoader, FillsNormalisedChwAndRepeatsOnAnyThreadCount) {
+  ScratchDir dir;
+  std::vector<Item> items;
+  for (int i = 0; i < 6; ++i) {
+    cv::Mat m(5, 5, CV_8UC3);
+    cv::randu(m, 0, 255);
+    WritePng(dir / (std::to_string(i) + ".png"), m);
+    Item it;
+    it.path = (dir / (std::to_string(i) + ".png")).string();
+    items.push_back(it);
+  }
+  const InputSpec spec = MakeInputSpec(5, 3, false);
+  BatchLoader one(items, spec, 1, 1 << 20), two(items, spec, 2, 0);
+  const std::vector<int64_t> idx = {3, 1, 3, 5};
+  Augment a;
+  a.vflip = true;
+  const std::vector<Augment> aug = {a, {}, {}, a};
+  std::vector<float> b1(idx.size() * one.item_floats()), b2(b1.size()), b3(b1.size());
+  one.Fill(idx, aug, b1.data());
+  one.Fill(idx, aug, b3.data());  // from the cache
+  two.Fill(idx, aug, b2.data());
+  EXPECT_EQ(b1, b2);
+  EXPECT_EQ(b1, b3);
+  // Item 1, unaugmented: element (c, y, x) = (v - mean[c]) / std[c].
+  const cv::Mat in = LoadInput(items[1], spec);
+  const float* p = b1.data() + one.item_floats();
+  EXPECT_FLOAT_EQ(p[2 * 25 + 3 * 5 + 4], (in.at<cv::Vec3f>(3, 4)[2] - spec.mean[2]) / spec.std[2]);
+}
+
+TEST(OpenDataset, FlawforgeManifestWithDepthsAndNormalMaps) {
+  ScratchDir dir;
+  dataset::DatasetMeta meta;
+  meta.flawforge_version = "test";
+  meta.recipe_name = "r.yaml";
+  meta.recipe_text = "patches: {size: 4, depth_bins_um: [5, 20]}\n";
+  meta.generator = "optical";
+  meta.count = 1;
+  dataset::SampleRecord r;
+  r.index = 0;
+  r.split = "train";
+  r.width = 8;
+  r.height = 4;
+  r.channels = 3;
+  r.bit_depth = 16;
+  r.image_path = "samples/00000/00000000_image.png";
+  cv::Mat full(4, 8, CV_16UC3, cv::Scalar::all(30000));
+  WritePng(dir / r.image_path, full);
+  r.files.push_back({r.image_path, "x", 1});
+  dataset::PatchRecord ok, ng;
+  ok.index = 0;
+  ok.rect = cv::Rect(0, 0, 4, 4);
+  ok.label = "OK";
+  ng.index = 1;
+  ng.rect = cv::Rect(4, 0, 4, 4);
+  ng.label = "NG";
+  ng.max_depth_um = 12.5;
+  r.patches = {ok, ng};
+  // The NG patch was written by the ImageFolder writer; the OK one is cropped.
+  const std::string ng_rel = "imagefolder/train/NG/00000000_p001.png";
+  WritePng(dir / ng_rel, cv::Mat(4, 4, CV_16UC3, cv::Scalar::all(60000)));
+  r.files.push_back({ng_rel, "y", 1});
+  dataset::WriteManifest(dir.path(), meta, {r}, {});
+  for (const std::string which : {"manifest.sqlite", "manifest.jsonl"}) {
+    const Dataset ds = OpenDataset((dir / which).string());
+    EXPECT_EQ(ds.layout, "manifest");
+    EXPECT_TRUE(ds.normal_map || which == "manifest.jsonl");
+    ASSERT_EQ(ds.items.size(), 2u);
+    EXPECT_EQ(ds.items[0].label, 0);
+    EXPECT_EQ(ds.items[0].crop, cv::Rect(0, 0, 4, 4));
+    EXPECT_EQ(ds.items[1].label, 1);
+    EXPECT_DOUBLE_EQ(ds.items[1].depth_um, 12.5);
+    EXPECT_EQ(ds.items[1].name, ng_rel);
+    EXPECT_TRUE(std::isnan(ds.items[0].depth_um));
+    const cv::Mat in = LoadInput(ds.items[1], MakeInputSpec(4, 3, true));
+    EXPECT_NEAR(in.at<cv::Vec3f>(0, 0)[0], 60000.0 / 65535.0, 1e-6);
+  }
+  const Dataset ds = OpenDataset(dir.path().string());
+  EXPECT_TRUE(ds.normal_map);  // params say nothing, the meta says optical
+  const std::vector<double> want = {0, 5, 20, std::numeric_limits<double>::infinity()};
+  EXPECT_EQ(ds.depth_edges_um, want);
+}
+
+}  // namespace
+}  // namespace flawforge::learn

@@ -1,0 +1,115 @@
+#include "flawforge/learn/models.h"
+
+#include <gtest/gtest.h>
+#include <torch/script.h>
+
+#include "flawforge/testing/test_util.h"
+#include "flawforge/util/error.h"
+
+namespace flawforge::learn {
+namespace {
+
+TEST(MakeDivisible, MatchesTorchvision) {
+  EXPECT_EQ(MakeDivisible(32 * 1.0), 32);
+  EXPECT_EQ(MakeDivisible(32 * 0.25), 8);
+  EXPECT_EQ(MakeDivisible(16 * 0.25), 8);
+  EXPECT_EQ(MakeDivisible(24 * 0.5), 16);   // 12 -> 16 (rounds half up)
+  EXPECT_EQ(MakeDivisible(96 * 0.35), 32);  // 33.6 -> 32
+  EXPECT_EQ(MakeDivisible(320 * 0.75), 240);
+  EXPECT_EQ(MakeDivisible(1280 * 1.4), 1792);
+}
+
+TEST(Models, ParameterCountsEqualTorchvision) {
+  // torchvision.models.mobilenet_v2() and resnet18(): the well-known counts.
+  ModelSpec mb;
+  mb.num_classes = 1000;
+  EXPECT_EQ(CountParameters(*MakeClassifier(mb)), 3504872);
+  ModelSpec rn;
+  rn.arch = "resnet18";
+  rn.num_classes = 1000;
+  rn.dropout = 0.0;
+  EXPECT_EQ(CountParameters(*MakeClassifier(rn)), 11689512);
+}
+
+TEST(Models, OutputAndFeatureShapes) {
+  for (const std::string arch : {"mobilenet_v2", "resnet18"}) {
+    for (const int channels : {1, 3}) {
+      ModelSpec s;
+      s.arch = arch;
+      s.width = arch == "resnet18" ? 1.0 : 0.25;
+      s.in_channels = channels;
+      ClassifierNet net = MakeClassifier(s);
+      net->eval();
+      torch::NoGradGuard no_grad;
+      const torch::Tensor x = torch::rand({2, channels, 64, 64});
+      const torch::Tensor y = net->forward(x);
+      EXPECT_EQ(y.sizes(), (std::vector<int64_t>{2, 2})) << arch;
+      const torch::Tensor f = net->features(x);
+      EXPECT_EQ(f.sizes(), (std::vector<int64_t>{2, net->feature_dim()})) << arch;
+      EXPECT_EQ(net->feature_dim(), arch == "resnet18" ? 512 : 1280);
+      // Any input size works (global pooling).
+      EXPECT_EQ(net->forward(torch::rand({1, channels, 50, 70})).sizes(),
+                (std::vector<int64_t>{1, 2}));
+    }
+  }
+}
+
+TEST(Models, BadSpecIsAnError) {
+  ModelSpec s;
+  s.arch = "vgg16";
+  EXPECT_THROW(MakeClassifier(s), Error);
+  s = ModelSpec();
+  s.in_channels = 4;
+  EXPECT_THROW(MakeClassifier(s), Error);
+}
+
+TEST(Models, TorchScriptExportGivesTheSameOutputs) {
+  testing::ScratchDir dir;
+  for (const std::string arch : {"mobilenet_v2", "resnet18"}) {
+    ModelSpec s;
+    s.arch = arch;
+    s.width = arch == "resnet18" ? 1.0 : 0.5;
+    torch::manual_seed(3);
+    ClassifierNet net = MakeClassifier(s);
+    // Non-trivial BN statistics: a few training-mode passes.
+    net->train();
+    for (int i = 0; i < 3; ++i) net->forward(torch::rand({4, 3, 48, 48}));
+    net->eval();
+    torch::NoGradGuard no_grad;
+    const std::string path = (dir / (arch + ".pt")).string();
+    ExportTorchScript(net).save(path);
+    torch::jit::Module loaded = torch::jit::load(path);
+    const torch::Tensor x = torch::rand({3, 3, 48, 48});
+    const torch::Tensor want = net->forward(x);
+    const torch::Tensor got = loaded.forward({x}).toTensor();
+    EXPECT_TRUE(torch::allclose(got, want, 1e-5, 1e-5)) << arch << "\n" << got << want;
+    const torch::Tensor want_f = net->features(x);
+    const torch::Tensor got_f = loaded.get_method("features")({x}).toTensor();
+    EXPECT_TRUE(torch::allclose(got_f, want_f, 1e-5, 1e-5)) << arch;
+  }
+}
+
+TEST(Models, WeightsRoundTrip) {
+  testing::ScratchDir dir;
+  ModelSpec s;
+  s.width = 0.25;
+  torch::manual_seed(1);
+  ClassifierNet a = MakeClassifier(s);
+  torch::manual_seed(2);
+  ClassifierNet b = MakeClassifier(s);
+  const std::string path = (dir / "w.pt").string();
+  SaveWeights(a, path);
+  LoadWeights(b, path);
+  a->eval();
+  b->eval();
+  torch::NoGradGuard no_grad;
+  const torch::Tensor x = torch::rand({2, 3, 32, 32});
+  EXPECT_TRUE(torch::equal(a->forward(x), b->forward(x)));
+  ModelSpec other = s;
+  other.width = 0.5;
+  ClassifierNet c = MakeClassifier(other);
+  EXPECT_THROW(LoadWeights(c, path), Error);
+}
+
+}  // namespace
+}  // namespace flawforge::learn

@@ -1,0 +1,128 @@
+#include "flawforge/learn/train.h"
+
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "flawforge/learn/learn_testing.h"
+#include "flawforge/learn/models.h"
+#include "flawforge/testing/test_util.h"
+#include "flawforge/util/error.h"
+#include "flawforge/util/file.h"
+#include "flawforge/util/rng.h"
+
+namespace flawforge::learn {
+namespace {
+
+using flawforge::testing::ScratchDir;
+using toy::LoadNet;
+using toy::SameWeights;
+using toy::TinyOptions;
+using toy::WriteToyImageFolder;
+
+TEST(Train, SameSeedGivesTheSameModelAndResumeEqualsOneRun) {
+  ScratchDir dir;
+  WriteToyImageFolder(dir / "data", 24, 1);
+  const TrainOptions a = TinyOptions(dir / "data", dir / "a");
+  TrainOptions b = a;
+  b.output_dir = (dir / "b").string();
+  Train(a);
+  Train(b);
+  EXPECT_TRUE(SameWeights(dir / "a", dir / "b"));
+  const auto ja = nlohmann::json::parse(ReadFile(dir / "a/model.json"));
+  const auto jb = nlohmann::json::parse(ReadFile(dir / "b/model.json"));
+  EXPECT_EQ(ja.at("training").at("history").size(), 3u);
+  EXPECT_EQ(ja.at("training").at("history")[2].at("train_loss"),
+            jb.at("training").at("history")[2].at("train_loss"));
+
+  // Another seed gives other weights.
+  TrainOptions c = a;
+  c.output_dir = (dir / "c").string();
+  c.seed = 12;
+  Train(c);
+  EXPECT_FALSE(SameWeights(dir / "a", dir / "c"));
+
+  // Interrupted after epoch 1, resumed: the same model as one run.
+  TrainOptions d = a;
+  d.output_dir = (dir / "d").string();
+  d.max_epochs_this_run = 1;
+  const TrainResult partial = Train(d);
+  EXPECT_FALSE(partial.finished);
+  EXPECT_FALSE(fs::exists(dir / "d/model.json"));
+  EXPECT_THROW(Train(d), Error);  // the folder holds a checkpoint: needs --resume
+  d.max_epochs_this_run = 0;
+  d.resume = true;
+  TrainOptions bad = d;
+  bad.lr = 0.5;
+  EXPECT_THROW(Train(bad), Error);  // options differ from the checkpoint's
+  const TrainResult resumed = Train(d);
+  EXPECT_TRUE(resumed.finished);
+  EXPECT_EQ(resumed.history.size(), 3u);
+  EXPECT_TRUE(SameWeights(dir / "a", dir / "d"));
+}
+
+TEST(Train, BadInputsAreErrors) {
+  ScratchDir dir;
+  WriteToyImageFolder(dir / "grey", 6, 3, /*grey=*/true);
+  WriteToyImageFolder(dir / "colour", 6, 3);
+  TrainOptions o = TinyOptions(dir / "grey", dir / "grey_model");
+  o.epochs = 1;
+  Train(o);
+  EXPECT_EQ(nlohmann::json::parse(ReadFile(dir / "grey_model/model.json"))
+                .at("input")
+                .at("channels")
+                .get<int>(),
+            1);
+  EvaluateOptions e;
+  e.model_dir = (dir / "grey_model").string();
+  e.dataset = (dir / "colour").string();
+  e.output_dir = (dir / "e").string();
+  EXPECT_THROW(Evaluate(e), Error);  // colour images, 1-channel model
+  e.model_dir = (dir / "colour").string();
+  EXPECT_THROW(Evaluate(e), Error);  // no model there
+
+  TrainOptions bad = TinyOptions(dir / "missing", dir / "m1");
+  EXPECT_THROW(Train(bad), Error);
+  bad = TinyOptions(dir / "colour", dir / "m2");
+  bad.arch = "vgg";
+  EXPECT_THROW(Train(bad), Error);
+  bad.arch = "resnet18";
+  bad.width = 0.5;
+  EXPECT_THROW(Train(bad), Error);
+  bad = TinyOptions(dir / "colour", dir / "m3");
+  bad.optimizer = "adam";
+  EXPECT_THROW(Train(bad), Error);
+  EXPECT_THROW(ApplyPreset("slow", TrainOptions()), Error);
+  EXPECT_EQ(ApplyPreset("fast", TrainOptions()).input_size, 128);
+  EXPECT_THROW(ParseThresholdRule("target_tpr"), Error);
+  EXPECT_THROW(ParseThresholdRule("fixed:x"), Error);
+  EXPECT_EQ(ParseThresholdRule("target_tpr:0.9").kind, "target_tpr");
+}
+
+TEST(Train, TstrResNetAndSgdRun) {
+  ScratchDir dir;
+  WriteToyImageFolder(dir / "syn", 12, 4);
+  WriteToyImageFolder(dir / "real", 8, 5);
+  TstrOptions t;
+  t.synthetic = (dir / "syn").string();
+  t.real = (dir / "real").string();
+  t.output_dir = (dir / "tstr").string();
+  t.train = TinyOptions({}, {});
+  t.train.arch = "resnet18";
+  t.train.width = 1.0;
+  t.train.optimizer = "sgd";
+  t.train.balance = "loss";
+  t.train.epochs = 2;
+  const TstrResult r = RunTstr(t);
+  EXPECT_EQ(r.evaluate.items.size(), 16u);
+  EXPECT_TRUE(fs::exists(dir / "tstr/model/model.pt"));
+  EXPECT_TRUE(fs::exists(dir / "tstr/metrics.json"));
+  t.protocol = "trts";
+  t.output_dir = (dir / "trts").string();
+  EXPECT_EQ(RunTstr(t).evaluate.items.size(), 24u);
+}
+
+}  // namespace
+}  // namespace flawforge::learn

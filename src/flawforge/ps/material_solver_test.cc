@@ -1,0 +1,368 @@
+#include "flawforge/ps/material_solver.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <memory>
+
+#include "flawforge/geometry/defects3d.h"
+#include "flawforge/geometry/parts.h"
+#include "flawforge/ps/normal_io.h"
+#include "flawforge/ps/ps_testing.h"
+#include "flawforge/recipe/dict.h"
+#include "flawforge/render/aov.h"
+#include "flawforge/render/camera.h"
+#include "flawforge/render/embree.h"
+#include "flawforge/render/integrator.h"
+#include "flawforge/render/light.h"
+#include "flawforge/testing/test_util.h"
+#include "flawforge/util/error.h"
+#include "flawforge/util/file.h"
+#include "flawforge/util/thread_pool.h"
+
+namespace flawforge::ps {
+namespace {
+
+render::Material Metal(float roughness = 0.35f) {
+  render::Material m;
+  m.type = render::MaterialType::kPrincipled;
+  m.base_color = render::Rgb(0.91f, 0.92f, 0.92f);
+  m.metallic = 1.0f;
+  m.roughness = roughness;
+  return m;
+}
+
+// A metal plate with a 50 µm spherical-cap dent and a 50 µm V scratch, both
+// placed by hand, rendered noise-free by flawforge's own renderer (8
+// directional lights at 45°, telecentric camera looking down, direct light
+// only), with the geometry pass's exact normals and defect masks.
+struct PlateScene {
+  Capture capture;
+  cv::Mat truth;  // AOV normals, camera frame
+  cv::Mat dent;   // defect masks (CV_8U 255)
+  cv::Mat scratch;
+  cv::Mat intact;  // seen, outside every defect
+};
+
+PlateScene RenderDefectPlate(const render::Material& material) {
+  constexpr int kSizePx = 192;
+  geometry::PlateOptions plate;
+  plate.width_mm = 8.0;
+  plate.height_mm = 8.0;
+  plate.edge_length_mm = 0.25;
+  geometry::TriangleMesh mesh = geometry::MakePlate(plate);
+  mesh.EnsureDefectArrays();
+
+  const auto draw = [](const std::string& yaml, const Eigen::Vector3d& at) {
+    const recipe::Dict dict = recipe::Dict::Parse(yaml, "defect.yaml");
+    const geometry::Defect3dEntry entry = geometry::ParseDefect3dEntry(dict);
+    dict.ReportUnused();
+    geometry::DefectSite site;
+    site.frame = geometry::FrameAt(at, Eigen::Vector3d::UnitZ());
+    Rng rng(3, 0, 0u);
+    return entry.model->Draw(site, rng);
+  };
+  std::vector<std::unique_ptr<geometry::DefectShape3d>> shapes;
+  shapes.push_back(draw("{type: dent, depth_um: 50, radius_mm: 1.0, profile: spherical_cap}",
+                        Eigen::Vector3d(-1.3, -1.2, 0.0)));
+  shapes.push_back(
+      draw("{type: scratch, section: V, depth_um: 50, depth_end_ratio: 1, width_mm: 0.5, "
+           "length_mm: 3.2, bow: 0, orientation_deg: 60}",
+           Eigen::Vector3d(1.3, 1.1, 0.0)));
+  geometry::RefineOptions refine;
+  refine.max_edge_um = 20.0;
+  refine.margin_mm = 0.1;
+  geometry::ApplyShapes(mesh, shapes, {"dent", "scratch"}, refine);
+
+  render::Device device(render::DeviceOptions{.threads = 2});
+  render::Scene scene(device);
+  scene.AddMesh(std::move(mesh), "part");
+  scene.Commit();
+  render::CameraOptions co;
+  co.type = "orthographic";
+  co.width_px = co.height_px = kSizePx;
+  co.field_of_view_mm = 6.4;
+  co.position_mm = {0.0, 0.0, 100.0};
+  const render::Camera camera(co);
+  render::LightOptions ring;
+  ring.type = "ring";
+  ring.count = 8;
+  ring.elevation_deg = 45.0;
+  const std::vector<render::Light> lights =
+      render::MakeLights({ring}, camera, Eigen::Vector3d::Zero());
+
+  ThreadPool pool(2);
+  const render::AovImages aov = render::RenderAov(scene, camera, pool);
+  render::IntegratorOptions io;
+  io.spp = 4;
+  io.bounces = 0;
+  io.seed = 1;
+  const render::RenderedImages rendered =
+      render::RenderDirect(scene, camera, lights, material, io, pool);
+
+  PlateScene s;
+  const Eigen::Matrix3f camera_from_world = camera.camera_from_world().rotation().cast<float>();
+  for (size_t k = 0; k < lights.size(); ++k) {
+    s.capture.images.push_back(rendered.images[k]);
+    const Eigen::Vector3f d = (camera_from_world * lights[k].direction).normalized();
+    s.capture.light_directions.emplace_back(d.x(), d.y(), d.z());
+    const Eigen::Array3f& p = lights[k].power;
+    s.capture.light_intensities.emplace_back(p[0], p[1], p[2]);
+  }
+  s.capture.mask = aov.mask.clone();
+  s.truth = aov.normal_camera.clone();
+  s.dent = aov.defect_id == 0;
+  s.scratch = aov.defect_id == 1;
+  s.intact = aov.mask & (aov.defect_id < 0);
+  return s;
+}
+
+const PlateScene& DefectPlate() {
+  static const PlateScene* scene = new PlateScene(RenderDefectPlate(Metal()));
+  return *scene;
+}
+
+struct Errors {
+  double dent = 0, scratch = 0, intact = 0;
+};
+
+Errors Measure(const PlateScene& s, const SolverResult& res) {
+  Errors e;
+  e.dent = AngularError(res.normal, s.truth, s.dent).mean_deg;
+  e.scratch = AngularError(res.normal, s.truth, s.scratch).mean_deg;
+  e.intact = AngularError(res.normal, s.truth, s.intact).mean_deg;
+  return e;
+}
+
+SolverOptions MaterialOptions(const render::Material& material, int threads = 2) {
+  SolverOptions o;
+  o.solver = "material";
+  o.material = std::make_shared<const render::Material>(material);
+  o.threads = threads;
+  return o;
+}
+
+// The material solver's result on DefectPlate() (2 threads), computed once.
+const SolverResult& DefectPlateSolved() {
+  static const SolverResult* res =
+      new SolverResult(Solve(DefectPlate().capture, MaterialOptions(Metal())));
+  return *res;
+}
+
+TEST(MaterialSolver, MetalPlateDefectsWithinTwoDegrees) {
+  const PlateScene& s = DefectPlate();
+  ASSERT_GT(cv::countNonZero(s.dent), 1000);
+  ASSERT_GT(cv::countNonZero(s.scratch), 500);
+  ASSERT_GT(cv::countNonZero(s.intact), 10000);
+
+  SolverOptions lambertian, robust;
+  lambertian.threads = robust.threads = 2;
+  robust.solver = "robust";
+  const Errors ls = Measure(s, Solve(s.capture, lambertian));
+  const Errors rb = Measure(s, Solve(s.capture, robust));
+  const SolverResult& res = DefectPlateSolved();
+  const Errors mt = Measure(s, res);
+  std::printf(
+      "metal plate (principled metallic 1, roughness 0.35), mean angular error (deg):\n"
+      "  %-10s dent %7.3f  scratch %7.3f  intact %7.4f\n"
+      "  %-10s dent %7.3f  scratch %7.3f  intact %7.4f\n"
+      "  %-10s dent %7.3f  scratch %7.3f  intact %7.4f\n",
+      "lambertian", ls.dent, ls.scratch, ls.intact, "robust", rb.dent, rb.scratch, rb.intact,
+      "material", mt.dent, mt.scratch, mt.intact);
+  EXPECT_LE(mt.dent, 2.0);
+  EXPECT_LE(mt.scratch, 2.0);
+  EXPECT_LE(mt.intact, 0.2);
+  EXPECT_LT(mt.dent, 0.25 * ls.dent);
+  EXPECT_LT(mt.scratch, 0.25 * ls.scratch);
+  // Every seen pixel is solved, and the fitted scale is the material's (1).
+  EXPECT_EQ(cv::countNonZero(res.valid), cv::countNonZero(s.capture.mask));
+  const cv::Scalar scale = cv::mean(res.albedo, s.intact);
+  for (int c = 0; c < 3; ++c) EXPECT_NEAR(scale[c], 1.0, 0.01) << c;
+  EXPECT_LT(cv::mean(res.residual, s.intact)[0], 0.01);
+  EXPECT_GT(cv::mean(res.confidence, s.intact)[0], 0.99);
+}
+
+TEST(MaterialSolver, ExposureOnlyChangesTheScale) {
+  const PlateScene& s = DefectPlate();
+  Capture darker = s.capture;
+  for (cv::Mat& img : darker.images) {
+    const cv::Mat scaled = img * 0.4;  // a new buffer: `darker` shares the images' pixels
+    img = scaled;
+  }
+  const SolverResult& a = DefectPlateSolved();
+  const SolverResult b = Solve(darker, MaterialOptions(Metal()));
+  EXPECT_LT(AngularError(a.normal, b.normal, s.capture.mask).mean_deg, 0.01);
+  EXPECT_NEAR(cv::mean(b.albedo, s.intact)[1] / cv::mean(a.albedo, s.intact)[1], 0.4, 1e-3);
+}
+
+TEST(MaterialSolver, ThreadCountDoesNotChangeTheResult) {
+  const PlateScene& s = DefectPlate();
+  const SolverResult& a = DefectPlateSolved();  // 2 threads
+  const SolverResult b = Solve(s.capture, MaterialOptions(Metal(), 1));
+  EXPECT_EQ(cv::norm(a.normal, b.normal, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(a.albedo, b.albedo, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(a.residual, b.residual, cv::NORM_INF), 0.0);
+}
+
+TEST(MaterialSolver, CastShadowsAreDroppedNotFitted) {
+  const PlateScene& s = DefectPlate();
+  // A cast shadow over a block of the intact surface in two neighbouring
+  // lights' images; only the block is solved (the mask).
+  Capture shadowed = s.capture;
+  const cv::Rect block(8, 8, 40, 40);
+  for (int k : {0, 1}) {
+    shadowed.images[k] = shadowed.images[k].clone();
+    shadowed.images[k](block).setTo(cv::Scalar::all(0));
+  }
+  cv::Mat region = cv::Mat::zeros(s.intact.size(), CV_8U);
+  region(block).setTo(255);
+  region &= s.intact;
+  ASSERT_GT(cv::countNonZero(region), 1000);
+  shadowed.mask = region;
+  SolverOptions with = MaterialOptions(Metal());
+  SolverOptions without = with;
+  without.material_shadow_ratio = 0.0;
+  const double e_with = AngularError(Solve(shadowed, with).normal, s.truth, region).mean_deg;
+  const double e_without = AngularError(Solve(shadowed, without).normal, s.truth, region).mean_deg;
+  std::printf("two lights shadowed: mean error %.4f deg with the shadow test, %.3f without\n",
+              e_with, e_without);
+  EXPECT_LT(e_with, 0.05);
+  EXPECT_GT(e_without, 1.0);
+}
+
+// A sphere rendered directly from the BSDF model (no ray tracing): every
+// normal of the visible hemisphere up to 60° from the view, under 8 lights at
+// 30° / 60°, per pixel view directions of a pinhole when `pinhole`.
+Capture BsdfSphere(const render::Material& material, bool pinhole, cv::Mat* truth) {
+  cv::Mat mask;
+  *truth = testing::SphereNormals(96, 44.0, &mask);
+  Capture cap;
+  cap.light_directions = testing::RingLights(8, 30.0, 60.0);
+  cap.light_intensities.assign(8, cv::Vec3d(1.0, 0.9, 0.8));
+  if (pinhole) {
+    cap.view_directions.create(truth->size(), CV_32FC3);
+    for (int r = 0; r < truth->rows; ++r) {
+      for (int c = 0; c < truth->cols; ++c) {
+        // A wide-angle view: up to ~13° off axis at the corners.
+        cv::Vec3f v(-(c - 47.5f) / 300.0f, (r - 47.5f) / 300.0f, 1.0f);
+        cap.view_directions.at<cv::Vec3f>(r, c) = v / cv::norm(v);
+      }
+    }
+  }
+  const render::Bsdf bsdf = render::MakeBsdf(material);
+  for (size_t i = 0; i < cap.light_directions.size(); ++i) {
+    cv::Mat img = cv::Mat::zeros(truth->size(), CV_32FC3);
+    const cv::Vec3d& ld = cap.light_directions[i];
+    const cv::Vec3d& e = cap.light_intensities[i];
+    for (int r = 0; r < truth->rows; ++r) {
+      for (int c = 0; c < truth->cols; ++c) {
+        if (mask.at<uint8_t>(r, c) == 0) continue;
+        const cv::Vec3f n = truth->at<cv::Vec3f>(r, c);
+        const cv::Vec3f v =
+            pinhole ? cap.view_directions.at<cv::Vec3f>(r, c) : cv::Vec3f(0.0f, 0.0f, 1.0f);
+        // A frame other than the solver's: isotropic BSDFs do not care.
+        const render::Frame f = render::Frame::FromZ(render::Vec3f(n[0], n[1], n[2]));
+        const render::Vec3f wo = f.ToLocal(render::Vec3f(v[0], v[1], v[2]));
+        const render::Vec3f wi = f.ToLocal(render::Vec3f(
+            static_cast<float>(ld[0]), static_cast<float>(ld[1]), static_cast<float>(ld[2])));
+        if (wo.z() <= 0.0f || wi.z() <= 0.0f) continue;
+        const render::Rgb value = bsdf.Eval(wo, wi) * wi.z();
+        img.at<cv::Vec3f>(r, c) =
+            cv::Vec3f(static_cast<float>(value[2] * e[2]), static_cast<float>(value[1] * e[1]),
+                      static_cast<float>(value[0] * e[0]));
+      }
+    }
+    cap.images.push_back(img);
+  }
+  // Normals within 60° of the view: beyond, most lights are below the horizon.
+  for (int r = 0; r < truth->rows; ++r) {
+    for (int c = 0; c < truth->cols; ++c) {
+      if (truth->at<cv::Vec3f>(r, c)[2] < 0.5f) mask.at<uint8_t>(r, c) = 0;
+    }
+  }
+  cap.mask = mask;
+  return cap;
+}
+
+class SphereTest : public ::testing::TestWithParam<bool> {};  // pinhole
+
+TEST_P(SphereTest, RecoversEveryNormalOfTheModel) {
+  const bool pinhole = GetParam();
+  for (const render::Material& material : {Metal(0.35f), Metal(0.6f)}) {
+    cv::Mat truth;
+    const Capture cap = BsdfSphere(material, pinhole, &truth);
+    const SolverResult res = Solve(cap, MaterialOptions(material));
+    const AngularErrorStats err = AngularError(res.normal, truth, cap.mask);
+    std::printf("BSDF sphere, roughness %.2f, %s: mean %.4f deg over %lld px\n", material.roughness,
+                pinhole ? "pinhole" : "telecentric", err.mean_deg,
+                static_cast<long long>(err.pixels));
+    EXPECT_LT(err.mean_deg, 0.05) << material.roughness;
+    EXPECT_LT(err.median_deg, 0.01) << material.roughness;
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Views, SphereTest, ::testing::Values(false, true));
+
+TEST(MaterialSolver, LambertMaterialMatchesLeastSquares) {
+  cv::Mat mask;
+  const cv::Mat truth = testing::SphereNormals(64, 30.0, &mask);
+  const auto lights = testing::RingLights(12, 40.0, 65.0);
+  const Capture cap =
+      testing::RenderCapture(truth, mask, lights, std::vector<cv::Vec3d>(12, {1, 1, 1}), {0.6f});
+  render::Material lambert;
+  lambert.type = render::MaterialType::kLambert;
+  lambert.base_color = render::Rgb::Constant(0.6f);
+  const SolverResult res = Solve(cap, MaterialOptions(lambert));
+  // Attached shadows are in the model, so the whole sphere is exact, rim included.
+  const AngularErrorStats err = AngularError(res.normal, truth, mask);
+  EXPECT_LT(err.mean_deg, 0.05);
+  // ps_testing renders albedo · cos; the Lambert BSDF predicts albedo / π · cos.
+  EXPECT_NEAR(cv::mean(res.albedo, mask)[0], 3.14159265, 0.01);
+}
+
+TEST(MaterialSolver, RejectsMissingMaterialAndBadViews) {
+  cv::Mat truth;
+  Capture cap = BsdfSphere(Metal(), false, &truth);
+  SolverOptions o;
+  o.solver = "material";
+  try {
+    Solve(cap, o);
+    FAIL() << "no material accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("needs the part's material"), std::string::npos);
+  }
+  // The capture's own material is the default.
+  cap.material = std::make_shared<const render::Material>(Metal());
+  EXPECT_EQ(cv::countNonZero(Solve(cap, o).valid), cv::countNonZero(cap.mask));
+  cap.view_directions = cv::Mat::zeros(8, 8, CV_32FC3);
+  EXPECT_THROW(Solve(cap, o), Error);
+  o.material_shadow_ratio = 1.5;
+  EXPECT_THROW(o.Check(), Error);
+}
+
+TEST(MaterialFile, BothLayoutsAndErrors) {
+  flawforge::testing::ScratchDir dir;
+  const fs::path a = dir / "a.yaml", b = dir / "b.yaml", c = dir / "c.yaml", d = dir / "d.yaml";
+  WriteFileAtomic(a, "{type: principled, metallic: 1, roughness: 0.35}\n");
+  WriteFileAtomic(b, "version: 1\npart: {type: plate}\nmaterial: {type: conductor, metal: gold}\n");
+  WriteFileAtomic(c, "material: {type: principled, roughnes: 0.3}\n");
+  WriteFileAtomic(d, "material: {type: principled, textures: {normal: n.png}}\n");
+  const render::Material ma = LoadMaterialFile(a.string());
+  EXPECT_EQ(ma.type, render::MaterialType::kPrincipled);
+  EXPECT_FLOAT_EQ(ma.metallic, 1.0f);
+  EXPECT_FLOAT_EQ(ma.roughness, 0.35f);
+  EXPECT_EQ(LoadMaterialFile(b.string()).type, render::MaterialType::kConductor);
+  try {
+    LoadMaterialFile(c.string());
+    FAIL() << "a misspelt key accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(e.Format().find("c.yaml:1"), std::string::npos) << e.Format();
+  }
+  EXPECT_THROW(LoadMaterialFile(d.string()), Error);
+  EXPECT_THROW(LoadMaterialFile((dir / "missing.yaml").string()), Error);
+}
+
+}  // namespace
+}  // namespace flawforge::ps
