@@ -14,9 +14,9 @@ namespace {
 torch::Tensor Activate(torch::Tensor x, Act act) {
   switch (act) {
     case Act::kRelu:
-      return torch::relu(x);
+      return torch::relu_(x);  // in place: fresh tensors cost page faults here
     case Act::kRelu6:
-      return torch::clamp(x, 0.0, 6.0);
+      return x.clamp_(0.0, 6.0);  // in place, as torchvision's ReLU6(inplace=True)
     case Act::kNone:
       break;
   }
@@ -107,7 +107,8 @@ BlockImpl::BlockImpl(std::vector<ConvBnAct> the_layers, bool the_residual, ConvB
 torch::Tensor BlockImpl::forward(torch::Tensor x) {
   torch::Tensor y = x;
   for (auto& layer : layers) y = layer(y);
-  if (residual) y = y + (shortcut ? shortcut(x) : x);
+  // In place, as torchvision: y is a BatchNorm output, which its backward does not need.
+  if (residual) y += shortcut ? shortcut(x) : x;
   return Activate(y, post);
 }
 
