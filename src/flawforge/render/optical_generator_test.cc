@@ -174,18 +174,26 @@ TEST(OpticalGeneratorTest, DeterministicPerIndex) {
   EXPECT_FALSE(BitIdentical(a.masks[0], other.masks[0]));  // placed elsewhere
 }
 
-TEST(OpticalGeneratorTest, PipelineMakesNgPatches) {
-  testing::ScratchDir dir;
+// Writes a recipe of kSection with `count` samples and 32-px patches at
+// `stride` into `dir`; returns the options to generate it into dir/out on 2 threads.
+pipeline::GenerateOptions OpticalRecipe(const testing::ScratchDir& dir, int count, int stride) {
   const auto recipe_path = dir / "optical.yaml";
-  std::ofstream(recipe_path) << "version: 1\nseed: 5\ncount: 3\ngenerator: optical\noptical:\n"
+  std::ofstream(recipe_path) << "version: 1\nseed: 5\ncount: " << count
+                             << "\ngenerator: optical\noptical:\n"
                              << Indented(kSection) << "\n"
-                             << "patches: {size: 32, stride: 16, ng_min_pixels: 10, "
-                                "ng_min_depth_um: 5}\n";
+                             << "patches: {size: 32, stride: " << stride
+                             << ", ng_min_pixels: 10, ng_min_depth_um: 5}\n";
   pipeline::GenerateOptions o;
   o.recipe_path = recipe_path.string();
   o.output_dir = (dir / "out").string();
   o.threads = 2;
   o.progress = false;
+  return o;
+}
+
+TEST(OpticalGeneratorTest, PipelineMakesNgPatches) {
+  testing::ScratchDir dir;
+  pipeline::GenerateOptions o = OpticalRecipe(dir, /*count=*/3, /*stride=*/16);
   const pipeline::GenerateResult r = pipeline::RunGenerate(o);
   EXPECT_EQ(r.generated, 3);
   const auto records = dataset::ReadManifestRecords(dir / "out" / "manifest.sqlite");
@@ -272,16 +280,7 @@ TEST(OpticalGeneratorTest, OutputsChooseTheLayers) {
 
 TEST(OpticalGeneratorTest, LayersGoThroughEveryWriterWithTheirPatches) {
   testing::ScratchDir dir;
-  const auto recipe_path = dir / "optical.yaml";
-  std::ofstream(recipe_path) << "version: 1\nseed: 5\ncount: 2\ngenerator: optical\noptical:\n"
-                             << Indented(kSection) << "\n"
-                             << "patches: {size: 32, stride: 32, ng_min_pixels: 10, "
-                                "ng_min_depth_um: 5}\n";
-  pipeline::GenerateOptions o;
-  o.recipe_path = recipe_path.string();
-  o.output_dir = (dir / "out").string();
-  o.threads = 2;
-  o.progress = false;
+  pipeline::GenerateOptions o = OpticalRecipe(dir, /*count=*/2, /*stride=*/32);
   pipeline::RunGenerate(o);
   const fs::path out = dir / "out";
   const auto records = dataset::ReadManifestRecords(out / "manifest.sqlite");
