@@ -16,7 +16,7 @@ configure_file(version.h.in ${PROJECT_BINARY_DIR}/src/flawforge/version.h @ONLY)
 ff_library(flawforge_lib
   SRCS ${FF_LIB_SRCS}
   DEPS ${OpenCV_LIBS} yaml-cpp nlohmann_json::nlohmann_json SQLite::SQLite3 OpenSSL::Crypto
-       Threads::Threads ZLIB::ZLIB PkgConfig::MATIO Eigen3::Eigen assimp::assimp embree)
+       Threads::Threads ZLIB::ZLIB PkgConfig::MATIO Eigen3::Eigen assimp::assimp embree NLopt::nlopt)
 
 # Generators, defect models and writers register themselves from static
 # initialisers, so the whole archive must be linked.

@@ -1,5 +1,6 @@
 #include "flawforge/render/scene.h"
 
+#include "flawforge/render/material_io.h"
 #include "flawforge/util/error.h"
 
 namespace flawforge::render {
@@ -23,10 +24,11 @@ SceneOptions ParseSceneSection(const recipe::Dict& section, uint64_t seed, bool 
     section.Fail("material", "the scene has no 'material:'",
                  "add e.g. 'material: {type: lambert}'");
   }
-  const recipe::Dict material = section.Child("material");
-  s.material = ParseMaterial(material);
-  // Paths relative to the recipe file; every map is loaded once here to check it.
-  if (material.Has("textures")) s.textures = ParseTextureOptions(material.Child("textures"));
+  // Inline keys or `{file: PATH}`; texture paths relative to the file that
+  // names them, every map loaded once here to check it.
+  MaterialFile material = ParseMaterialSection(section.Child("material"));
+  s.material = std::move(material.material);
+  s.textures = std::move(material.textures);
   if (!section.Has("camera")) section.Fail("camera", "the scene has no 'camera:'", "add a camera");
   const recipe::Dict camera = section.Child("camera");
   s.camera = ParseCamera(camera);
