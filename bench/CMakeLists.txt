@@ -48,3 +48,9 @@ target_link_libraries(cycles_export PRIVATE flawforge::lib)
 add_executable(ssim_bench ssim_bench.cc)
 ff_target_defaults(ssim_bench)
 target_link_libraries(ssim_bench PRIVATE flawforge::lib)
+
+# Material fitting: seconds per fit of 5 parameters to 4 photos at 256² on 2
+# threads, renders per second, and the render / loss split of an evaluation.
+add_executable(fit_material_bench fit_material_bench.cc)
+ff_target_defaults(fit_material_bench)
+target_link_libraries(fit_material_bench PRIVATE flawforge::lib)

@@ -2,7 +2,8 @@
 """PyTorch peer of bench/train_bench.cc: torchvision's MobileNetV2 (2 classes)
 on random batches, training (forward, backward, AdamW step) and inference
 images/s, as the paper's setting (200x200, batch 32) and the fast preset
-(128 px, width 0.5). Prints medians over repetitions.
+(128 px, width 0.5). Prints medians over repetitions, and the median
+milliseconds of each phase of a training step.
 
     train_torch.py [threads=2] [reps=5] [steps=3]
 """
@@ -20,14 +21,26 @@ def run(name, width, size, batch, reps, steps):
     x = torch.randn(batch, 3, size, size)
     y = torch.randint(0, 2, (batch,))
 
+    # Seconds of each phase of one step: zero_grad, forward (with the loss), backward, AdamW step.
+    phase = [[], [], [], []]
+
     def train_step():
+        t0 = time.perf_counter()
         opt.zero_grad()
+        t1 = time.perf_counter()
         loss = torch.nn.functional.cross_entropy(net(x), y)
+        t2 = time.perf_counter()
         loss.backward()
+        t3 = time.perf_counter()
         opt.step()
+        t4 = time.perf_counter()
+        for k, (a, b) in enumerate(((t0, t1), (t1, t2), (t2, t3), (t3, t4))):
+            phase[k].append(b - a)
 
     net.train()
     train_step()
+    for p in phase:
+        p.clear()
     train_rates = []
     for _ in range(reps):
         t0 = time.perf_counter()
@@ -45,6 +58,8 @@ def run(name, width, size, batch, reps, steps):
             infer_rates.append(steps * batch / (time.perf_counter() - t0))
     med = lambda v: sorted(v)[len(v) // 2]
     print("%-28s train %8.1f img/s   inference %8.1f img/s" % (name, med(train_rates), med(infer_rates)))
+    print("%-28s step ms: zero_grad %.1f  forward %.1f  backward %.1f  optimizer %.1f"
+          % (("",) + tuple(1e3 * med(p) for p in phase)))
 
 
 def main():

@@ -17,5 +17,10 @@ void AddTrainCommand(CLI::App& app);
 void AddEvaluateCommand(CLI::App& app);
 void AddTstrCommand(CLI::App& app);
 void AddMetricsCommand(CLI::App& app);
+void AddFitTexturesCommand(CLI::App& app);
+void AddTextureMaterialCommand(CLI::App& app);
+void AddCompareOpticsCommand(CLI::App& app);
+void AddFitBrdfCommand(CLI::App& app);
+void AddFitMaterialCommand(CLI::App& app);
 
 }  // namespace flawforge::exe

@@ -34,6 +34,11 @@ int main(int argc, char** argv) {
   flawforge::exe::AddEvaluateCommand(app);
   flawforge::exe::AddTstrCommand(app);
   flawforge::exe::AddMetricsCommand(app);
+  flawforge::exe::AddFitTexturesCommand(app);
+  flawforge::exe::AddTextureMaterialCommand(app);
+  flawforge::exe::AddCompareOpticsCommand(app);
+  flawforge::exe::AddFitBrdfCommand(app);
+  flawforge::exe::AddFitMaterialCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

@@ -16,7 +16,9 @@ torch::Tensor Activate(torch::Tensor x, Act act) {
     case Act::kRelu:
       return torch::relu_(x);  // in place: fresh tensors cost page faults here
     case Act::kRelu6:
-      return x.clamp_(0.0, 6.0);  // in place, as torchvision's ReLU6(inplace=True)
+      // In place, as torchvision's ReLU6(inplace=True): hardtanh_'s backward is one
+      // kernel on the result, clamp_'s four passes over the input (ge, le, and, where).
+      return torch::hardtanh_(x, 0.0, 6.0);
     case Act::kNone:
       break;
   }

@@ -432,7 +432,12 @@ TrainResult Train(const TrainOptions& opts) {
     std::vector<int64_t> order;
     std::vector<Augment> augments;
     EpochDraws(o, split.train, epoch, &order, &augments);
+    // Loader seconds (decoding, augmenting, filling, on the loader's own threads beside the
+    // training step) and seconds the step waited for a batch: data loading is the bottleneck
+    // only when the wait is a sizeable share of the epoch.
+    double load_seconds = 0.0, wait_seconds = 0.0;
     auto make_batch = [&](int64_t step) {
+      const auto load_start = std::chrono::steady_clock::now();
       torch::Tensor x = torch::empty({batch, input.channels, input.size, input.size});
       std::vector<int64_t> idx(order.begin() + step * batch, order.begin() + (step + 1) * batch);
       std::vector<Augment> aug(augments.begin() + step * batch,
@@ -440,6 +445,9 @@ TrainResult Train(const TrainOptions& opts) {
       train_loader.Fill(idx, aug, x.data_ptr<float>());
       std::vector<int64_t> labels;
       for (const int64_t i : idx) labels.push_back(split.train[static_cast<size_t>(i)].label);
+      // One batch is loaded at a time (the next starts after this one was taken).
+      load_seconds +=
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - load_start).count();
       return std::make_pair(x, torch::tensor(labels, torch::kLong));
     };
     net->train();
@@ -449,7 +457,10 @@ TrainResult Train(const TrainOptions& opts) {
     std::future<std::pair<torch::Tensor, torch::Tensor>> next =
         std::async(std::launch::async, make_batch, int64_t{0});
     for (int64_t step = 0; step < steps_per_epoch; ++step) {
+      const auto wait_start = std::chrono::steady_clock::now();
       auto [x, y] = next.get();
+      wait_seconds +=
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - wait_start).count();
       if (step + 1 < steps_per_epoch) next = std::async(std::launch::async, make_batch, step + 1);
       lr = LrAt(o.lr, (epoch - 1) * steps_per_epoch + step, warmup_steps, total_steps);
       for (auto& group : optimizer->param_groups()) group.options().set_lr(lr);
@@ -482,6 +493,11 @@ TrainResult Train(const TrainOptions& opts) {
     std::snprintf(line, sizeof(line),
                   "epoch %d/%d: lr %.3g, train loss %.4f, val loss %.4f, val AUROC %.4f (%.1f s)",
                   epoch, o.epochs, lr, rec.train_loss, rec.val_loss, rec.val_auroc, rec.seconds);
+    Info(line);
+    std::snprintf(line, sizeof(line),
+                  "  data: loader %.0f images/s (beside training), training waited %.2f s for it",
+                  static_cast<double>(steps_per_epoch * batch) / std::max(load_seconds, 1e-9),
+                  wait_seconds);
     Info(line);
 
     // Checkpoint: archive first, then the JSON that points at it.

@@ -5,6 +5,7 @@
 #include <opencv2/core/utility.hpp>
 #include <vector>
 
+#include "flawforge/ps/fft.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/huge_pages.h"
 
@@ -214,26 +215,35 @@ cv::Mat GradientsFromNormals(const cv::Mat& normal, const cv::Mat& mask,
 cv::Mat IntegratePoisson(const cv::Mat& gradients) {
   CheckGradients(gradients);
   const int h = gradients.rows, w = gradients.cols;
-  // Divergence of the edge gradients: edge (c, c+1) carries the mean of its ends.
+  // Divergence of the edge gradients: edge (c, c+1) carries the mean of its
+  // ends, added at c and subtracted at c+1. Summed per pixel in the order of
+  // an edge-by-edge scatter (the edge above, the left one, the right one, the
+  // one below), so every size gives the same floats as that scatter would.
   cv::Mat rhs = MakeHugePageMat(h, w, CV_32FC1);
-  rhs.setTo(0);
-  for (int r = 0; r < h; ++r) {
-    const cv::Vec2f* g = gradients.ptr<cv::Vec2f>(r);
-    const cv::Vec2f* g_down = r + 1 < h ? gradients.ptr<cv::Vec2f>(r + 1) : nullptr;
-    float* d = rhs.ptr<float>(r);
-    float* d_down = r + 1 < h ? rhs.ptr<float>(r + 1) : nullptr;
-    for (int c = 0; c + 1 < w; ++c) {
-      const float e = 0.5f * (g[c][0] + g[c + 1][0]);
-      d[c] += e;
-      d[c + 1] -= e;
-    }
-    if (g_down != nullptr) {
-      for (int c = 0; c < w; ++c) {
-        const float e = 0.5f * (g[c][1] + g_down[c][1]);
-        d[c] += e;
-        d_down[c] -= e;
-      }
-    }
+  cv::parallel_for_(
+      cv::Range(0, h),
+      [&](const cv::Range& rows) {
+        std::vector<float> ex(static_cast<size_t>(w) + 1);
+        for (int r = rows.start; r < rows.end; ++r) {
+          const float* g = gradients.ptr<float>(r);
+          const float* g_up = r > 0 ? gradients.ptr<float>(r - 1) : nullptr;
+          const float* g_down = r + 1 < h ? gradients.ptr<float>(r + 1) : nullptr;
+          float* d = rhs.ptr<float>(r);
+          // ex[c + 1]: the edge (c, c+1); ex[0] and ex[w]: none.
+          ex[0] = 0.0f;
+          for (int c = 0; c + 1 < w; ++c) ex[c + 1] = 0.5f * (g[2 * c] + g[2 * c + 2]);
+          ex[w] = 0.0f;
+          for (int c = 0; c < w; ++c) {
+            const float up = g_up != nullptr ? 0.5f * (g_up[2 * c + 1] + g[2 * c + 1]) : 0.0f;
+            const float down = g_down != nullptr ? 0.5f * (g[2 * c + 1] + g_down[2 * c + 1]) : 0.0f;
+            d[c] = (((0.0f - up) - ex[c]) + ex[c + 1]) + down;
+          }
+        }
+      },
+      16);
+  if (fft::Supported(h) && fft::Supported(w)) {
+    fft::SolveNeumannPoisson(rhs);
+    return rhs;
   }
   if (h % 2 == 0 && w % 2 == 0) return SolveNeumannPoissonEven(rhs);
   cv::Mat rhs64, out;
@@ -245,6 +255,27 @@ cv::Mat IntegratePoisson(const cv::Mat& gradients) {
 cv::Mat IntegrateFrankotChellappa(const cv::Mat& gradients) {
   CheckGradients(gradients);
   const int h = gradients.rows, w = gradients.cols;
+  if (fft::Supported(h) && fft::Supported(w)) {
+    // The DCT / DST form of FrankotChellappaEven, which holds for odd sizes too.
+    cv::Mat ax = MakeHugePageMat(h, w, CV_32FC1), ay = MakeHugePageMat(h, w, CV_32FC1);
+    cv::parallel_for_(
+        cv::Range(0, h),
+        [&](const cv::Range& rows) {
+          for (int r = rows.start; r < rows.end; ++r) {
+            const float* g = gradients.ptr<float>(r);
+            float* px = ax.ptr<float>(r);
+            float* py = ay.ptr<float>(r);
+            const float row_sign = (r % 2 == 0) ? 1.0f : -1.0f;
+            for (int c = 0; c < w; ++c) {
+              px[c] = (c % 2 == 0) ? g[2 * c] : -g[2 * c];
+              py[c] = row_sign * g[2 * c + 1];
+            }
+          }
+        },
+        16);
+    fft::FrankotChellappa(ax, ay);
+    return ax;
+  }
   if (h % 2 == 0 && w % 2 == 0) return FrankotChellappaEven(gradients);
   cv::Mat gc, gr;
   {

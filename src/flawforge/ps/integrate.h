@@ -1,5 +1,6 @@
 // Height from a normal map: Frankot-Chellappa (Fourier) and a DCT Poisson
-// solver, both through OpenCV's transforms.
+// solver, both through flawforge's own DCTs (ps/fft.h) where the sides factor
+// into 2, 3 and 5, else through OpenCV's transforms.
 //
 // Conventions: normals as in ps/solver.h (x right, y up, z toward the camera,
 // channels (x, y, z)). The height z grows toward the camera. Row r of the image

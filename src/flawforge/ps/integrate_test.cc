@@ -93,9 +93,13 @@ TEST_P(IntegrateTest, SphereCapAndSinusoid) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Methods, IntegrateTest,
+                         // 128 x 96 and 135 x 75 (odd): flawforge's own DCTs (ps/fft.h);
+                         // 127 x 97 (primes): the OpenCV DFT fallback.
                          ::testing::Values(Case{"poisson", 128, 96}, Case{"poisson", 127, 97},
+                                           Case{"poisson", 135, 75},
                                            Case{"frankot_chellappa", 128, 96},
-                                           Case{"frankot_chellappa", 127, 97}),
+                                           Case{"frankot_chellappa", 127, 97},
+                                           Case{"frankot_chellappa", 135, 75}),
                          [](const auto& param_info) {
                            return std::string(param_info.param.method) + "_" +
                                   std::to_string(param_info.param.w) + "x" +

@@ -3,13 +3,20 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstring>
 #include <numeric>
-#include <opencv2/core/hal/intrin.hpp>
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 
 #include "flawforge/ps/material_solver.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/huge_pages.h"
 #include "flawforge/util/thread_pool.h"
+
+// The vector helpers are always inlined, so the ABI note about passing AVX
+// vectors without AVX does not apply.
+#pragma GCC diagnostic ignored "-Wpsabi"
 
 namespace flawforge::ps {
 namespace {
@@ -119,91 +126,154 @@ struct LambertianSums {
 // group instead of once per light.
 constexpr int kLightGroup = 8;
 
+// Sixteen float lanes (GCC vector extension): one AVX-512 register in the
+// avx512f clones, two AVX registers in the avx2 clones, four SSE registers
+// otherwise. Loads and stores through memcpy (no alignment needed). With
+// -ffp-contract=off every clone and the scalar tails do the same float
+// operations in the same order, so all pixels agree to the bit.
+typedef float VF __attribute__((vector_size(64)));
+constexpr int kLanes = 16;
+
+inline __attribute__((always_inline)) VF LoadVF(const float* p) {
+  VF v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+inline __attribute__((always_inline)) void StoreVF(float* p, VF v) { std::memcpy(p, &v, sizeof v); }
+typedef int VI __attribute__((vector_size(64)));
+typedef signed char VB __attribute__((vector_size(16)));
+
+// Square roots of 16 floats in place (GCC does not vectorise a lane-wise
+// sqrt at -O2): the widest instruction set this CPU has, chosen once.
+#if defined(__x86_64__)
+__attribute__((target("avx512f"))) void Sqrt16Avx512(float* p) {
+  // The masked form: _mm512_sqrt_ps's undefined pass-through trips -Wuninitialized.
+  const __m512 v = _mm512_loadu_ps(p);
+  _mm512_storeu_ps(p, _mm512_mask_sqrt_ps(v, static_cast<__mmask16>(0xFFFF), v));
+}
+__attribute__((target("avx"))) void Sqrt16Avx(float* p) {
+  _mm256_storeu_ps(p, _mm256_sqrt_ps(_mm256_loadu_ps(p)));
+  _mm256_storeu_ps(p + 8, _mm256_sqrt_ps(_mm256_loadu_ps(p + 8)));
+}
+void Sqrt16Sse(float* p) {
+  for (int i = 0; i < 16; i += 4) _mm_storeu_ps(p + i, _mm_sqrt_ps(_mm_loadu_ps(p + i)));
+}
+using Sqrt16Fn = void (*)(float*);
+Sqrt16Fn PickSqrt16() {
+  if (__builtin_cpu_supports("avx512f")) return Sqrt16Avx512;
+  if (__builtin_cpu_supports("avx")) return Sqrt16Avx;
+  return Sqrt16Sse;
+}
+const Sqrt16Fn kSqrt16 = PickSqrt16();
+#else
+void kSqrt16(float* p) {
+  for (int i = 0; i < 16; ++i) p[i] = std::sqrt(p[i]);
+}
+#endif
+
+inline __attribute__((always_inline)) VF SqrtVF(VF v) {
+  float t[kLanes];
+  std::memcpy(t, &v, sizeof t);
+  kSqrt16(t);
+  std::memcpy(&v, t, sizeof t);
+  return v;
+}
+
 // Adds the lights [i0, i1) (at most kLightGroup) of a grey capture to the sums
 // of pixels [0, n) of a tile; rows[i] points at pixel 0 of the tile in image i.
-void AccumulateGrey(const LightTable& t, const float* const* rows, int i0, int i1, int n,
-                    const LambertianSums& s) {
-  int x = 0;
-#if CV_SIMD128
-  cv::v_float32x4 lc[kLightGroup], p0[kLightGroup], p1[kLightGroup], p2[kLightGroup];
+// first: the sums start at 0 (they are not read).
+__attribute__((target_clones("avx512f", "avx2", "default"))) void AccumulateGrey(
+    const LightTable& t, const float* const* rows, int i0, int i1, int n, bool first,
+    const LambertianSums& s) {
+  float lc[kLightGroup], p0[kLightGroup], p1[kLightGroup], p2[kLightGroup];
+  const float* src[kLightGroup];
+  const int g = i1 - i0;
   for (int i = i0; i < i1; ++i) {
-    lc[i - i0] = cv::v_setall_f32(t.luma_coeff[static_cast<size_t>(i)]);
-    p0[i - i0] = cv::v_setall_f32(t.px[i]);
-    p1[i - i0] = cv::v_setall_f32(t.py[i]);
-    p2[i - i0] = cv::v_setall_f32(t.pz[i]);
+    lc[i - i0] = t.luma_coeff[static_cast<size_t>(i)];
+    p0[i - i0] = t.px[i];
+    p1[i - i0] = t.py[i];
+    p2[i - i0] = t.pz[i];
+    src[i - i0] = rows[i];
   }
-  for (; x + 4 <= n; x += 4) {
-    cv::v_float32x4 bx = cv::v_load(s.bx + x), by = cv::v_load(s.by + x), bz = cv::v_load(s.bz + x),
-                    ymax = cv::v_load(s.ymax + x), yy = cv::v_load(s.yy + x),
-                    ysum = cv::v_load(s.ysum + x);
-    for (int i = i0; i < i1; ++i) {
-      const int k = i - i0;
-      const cv::v_float32x4 y = cv::v_load(rows[i] + x) * lc[k];
+  int x = 0;
+  for (; x + kLanes <= n; x += kLanes) {
+    VF bx = {}, by = {}, bz = {}, ymax = {}, yy = {}, ysum = {};
+    if (!first) {
+      bx = LoadVF(s.bx + x), by = LoadVF(s.by + x), bz = LoadVF(s.bz + x);
+      ymax = LoadVF(s.ymax + x), yy = LoadVF(s.yy + x), ysum = LoadVF(s.ysum + x);
+    }
+    for (int k = 0; k < g; ++k) {
+      const VF y = LoadVF(src[k] + x) * lc[k];
       bx += p0[k] * y;
       by += p1[k] * y;
       bz += p2[k] * y;
-      ymax = cv::v_max(ymax, y);
+      ymax = ymax > y ? ymax : y;
       yy += y * y;
       ysum += y;
     }
-    cv::v_store(s.bx + x, bx);
-    cv::v_store(s.by + x, by);
-    cv::v_store(s.bz + x, bz);
-    cv::v_store(s.ymax + x, ymax);
-    cv::v_store(s.yy + x, yy);
-    cv::v_store(s.ysum + x, ysum);
+    StoreVF(s.bx + x, bx);
+    StoreVF(s.by + x, by);
+    StoreVF(s.bz + x, bz);
+    StoreVF(s.ymax + x, ymax);
+    StoreVF(s.yy + x, yy);
+    StoreVF(s.ysum + x, ysum);
   }
-#endif
   for (; x < n; ++x) {
-    for (int i = i0; i < i1; ++i) {
-      const float y = rows[i][x] * t.luma_coeff[static_cast<size_t>(i)];
-      s.bx[x] += t.px[i] * y;
-      s.by[x] += t.py[i] * y;
-      s.bz[x] += t.pz[i] * y;
-      s.ymax[x] = std::max(s.ymax[x], y);
-      s.yy[x] += y * y;
-      s.ysum[x] += y;
+    float bx = 0, by = 0, bz = 0, ymax = 0, yy = 0, ysum = 0;
+    if (!first)
+      bx = s.bx[x], by = s.by[x], bz = s.bz[x], ymax = s.ymax[x], yy = s.yy[x], ysum = s.ysum[x];
+    for (int k = 0; k < g; ++k) {
+      const float y = src[k][x] * lc[k];
+      bx += p0[k] * y;
+      by += p1[k] * y;
+      bz += p2[k] * y;
+      ymax = ymax > y ? ymax : y;
+      yy += y * y;
+      ysum += y;
     }
+    s.bx[x] = bx, s.by[x] = by, s.bz[x] = bz, s.ymax[x] = ymax, s.yy[x] = yy, s.ysum[x] = ysum;
   }
 }
 
 // Turns the sums of pixels [0, n) of a tile into normals (in bx, by, bz), the
 // luminance albedo |b| (in ymax) and the residual (in yy); ss (in ysum) is
 // n^T G n, and 0 marks a pixel without a solution.
-void FinishSums(const LightTable& t, float min_intensity, int n, const LambertianSums& s) {
+__attribute__((target_clones("avx512f", "avx2", "default"))) void FinishSums(
+    const LightTable& t, float min_intensity, int n, const LambertianSums& s) {
   const float g00 = static_cast<float>(t.gram[0]), g11 = static_cast<float>(t.gram[3]),
               g22 = static_cast<float>(t.gram[5]), g01 = static_cast<float>(2.0 * t.gram[1]),
               g02 = static_cast<float>(2.0 * t.gram[2]), g12 = static_cast<float>(2.0 * t.gram[4]);
   const float inv_m = 1.0f / static_cast<float>(t.num_lights);
+  // Pixels [0, n) in vectors; the last vector may overlap the one before (the
+  // pixel step is elementwise, so recomputing a pixel from its old sums is
+  // not possible: the tail is done lane by lane instead).
   int x = 0;
-#if CV_SIMD128
-  const cv::v_float32x4 zero = cv::v_setzero_f32(), one = cv::v_setall_f32(1.0f),
-                        vmin = cv::v_setall_f32(min_intensity), vinv_m = cv::v_setall_f32(inv_m);
-  for (; x + 4 <= n; x += 4) {
-    const cv::v_float32x4 bx = cv::v_load(s.bx + x), by = cv::v_load(s.by + x),
-                          bz = cv::v_load(s.bz + x);
-    const cv::v_float32x4 len2 = bx * bx + by * by + bz * bz;
-    const cv::v_float32x4 len = cv::v_sqrt(len2);
-    const cv::v_float32x4 ok_b = (len2 > zero) & (cv::v_load(s.ymax + x) > vmin);
-    const cv::v_float32x4 inv = cv::v_select(ok_b, one / cv::v_select(ok_b, len, one), zero);
-    const cv::v_float32x4 nx = bx * inv, ny = by * inv, nz = bz * inv;
-    const cv::v_float32x4 ss = cv::v_setall_f32(g00) * nx * nx + cv::v_setall_f32(g11) * ny * ny +
-                               cv::v_setall_f32(g22) * nz * nz + cv::v_setall_f32(g01) * nx * ny +
-                               cv::v_setall_f32(g02) * nx * nz + cv::v_setall_f32(g12) * ny * nz;
-    const cv::v_float32x4 ok = ok_b & (ss > zero);
+  const VF zero = {}, one = zero + 1.0f;
+  for (; x + kLanes <= n; x += kLanes) {
+    const VF bx = LoadVF(s.bx + x), by = LoadVF(s.by + x), bz = LoadVF(s.bz + x);
+    const VF len2 = bx * bx + by * by + bz * bz;
+    const VF len = SqrtVF(len2);
+    const auto ok_b = (len2 > zero) & (LoadVF(s.ymax + x) > min_intensity);
+    const VF inv = ok_b ? one / (ok_b ? len : one) : zero;
+    const VF nx = bx * inv, ny = by * inv, nz = bz * inv;
+    const VF ss = g00 * nx * nx + g11 * ny * ny + g22 * nz * nz + g01 * nx * ny + g02 * nx * nz +
+                  g12 * ny * nz;
+    const auto ok = ok_b & (ss > zero);
     // sum (Y - |b| s)^2 = sum Y^2 - |b|^2 n^T G n; RMS over the mean of Y.
-    const cv::v_float32x4 sq = cv::v_max(zero, cv::v_load(s.yy + x) - len2 * ss);
-    const cv::v_float32x4 mean_y = cv::v_load(s.ysum + x) * vinv_m;
-    const cv::v_float32x4 residual = cv::v_select(
-        mean_y > zero, cv::v_sqrt(sq * vinv_m) / cv::v_select(mean_y > zero, mean_y, one), one);
-    cv::v_store(s.bx + x, cv::v_select(ok, nx, zero));
-    cv::v_store(s.by + x, cv::v_select(ok, ny, zero));
-    cv::v_store(s.bz + x, cv::v_select(ok, nz, zero));
-    cv::v_store(s.ymax + x, cv::v_select(ok, len, zero));
-    cv::v_store(s.yy + x, residual);
-    cv::v_store(s.ysum + x, cv::v_select(ok, ss, zero));
+    VF sq = LoadVF(s.yy + x) - len2 * ss;
+    sq = sq > zero ? sq : zero;
+    const VF mean_y = LoadVF(s.ysum + x) * inv_m;
+    const VF q = sq * inv_m;
+    const VF root = SqrtVF(q);
+    const auto pos = mean_y > zero;
+    const VF residual = pos ? root / (pos ? mean_y : one) : one;
+    StoreVF(s.bx + x, ok ? nx : zero);
+    StoreVF(s.by + x, ok ? ny : zero);
+    StoreVF(s.bz + x, ok ? nz : zero);
+    StoreVF(s.ymax + x, ok ? len : zero);
+    StoreVF(s.yy + x, residual);
+    StoreVF(s.ysum + x, ok ? ss : zero);
   }
-#endif
   for (; x < n; ++x) {
     const float bx = s.bx[x], by = s.by[x], bz = s.bz[x];
     const float len2 = bx * bx + by * by + bz * bz, len = std::sqrt(len2);
@@ -221,6 +291,60 @@ void FinishSums(const LightTable& t, float min_intensity, int n, const Lambertia
     s.bz[x] = ok ? nz : 0.0f;
     s.ymax[x] = ok ? len : 0.0f;
     s.ysum[x] = ok ? ss : 0.0f;
+  }
+}
+
+// Writes the finished sums of a grey-albedo tile (pixels [0, n), at column x0
+// of the row) to the outputs; every output pixel is written (zero where
+// unsolved), so the outputs need no clearing.
+__attribute__((target_clones("avx512f", "avx2", "default"))) void WriteGreyTile(
+    const LambertianSums& s, int n, int x0, const RowOut& out) {
+  const VF zero = {}, one = zero + 1.0f;
+  // Interleaving nx, ny, nz into (x, y, z) triples: output vector j holds
+  // floats 16 j .. 16 j + 15 of the triples; stage 1 takes x and y, stage 2 z.
+  constexpr VI kXY[3] = {{0, 16, 0, 1, 17, 0, 2, 18, 0, 3, 19, 0, 4, 20, 0, 5},
+                         {21, 0, 6, 22, 0, 7, 23, 0, 8, 24, 0, 9, 25, 0, 10, 26},
+                         {0, 11, 27, 0, 12, 28, 0, 13, 29, 0, 14, 30, 0, 15, 31, 0}};
+  constexpr VI kZ[3] = {{0, 1, 16, 3, 4, 17, 6, 7, 18, 9, 10, 19, 12, 13, 20, 15},
+                        {0, 21, 2, 3, 22, 5, 6, 23, 8, 9, 24, 11, 12, 25, 14, 15},
+                        {26, 1, 2, 27, 4, 5, 28, 7, 8, 29, 10, 11, 30, 13, 14, 31}};
+  int x = 0;
+  for (; x + kLanes <= n; x += kLanes) {
+    const int xo = x0 + x;
+    const VF ss = LoadVF(s.ysum + x);
+    VI solved = ss > zero;
+    if (out.mask != nullptr) {
+      VB m;
+      std::memcpy(&m, out.mask + xo, sizeof m);
+      solved &= __builtin_convertvector(m, VI) != 0;
+    }
+    const VF k = solved ? one : zero;
+    const VF nx = k * LoadVF(s.bx + x), ny = k * LoadVF(s.by + x), nz = k * LoadVF(s.bz + x);
+    for (int j = 0; j < 3; ++j) {
+      StoreVF(out.normal + 3 * xo + kLanes * j,
+              __builtin_shuffle(__builtin_shuffle(nx, ny, kXY[j]), nz, kZ[j]));
+    }
+    StoreVF(out.albedo + xo, k * LoadVF(s.ymax + x));
+    const VF res = LoadVF(s.yy + x);
+    StoreVF(out.residual + xo, k * res);
+    VF conf = one - res;
+    conf = conf > zero ? conf : zero;
+    StoreVF(out.confidence + xo, k * conf);
+    const VB valid = __builtin_convertvector(solved, VB);  // -1 (255) or 0
+    std::memcpy(out.valid + xo, &valid, sizeof valid);
+  }
+  for (; x < n; ++x) {
+    const int xo = x0 + x;
+    const float ss = s.ysum[x];
+    const bool solved = ss > 0.0f && (out.mask == nullptr || out.mask[xo] != 0);
+    const float k = solved ? 1.0f : 0.0f;
+    out.normal[3 * xo] = k * s.bx[x];
+    out.normal[3 * xo + 1] = k * s.by[x];
+    out.normal[3 * xo + 2] = k * s.bz[x];
+    out.albedo[xo] = k * s.ymax[x];
+    out.residual[xo] = k * s.yy[x];
+    out.confidence[xo] = k * std::max(0.0f, 1.0f - s.yy[x]);
+    out.valid[xo] = solved ? 255 : 0;
   }
 }
 
@@ -245,13 +369,14 @@ void SolveRowLambertian(const Capture& capture, const LightTable& t, const Solve
                          base + 6 * kTile};
   for (int x0 = 0; x0 < w; x0 += kTile) {
     const int n = std::min(kTile, w - x0);
-    std::fill(buf.begin(), buf.end(), 0.0f);
+    // The grey path's first light group overwrites the sums; the colour one adds to them.
+    if (nc != 1) std::fill(buf.begin(), buf.end(), 0.0f);
     for (int i = 0; i < m; ++i) {
       rows[i] = capture.images[i].ptr<float>(r) + static_cast<size_t>(nc) * x0;
     }
     if (nc == 1) {
       for (int i0 = 0; i0 < m; i0 += kLightGroup) {
-        AccumulateGrey(t, rows.data(), i0, std::min(m, i0 + kLightGroup), n, s);
+        AccumulateGrey(t, rows.data(), i0, std::min(m, i0 + kLightGroup), n, i0 == 0, s);
       }
     } else {
       for (int i = 0; i < m; ++i) {
@@ -278,6 +403,10 @@ void SolveRowLambertian(const Capture& capture, const LightTable& t, const Solve
       }
     }
     FinishSums(t, static_cast<float>(opt.min_intensity), n, s);
+    if (ac != 3) {
+      WriteGreyTile(s, n, x0, out);
+      continue;
+    }
     // Every output pixel is written (zero where unsolved), so the outputs need no clearing.
     for (int x = 0; x < n; ++x) {
       const int xo = x0 + x;

@@ -185,6 +185,26 @@ TEST(BsdfTest, NonNegativeZeroBelowHorizonAndReciprocal) {
   }
 }
 
+// The integrator evaluates all lights of a hit with EvalMany; it must give
+// Eval's values exactly (images stay bit-identical), zeros below the horizon.
+TEST(BsdfTest, EvalManyEqualsEval) {
+  Rng rng(6, 0, Stream::kUser);
+  for (const NamedBsdf& nb : TestBsdfs()) {
+    for (int i = 0; i < 50; ++i) {
+      const Vec3f wo = SampleUniformSphere(Vec2f(rng.UniformF(), rng.UniformF()));
+      Vec3f wi[9];
+      for (Vec3f& w : wi) w = SampleUniformSphere(Vec2f(rng.UniformF(), rng.UniformF()));
+      Rgb f[9];
+      nb.bsdf.EvalMany(wo, wi, 9, f);
+      for (int k = 0; k < 9; ++k) {
+        const Rgb g = nb.bsdf.Eval(wo, wi[k]);
+        EXPECT_TRUE((f[k] == g).all())
+            << nb.name << " many=" << f[k].transpose() << " one=" << g.transpose();
+      }
+    }
+  }
+}
+
 TEST(BsdfTest, SampleMatchesPdfChi2) {
   std::vector<NamedBsdf> cases;
   for (NamedBsdf& nb : TestBsdfs()) {

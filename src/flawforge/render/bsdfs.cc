@@ -4,7 +4,9 @@
 #include <string>
 
 #include "flawforge/recipe/dict.h"
+#include "flawforge/render/analytic_bsdfs.h"
 #include "flawforge/render/bsdf.h"
+#include "flawforge/render/measured_brdf.h"
 #include "flawforge/util/error.h"
 
 namespace flawforge::render {
@@ -353,6 +355,62 @@ Rgb Bsdf::Eval(const Vec3f& wo, const Vec3f& wi) const {
   return std::visit([&](const auto& b) { return b.Eval(wo, wi); }, impl_);
 }
 
+namespace {
+
+// PrincipledBsdf::Eval for many wi: the lobe weights and Smith's Λ(wo) once,
+// then per wi the same operations in the same order (bit-identical values).
+void PrincipledEvalMany(const PrincipledBsdf& b, const Vec3f& wo, const Vec3f* wi, int n, Rgb* f) {
+  if (!(wo.z() > 0.0f)) {
+    for (int i = 0; i < n; ++i) f[i] = Rgb::Zero();
+    return;
+  }
+  const bool bare_metal = b.metallic >= 1.0f && b.coat_weight <= 0.0f;
+  float coat_albedo = 0.0f, spec_albedo = 0.0f;
+  PrincipledBsdf::Lobes l;
+  if (!bare_metal) l = LobeWeights(b, std::clamp(wo.z(), 0.0f, 1.0f), &coat_albedo, &spec_albedo);
+  const float lambda_o = b.ggx.Lambda(wo);
+  const float coat_lambda_o = b.coat_weight > 0.0f ? b.coat_ggx.Lambda(wo) : 0.0f;
+  for (int i = 0; i < n; ++i) {
+    Vec3f wm;
+    if (!(wi[i].z() > 0.0f) || !HalfVector(wo, wi[i], &wm)) {
+      f[i] = Rgb::Zero();
+      continue;
+    }
+    const float cos_h = wo.dot(wm);
+    // MicrofacetTerm with G = 1 / (1 + Λ(wo) + Λ(wi)).
+    const float mf = b.ggx.D(wm) * (1.0f / (1.0f + lambda_o + b.ggx.Lambda(wi[i]))) /
+                     (4.0f * wo.z() * wi[i].z());
+    if (bare_metal) {
+      f[i] = FresnelF82Tint(cos_h, b.base_color, b.specular_tint) * mf;
+      continue;
+    }
+    Rgb v = l.diffuse * kInvPi;
+    if (b.coat_weight > 0.0f) {
+      const float coat_mf = b.coat_ggx.D(wm) *
+                            (1.0f / (1.0f + coat_lambda_o + b.coat_ggx.Lambda(wi[i]))) /
+                            (4.0f * wo.z() * wi[i].z());
+      v += l.coat * (FresnelDielectric(cos_h, b.coat_eta) * coat_mf);
+    }
+    if (b.metallic > 0.0f) v += l.metal * FresnelF82Tint(cos_h, b.base_color, b.specular_tint) * mf;
+    if (b.metallic < 1.0f) v += l.spec * (FresnelDielectric(cos_h, b.specular_eta) * mf);
+    f[i] = v;
+  }
+}
+
+}  // namespace
+
+void Bsdf::EvalMany(const Vec3f& wo, const Vec3f* wi, int n, Rgb* f) const {
+  if (const auto* p = std::get_if<PrincipledBsdf>(&impl_)) {
+    PrincipledEvalMany(*p, wo, wi, n, f);
+    return;
+  }
+  std::visit(
+      [&](const auto& b) {
+        for (int i = 0; i < n; ++i) f[i] = b.Eval(wo, wi[i]);
+      },
+      impl_);
+}
+
 BsdfSample Bsdf::Sample(const Vec3f& wo, const Vec2f& u2, float uc) const {
   return std::visit([&](const auto& b) { return b.Sample(wo, u2, uc); }, impl_);
 }
@@ -413,7 +471,9 @@ const MetalPreset* FindMetal(const std::string& name) {
 
 void Material::Check() const {
   const std::string fix01 = "use a value in [0, 1]";
-  FF_CHECK_OPTION(InUnit(base_color), type == MaterialType::kLambert ? "albedo" : "base_color",
+  const bool has_kd = type == MaterialType::kWard || type == MaterialType::kLafortune;
+  FF_CHECK_OPTION(InUnit(base_color),
+                  type == MaterialType::kLambert ? "albedo" : (has_kd ? "kd" : "base_color"),
                   "use linear RGB values in [0, 1]");
   FF_CHECK_OPTION(metallic >= 0 && metallic <= 1, "metallic", fix01);
   FF_CHECK_OPTION(roughness >= 0 && roughness <= 1, "roughness", fix01);
@@ -431,6 +491,11 @@ void Material::Check() const {
   FF_CHECK_OPTION(coat_roughness >= 0 && coat_roughness <= 1, "coat_roughness", fix01);
   FF_CHECK_OPTION(coat_ior >= 1 && coat_ior <= 10, "coat_ior", "use an IOR in [1, 10], e.g. 1.5");
   FF_CHECK_OPTION(InUnit(coat_tint), "coat_tint", "use linear RGB values in [0, 1]");
+  internal::CheckAnalyticMaterial(*this);
+  FF_CHECK_OPTION((measured_tint >= 0.0f).all() && (measured_tint <= 2.0f).all(), "tint",
+                  "use linear RGB factors in [0, 2]");
+  FF_CHECK_OPTION(type != MaterialType::kMeasured || measured != nullptr, "file",
+                  "give the measured BRDF's file (.binary or .csv)");
 }
 
 std::vector<MaterialParam> Material::Params() {
@@ -465,6 +530,13 @@ std::vector<MaterialParam> Material::Params() {
       p.push_back({"coat_ior", &coat_ior, 1, 1.0f, 10.0f});
       p.push_back({"coat_tint", coat_tint.data(), 3, 0.0f, 1.0f});
       break;
+    case MaterialType::kWard:
+    case MaterialType::kLafortune:
+      internal::AppendAnalyticParams(this, &p);
+      break;
+    case MaterialType::kMeasured:
+      p.push_back({"tint", measured_tint.data(), 3, 0.0f, 2.0f});
+      break;
   }
   return p;
 }
@@ -472,8 +544,18 @@ std::vector<MaterialParam> Material::Params() {
 Material ParseMaterial(const recipe::Dict& dict) {
   Material m;
   const std::string type =
-      dict.GetEnum("type", "principled", {"lambert", "conductor", "principled"});
-  if (type == "lambert") {
+      dict.GetEnum("type", "principled",
+                   {"lambert", "conductor", "principled", "ward", "lafortune", "measured"});
+  if (type == "ward") {
+    m.type = MaterialType::kWard;
+    internal::ParseWardKeys(dict, &m);
+  } else if (type == "lafortune") {
+    m.type = MaterialType::kLafortune;
+    internal::ParseLafortuneKeys(dict, &m);
+  } else if (type == "measured") {
+    m.type = MaterialType::kMeasured;
+    internal::ParseMeasuredKeys(dict, &m);
+  } else if (type == "lambert") {
     m.type = MaterialType::kLambert;
     m.base_color = GetRgb(dict, "albedo", m.base_color);
   } else if (type == "conductor") {
@@ -573,6 +655,15 @@ Bsdf MakeBsdf(const Material& material, const ShadingOverrides* overrides) {
       p.coat_eta = material.coat_ior;
       p.coat_tint = material.coat_tint;
       return Bsdf(p);
+    }
+    case MaterialType::kWard:
+    case MaterialType::kLafortune:
+      return internal::MakeAnalyticBsdf(material, base_color);
+    case MaterialType::kMeasured: {
+      // A base-colour map multiplies the tint.
+      Rgb tint = material.measured_tint;
+      if (overrides != nullptr && overrides->has_base_color) tint *= base_color;
+      return Bsdf(MeasuredBsdf{material.measured.get(), tint});
     }
   }
   return Bsdf();

@@ -63,6 +63,23 @@ void FillRayHit(const Ray& in, RTCRayHit* out) {
   out->hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
 }
 
+// The unit normal of triangle `tri` from its counter-clockwise winding (not
+// Embree's Ng, whose orientation convention differs from the mesh's),
+// normalised in double for thin refined triangles.
+Eigen::Vector3f FaceNormal(const std::vector<float>& vertices, const uint32_t* tri) {
+  const auto vertex = [&](int k) {
+    const float* p = &vertices[3 * static_cast<size_t>(tri[k])];
+    return Eigen::Vector3d(p[0], p[1], p[2]);
+  };
+  const Eigen::Vector3d n = (vertex(1) - vertex(0)).cross(vertex(2) - vertex(0));
+  const double len = n.norm();
+  return len > 0.0 ? Eigen::Vector3f((n / len).cast<float>()) : Eigen::Vector3f::UnitZ();
+}
+
+// Per-thread ray buffers of the batch queries, grown on demand and reused.
+thread_local std::vector<RTCRayHit> tls_ray_hits;
+thread_local std::vector<RTCRay> tls_rays;
+
 }  // namespace
 
 void DeviceOptions::Check() const {
@@ -139,6 +156,7 @@ uint32_t Scene::AddMesh(geometry::TriangleMesh mesh, const std::string& where) {
     for (int k = 0; k < 3; ++k) entry.vertices[3 * i + k] = p[k];
   }
   entry.indices.resize(3 * mesh.num_triangles() + 1, 0u);
+  entry.face_normals.resize(mesh.num_triangles());
   for (size_t t = 0; t < mesh.num_triangles(); ++t) {
     for (int k = 0; k < 3; ++k) {
       const uint32_t index = mesh.triangles[t][k];
@@ -149,6 +167,7 @@ uint32_t Scene::AddMesh(geometry::TriangleMesh mesh, const std::string& where) {
       }
       entry.indices[3 * t + k] = index;
     }
+    entry.face_normals[t] = FaceNormal(entry.vertices, &entry.indices[3 * t]);
   }
 
   RTCGeometry geom = rtcNewGeometry(device_->handle(), RTC_GEOMETRY_TYPE_TRIANGLE);
@@ -191,18 +210,7 @@ Hit Scene::MakeHit(uint32_t geom_id, uint32_t prim_id, float u, float v, float t
   hit.u = u;
   hit.v = v;
   hit.t = t;
-  // From our winding rather than Embree's Ng, whose orientation convention
-  // differs from the mesh's; normalised in double for thin refined triangles.
-  const MeshEntry& m = meshes_[geom_id];
-  const uint32_t* tri = &m.indices[3 * static_cast<size_t>(prim_id)];
-  const auto vertex = [&](int k) {
-    const float* p = &m.vertices[3 * static_cast<size_t>(tri[k])];
-    return Eigen::Vector3d(p[0], p[1], p[2]);
-  };
-  const Eigen::Vector3d n = (vertex(1) - vertex(0)).cross(vertex(2) - vertex(0));
-  const double len = n.norm();
-  hit.geometric_normal =
-      len > 0.0 ? Eigen::Vector3f((n / len).cast<float>()) : Eigen::Vector3f::UnitZ();
+  hit.geometric_normal = meshes_[geom_id].face_normals[prim_id];
   return hit;
 }
 
@@ -232,6 +240,34 @@ void Scene::IntersectMany(const std::vector<Ray>& rays, std::vector<Hit>* hits) 
     (*hits)[i] =
         MakeHit(rh[i].hit.geomID, rh[i].hit.primID, rh[i].hit.u, rh[i].hit.v, rh[i].ray.tfar);
   }
+}
+
+void Scene::IntersectBatch(const Ray* rays, size_t n, Hit* hits, bool coherent) const {
+  FF_CHECK_MSG(committed_, "IntersectBatch before Commit");
+  if (n == 0) return;
+  std::vector<RTCRayHit>& rh = tls_ray_hits;
+  if (rh.size() < n) rh.resize(n);
+  for (size_t i = 0; i < n; ++i) FillRayHit(rays[i], &rh[i]);
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  if (coherent) context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  rtcIntersect1M(scene_, &context, rh.data(), static_cast<unsigned int>(n), sizeof(RTCRayHit));
+  for (size_t i = 0; i < n; ++i) {
+    hits[i] = MakeHit(rh[i].hit.geomID, rh[i].hit.primID, rh[i].hit.u, rh[i].hit.v, rh[i].ray.tfar);
+  }
+}
+
+void Scene::OccludedBatch(const Ray* rays, size_t n, uint8_t* occluded, bool coherent) const {
+  FF_CHECK_MSG(committed_, "OccludedBatch before Commit");
+  if (n == 0) return;
+  std::vector<RTCRay>& r = tls_rays;
+  if (r.size() < n) r.resize(n);
+  for (size_t i = 0; i < n; ++i) FillRay(rays[i], &r[i]);
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  if (coherent) context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  rtcOccluded1M(scene_, &context, r.data(), static_cast<unsigned int>(n), sizeof(RTCRay));
+  for (size_t i = 0; i < n; ++i) occluded[i] = r[i].tfar < 0.0f && std::isinf(r[i].tfar);
 }
 
 bool Scene::Occluded(const Ray& ray) const {

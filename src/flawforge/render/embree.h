@@ -112,6 +112,13 @@ class Scene {
   void IntersectMany(const std::vector<Ray>& rays, std::vector<Hit>* hits) const;
   // Whether anything blocks `ray` within its interval (shadow rays).
   bool Occluded(const Ray& ray) const;
+  // Closest hits of rays[0, n) into hits[0, n) in one call of Embree's stream
+  // API (no allocation once a thread's buffer has grown). `coherent`: the rays
+  // are neighbours (a camera row), so Embree traces them as packets.
+  void IntersectBatch(const Ray* rays, size_t n, Hit* hits, bool coherent) const;
+  // occluded[i] = Occluded(rays[i]) for i in [0, n), in one stream call;
+  // `coherent` as above (e.g. the parallel shadow rays of one directional light).
+  void OccludedBatch(const Ray* rays, size_t n, uint8_t* occluded, bool coherent) const;
 
   // The mesh `mesh_id` as added.
   const geometry::TriangleMesh& mesh(uint32_t mesh_id) const { return *meshes_[mesh_id].mesh; }
@@ -126,6 +133,8 @@ class Scene {
     // xyz per vertex plus one float of padding for Embree's SSE loads.
     std::vector<float> vertices;
     std::vector<uint32_t> indices;
+    // Unit geometric normal per triangle (Hit::geometric_normal), computed once.
+    std::vector<Eigen::Vector3f> face_normals;
   };
   Hit MakeHit(uint32_t geom_id, uint32_t prim_id, float u, float v, float t) const;
 

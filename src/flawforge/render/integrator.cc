@@ -6,6 +6,7 @@
 
 #include "flawforge/render/texture.h"
 #include "flawforge/util/error.h"
+#include "flawforge/util/huge_pages.h"
 #include "flawforge/util/rng.h"
 
 namespace flawforge::render {
@@ -98,6 +99,170 @@ void IntegratorOptions::Check() const {
                   "use 0 (automatic) or a small positive offset in mm");
 }
 
+namespace {
+
+// What a camera sample carries from its first hit into the rest of its path.
+struct PathState {
+  ShadingPoint sp;
+  Bsdf bsdf;  // the textured Bsdf (untextured renders use the shared constant one)
+  Vec3f wo = Vec3f::UnitZ();
+  Vec2f u_bsdf = Vec2f::Zero();
+  float u_lobe = 0.0f;
+  bool alive = false;  // the path continues past its first vertex
+};
+
+// One unoccluded-if-visible light contribution awaiting its shadow ray.
+struct PendingShadow {
+  int col = 0;
+  Rgb contribution = Rgb::Zero();
+};
+
+// Per-thread scratch of one image row, grown on demand and reused by every row.
+struct RowScratch {
+  std::vector<Rng> pixel_rngs;
+  std::vector<Rng> rngs;
+  std::vector<Ray> camera_rays;
+  std::vector<Hit> hits;
+  std::vector<PathState> paths;
+  std::vector<Rgb> sums;  // col-major: sums[col * num_lights + k]
+  // Per light: the pending contributions and their shadow rays.
+  std::vector<std::vector<PendingShadow>> pending;
+  std::vector<std::vector<Ray>> shadow_rays;
+  std::vector<uint8_t> occluded;
+};
+
+// Everything fixed for one RenderDirect call.
+struct RenderContext {
+  const Scene* scene = nullptr;
+  const std::vector<Light>* lights = nullptr;
+  const Material* material = nullptr;
+  const TextureSet* textures = nullptr;
+  const Bsdf* constant_bsdf = nullptr;
+  std::vector<size_t> area_lights;
+  bool textured = false;
+  float offset = 0.0f;
+  int bounces = 0;
+};
+
+// Fills `sp`'s texture-dependent parts and returns the Bsdf to shade it with
+// (`textured_bsdf` holds it when textured).
+const Bsdf& ShadeBsdf(const RenderContext& c, ShadingPoint* sp, Bsdf* textured_bsdf) {
+  if (!c.textured) return *c.constant_bsdf;
+  SurfacePoint p;
+  p.position = sp->position;
+  p.uv = sp->uv;
+  p.frame = sp->frame;
+  const ShadingOverrides overrides = c.textures->Lookup(p);
+  *textured_bsdf = MakeBsdf(*c.material, &overrides);
+  sp->frame = c.textures->PerturbFrame(p);
+  return *textured_bsdf;
+}
+
+// Next-event estimation at one path vertex: for each light k with a sample
+// above the horizon and f > 0, calls emit(k, shadow_ray, contribution), the
+// contribution counting only if the shadow ray is unblocked. The Bsdf is
+// evaluated for up to kChunk lights at once (Bsdf::EvalMany).
+template <typename Emit>
+void SampleLights(const RenderContext& c, const ShadingPoint& sp, const Bsdf& bsdf, const Vec3f& wo,
+                  const Vec2f& u_light, const Rgb& throughput, Emit&& emit) {
+  constexpr int kChunk = 16;
+  const std::vector<Light>& lights = *c.lights;
+  LightSample samples[kChunk];
+  Vec3f wis[kChunk];
+  Rgb fs[kChunk];
+  size_t ks[kChunk];
+  for (size_t k0 = 0; k0 < lights.size(); k0 += kChunk) {
+    const size_t k1 = std::min(lights.size(), k0 + kChunk);
+    int n = 0;
+    for (size_t k = k0; k < k1; ++k) {
+      const LightSample ls = lights[k].SampleLi(sp.position, sp.frame.z, u_light);
+      if (!(ls.pdf > 0.0f) || (ls.radiance <= 0.0f).all()) continue;
+      const Vec3f wi = sp.frame.ToLocal(ls.wi);
+      // Below the horizon: no Bsdf value and no shadow ray.
+      if (wi.z() <= 0.0f) continue;
+      samples[n] = ls;
+      wis[n] = wi;
+      ks[n] = k;
+      ++n;
+    }
+    bsdf.EvalMany(wo, wis, n, fs);
+    for (int i = 0; i < n; ++i) {
+      const Rgb& f = fs[i];
+      if ((f <= 0.0f).all()) continue;
+      const LightSample& ls = samples[i];
+      const Vec3f& wi = wis[i];
+      // MIS with the BSDF sample (power heuristic); delta lights are found by
+      // light sampling only.
+      const float w = ls.delta ? 1.0f : PowerHeuristic(ls.pdf, bsdf.Pdf(wo, wi));
+      emit(ks[i], SpawnRay(sp, ls.wi, c.offset, ls.distance),
+           throughput * f * (w * wi.z() * ls.radiance / ls.pdf));
+    }
+  }
+}
+
+bool SpecularOnly(const Bsdf& bsdf) {
+  // Near-mirror lobes only: light samples would (almost) never land in the
+  // lobe, so BSDF sampling alone carries area lights and the dome.
+  return (bsdf.Flags() & (kBsdfDiffuse | kBsdfGlossy)) == 0;
+}
+
+// The rest of a path after its first vertex's light samples: the BSDF ray
+// (emission of area lights, MIS) and, with bounces, further vertices with
+// scalar shadow rays. Adds into sum[0, num_lights).
+void ContinuePath(const RenderContext& c, PathState& path, Rng& rng, Rgb* sum,
+                  int64_t* shadow_count) {
+  const std::vector<Light>& lights = *c.lights;
+  Rgb throughput = Rgb::Ones();
+  ShadingPoint sp = path.sp;
+  Bsdf textured_bsdf = path.bsdf;
+  const Bsdf* bsdf = c.textured ? &textured_bsdf : c.constant_bsdf;
+  Vec3f wo = path.wo;
+  Vec2f u_bsdf = path.u_bsdf;
+  float u_lobe = path.u_lobe;
+  for (int depth = 0;; ++depth) {
+    const bool specular_only = SpecularOnly(*bsdf);
+    if (depth == c.bounces && c.area_lights.empty()) break;
+    const BsdfSample bs = bsdf->Sample(wo, u_bsdf, u_lobe);
+    if (!bs.valid()) break;
+    const Rgb weight = throughput * bs.f * (std::abs(bs.wi.z()) / bs.pdf);
+    if (!(weight > 0.0f).any() || !weight.allFinite()) break;
+    const Vec3f wi_world = sp.frame.FromLocal(bs.wi);
+    const Ray ray = SpawnRay(sp, wi_world, c.offset, std::numeric_limits<float>::infinity());
+    // One ray serves the next vertex and the emission of every area light.
+    const Hit hit = c.scene->Intersect(ray);
+    for (const size_t k : c.area_lights) {
+      float distance = 0.0f;
+      const Eigen::Array3f le = lights[k].Le(sp.position, wi_world, &distance);
+      if ((le <= 0.0f).all()) continue;
+      if (hit.valid && hit.t < distance) continue;  // the part is in the way
+      const float w =
+          specular_only
+              ? 1.0f
+              : PowerHeuristic(bs.pdf, lights[k].PdfLi(sp.position, sp.frame.z, wi_world));
+      sum[k] += weight * le * w;
+    }
+    throughput = weight;
+    if (depth + 1 > c.bounces || !hit.valid) break;
+    // The next vertex, as the first (same draw order).
+    sp = MakeShadingPoint(*c.scene, ray, hit);
+    bsdf = &ShadeBsdf(c, &sp, &textured_bsdf);
+    wo = sp.frame.ToLocal(-ray.direction);
+    const Vec2f u_light(rng.UniformF(), rng.UniformF());
+    u_bsdf = Vec2f(rng.UniformF(), rng.UniformF());
+    u_lobe = rng.UniformF();
+    if (wo.z() <= 0.0f) break;
+    if (!SpecularOnly(*bsdf)) {
+      SampleLights(c, sp, *bsdf, wo, u_light, throughput,
+                   [&](size_t k, const Ray& shadow, const Rgb& contribution) {
+                     ++*shadow_count;
+                     if (!c.scene->Occluded(shadow)) sum[k] += contribution;
+                   });
+    }
+  }
+}
+
+}  // namespace
+
 RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
                             const std::vector<Light>& lights, const Material& material,
                             const IntegratorOptions& options, ThreadPool& pool,
@@ -110,106 +275,129 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
   const size_t num_lights = lights.size();
   int nx = 1, ny = 1;
   StrataGrid(options.spp, &nx, &ny);
-  const float offset = options.ray_offset_mm > 0.0
-                           ? static_cast<float>(options.ray_offset_mm)
-                           : std::max(1e-6f, 1e-5f * scene.bounds().diagonal());
-  const bool textured = textures != nullptr && !textures->empty();
   const Bsdf constant_bsdf = MakeBsdf(material);
+  RenderContext c;
+  c.scene = &scene;
+  c.lights = &lights;
+  c.material = &material;
+  c.textures = textures;
+  c.constant_bsdf = &constant_bsdf;
+  c.textured = textures != nullptr && !textures->empty();
+  c.offset = options.ray_offset_mm > 0.0 ? static_cast<float>(options.ray_offset_mm)
+                                         : std::max(1e-6f, 1e-5f * scene.bounds().diagonal());
+  c.bounces = options.bounces;
   // Area lights and the dome can be reached by BSDF rays (MIS); delta lights cannot.
-  std::vector<size_t> area_lights;
   for (size_t k = 0; k < num_lights; ++k) {
-    if (!lights[k].is_delta()) area_lights.push_back(k);
+    if (!lights[k].is_delta()) c.area_lights.push_back(k);
   }
+  // Whether paths go on past their first vertex's light samples.
+  const bool continue_paths = options.bounces > 0 || !c.area_lights.empty();
 
   RenderedImages out;
   out.images.resize(num_lights);
-  // Every pixel is written below, so no zero fill (it cost ~4% of a 1-spp capture).
-  for (auto& img : out.images) img = cv::Mat(height, width, CV_32FC3);
+  // Every pixel is written below, so no zero fill (it cost ~4% of a 1-spp
+  // capture); huge pages, because first-touch page faults on 4 KiB pages cost
+  // ~13% of a 1-spp capture (util/huge_pages.h).
+  for (auto& img : out.images) img = MakeHugePageMat(height, width, CV_32FC3);
   std::atomic<int64_t> hits{0}, shadow_rays{0};
   const float inv_spp = 1.0f / static_cast<float>(options.spp);
 
+  // A row at a time: its camera rays in one coherent Embree call, then the
+  // shadow rays of each light in one call (parallel rays for a directional
+  // light). Each pixel's sums see the same terms in the same order as a
+  // pixel-by-pixel loop, and rows never depend on the thread count.
   ParallelFor(pool, 0, height, [&](int64_t row) {
-    std::vector<Rgb> sum(num_lights);
-    int64_t row_hits = 0, row_shadow = 0;
+    thread_local RowScratch scratch;
+    RowScratch& r = scratch;
+    const size_t w = static_cast<size_t>(width);
+    r.pixel_rngs.clear();
     for (int col = 0; col < width; ++col) {
-      std::fill(sum.begin(), sum.end(), Rgb::Zero());
-      const Rng pixel_rng(options.seed, static_cast<uint64_t>(row) * width + col, kRenderStream);
-      for (int s = 0; s < options.spp; ++s) {
-        Rng rng = pixel_rng.Fork(static_cast<uint64_t>(s));
+      r.pixel_rngs.emplace_back(options.seed, static_cast<uint64_t>(row) * width + col,
+                                kRenderStream);
+    }
+    r.rngs.assign(r.pixel_rngs.begin(), r.pixel_rngs.end());
+    r.camera_rays.resize(w);
+    r.hits.resize(w);
+    if (continue_paths) r.paths.resize(w);
+    r.sums.assign(w * num_lights, Rgb::Zero());
+    r.pending.resize(num_lights);
+    r.shadow_rays.resize(num_lights);
+    int64_t row_hits = 0, row_shadow = 0;
+    for (int s = 0; s < options.spp; ++s) {
+      for (int col = 0; col < width; ++col) {
+        Rng& rng = r.rngs[col];
+        rng = r.pixel_rngs[col].Fork(static_cast<uint64_t>(s));
         const float jx = rng.UniformF(), jy = rng.UniformF();
         const Vec2f cell = StratifiedSample2D(s, nx, ny, Vec2f(jx, jy));
-        Ray ray =
+        r.camera_rays[col] =
             camera.GenerateRay(col - 0.5 + cell.x(), static_cast<double>(row) - 0.5 + cell.y());
-        Rgb throughput = Rgb::Ones();
-        Hit hit = scene.Intersect(ray);
-        for (int depth = 0; depth <= options.bounces; ++depth) {
-          if (!hit.valid) break;
-          if (depth == 0) ++row_hits;
-          ShadingPoint sp = MakeShadingPoint(scene, ray, hit);
-          // Untextured: the one constant Bsdf, not copied per hit.
-          Bsdf textured_bsdf;
-          if (textured) {
-            SurfacePoint p;
-            p.position = sp.position;
-            p.uv = sp.uv;
-            p.frame = sp.frame;
-            const ShadingOverrides overrides = textures->Lookup(p);
-            textured_bsdf = MakeBsdf(material, &overrides);
-            sp.frame = textures->PerturbFrame(p);
-          }
-          const Bsdf& bsdf = textured ? textured_bsdf : constant_bsdf;
-          const Vec3f wo = sp.frame.ToLocal(-ray.direction);
-          // Drawn whether used or not, so that the stream never depends on the lights.
-          const Vec2f u_light(rng.UniformF(), rng.UniformF());
-          const Vec2f u_bsdf(rng.UniformF(), rng.UniformF());
-          const float u_lobe = rng.UniformF();
-          if (wo.z() <= 0.0f) break;
-          // Near-mirror lobes only: light samples would (almost) never land in
-          // the lobe, so BSDF sampling alone carries area lights and the dome.
-          const bool specular_only = (bsdf.Flags() & (kBsdfDiffuse | kBsdfGlossy)) == 0;
-          if (!specular_only) {
-            for (size_t k = 0; k < num_lights; ++k) {
-              const LightSample ls = lights[k].SampleLi(sp.position, sp.frame.z, u_light);
-              if (!(ls.pdf > 0.0f) || (ls.radiance <= 0.0f).all()) continue;
-              const Vec3f wi = sp.frame.ToLocal(ls.wi);
-              if (wi.z() <= 0.0f) continue;
-              const Rgb f = bsdf.Eval(wo, wi);
-              if ((f <= 0.0f).all()) continue;
-              ++row_shadow;
-              if (scene.Occluded(SpawnRay(sp, ls.wi, offset, ls.distance))) continue;
-              // MIS with the BSDF sample below (power heuristic); delta lights
-              // are found by light sampling only.
-              const float w = ls.delta ? 1.0f : PowerHeuristic(ls.pdf, bsdf.Pdf(wo, wi));
-              sum[k] += throughput * f * (w * wi.z() * ls.radiance / ls.pdf);
-            }
-          }
-          if (depth == options.bounces && area_lights.empty()) break;
-          const BsdfSample bs = bsdf.Sample(wo, u_bsdf, u_lobe);
-          if (!bs.valid()) break;
-          const Rgb weight = throughput * bs.f * (std::abs(bs.wi.z()) / bs.pdf);
-          if (!(weight > 0.0f).any() || !weight.allFinite()) break;
-          const Vec3f wi_world = sp.frame.FromLocal(bs.wi);
-          ray = SpawnRay(sp, wi_world, offset, std::numeric_limits<float>::infinity());
-          // One ray serves the next vertex and the emission of every area light.
-          hit = scene.Intersect(ray);
-          for (const size_t k : area_lights) {
-            float distance = 0.0f;
-            const Eigen::Array3f le = lights[k].Le(sp.position, wi_world, &distance);
-            if ((le <= 0.0f).all()) continue;
-            if (hit.valid && hit.t < distance) continue;  // the part is in the way
-            const float w =
-                specular_only
-                    ? 1.0f
-                    : PowerHeuristic(bs.pdf, lights[k].PdfLi(sp.position, sp.frame.z, wi_world));
-            sum[k] += weight * le * w;
-          }
-          throughput = weight;
+      }
+      scene.IntersectBatch(r.camera_rays.data(), w, r.hits.data(), /*coherent=*/true);
+      for (size_t k = 0; k < num_lights; ++k) {
+        r.pending[k].clear();
+        r.shadow_rays[k].clear();
+      }
+      for (int col = 0; col < width; ++col) {
+        if (continue_paths) r.paths[col].alive = false;
+        const Hit& hit = r.hits[col];
+        if (!hit.valid) continue;
+        ++row_hits;
+        Rng& rng = r.rngs[col];
+        const Ray& ray = r.camera_rays[col];
+        ShadingPoint sp = MakeShadingPoint(scene, ray, hit);
+        Bsdf textured_bsdf;
+        const Bsdf& bsdf = ShadeBsdf(c, &sp, &textured_bsdf);
+        const Vec3f wo = sp.frame.ToLocal(-ray.direction);
+        // Drawn whether used or not, so that the stream never depends on the lights.
+        const Vec2f u_light(rng.UniformF(), rng.UniformF());
+        const Vec2f u_bsdf(rng.UniformF(), rng.UniformF());
+        const float u_lobe = rng.UniformF();
+        if (wo.z() <= 0.0f) continue;
+        if (!SpecularOnly(bsdf)) {
+          SampleLights(c, sp, bsdf, wo, u_light, Rgb::Ones(),
+                       [&](size_t k, const Ray& shadow, const Rgb& contribution) {
+                         r.shadow_rays[k].push_back(shadow);
+                         r.pending[k].push_back(PendingShadow{col, contribution});
+                       });
+        }
+        if (continue_paths) {
+          PathState& path = r.paths[col];
+          path.sp = sp;
+          if (c.textured) path.bsdf = textured_bsdf;
+          path.wo = wo;
+          path.u_bsdf = u_bsdf;
+          path.u_lobe = u_lobe;
+          path.alive = true;
         }
       }
       for (size_t k = 0; k < num_lights; ++k) {
-        const Rgb v = sum[k] * inv_spp;
-        // BGR, as OpenCV and image/io.h.
-        out.images[k].at<cv::Vec3f>(static_cast<int>(row), col) = cv::Vec3f(v[2], v[1], v[0]);
+        const size_t n = r.shadow_rays[k].size();
+        if (n == 0) continue;
+        row_shadow += static_cast<int64_t>(n);
+        r.occluded.resize(n);
+        // Parallel rays from neighbouring points: coherent for a directional light.
+        scene.OccludedBatch(r.shadow_rays[k].data(), n, r.occluded.data(),
+                            lights[k].kind == LightKind::kDirectional);
+        for (size_t i = 0; i < n; ++i) {
+          if (r.occluded[i]) continue;
+          const PendingShadow& p = r.pending[k][i];
+          r.sums[static_cast<size_t>(p.col) * num_lights + k] += p.contribution;
+        }
+      }
+      if (continue_paths) {
+        for (int col = 0; col < width; ++col) {
+          if (!r.paths[col].alive) continue;
+          ContinuePath(c, r.paths[col], r.rngs[col], &r.sums[static_cast<size_t>(col) * num_lights],
+                       &row_shadow);
+        }
+      }
+    }
+    for (size_t k = 0; k < num_lights; ++k) {
+      // BGR, as OpenCV and image/io.h.
+      cv::Vec3f* dst = out.images[k].ptr<cv::Vec3f>(static_cast<int>(row));
+      for (int col = 0; col < width; ++col) {
+        const Rgb v = r.sums[static_cast<size_t>(col) * num_lights + k] * inv_spp;
+        dst[col] = cv::Vec3f(v[2], v[1], v[0]);
       }
     }
     hits += row_hits;

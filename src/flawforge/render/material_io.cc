@@ -90,11 +90,18 @@ std::string RelativeTo(const std::string& p, const fs::path& dir) {
   return rel.empty() ? p : rel.generic_string();
 }
 
+// Whether `material` is `{file: PATH}`, an include; `type: measured` uses
+// `file` for its BRDF table instead.
+bool IsInclude(const recipe::Dict& material) {
+  if (!material.Has("file")) return false;
+  return !(material.Contains("type") && material.GetString("type", "") == "measured");
+}
+
 }  // namespace
 
 MaterialFile ParseMaterialSection(const recipe::Dict& material) {
   MaterialFile out;
-  if (material.Has("file")) {
+  if (IsInclude(material)) {
     for (const std::string& key : material.Keys()) {
       if (key != "file") {
         material.Fail(key, "'" + key + "' beside 'file' in a material section",
@@ -133,7 +140,7 @@ MaterialFile LoadMaterialFile(const std::string& path) {
               "write the material's keys under 'material:'");
   }
   const recipe::Dict material = root.Child("material");
-  if (material.Has("file")) {
+  if (IsInclude(material)) {
     material.Fail("file", "a material file may not include another",
                   "copy the included material's keys here");
   }
@@ -185,6 +192,28 @@ std::string MaterialFileYaml(const Material& m, const TextureOptions& textures,
       s.Key("coat_ior", m.coat_ior);
       s.Key("coat_tint", m.coat_tint);
       break;
+    case MaterialType::kWard:
+      s.Key("type", "ward");
+      s.Key("kd", m.base_color);
+      s.Key("ks", m.ward_ks);
+      s.Key("alpha_x", m.ward_alpha_x);
+      s.Key("alpha_y", m.ward_alpha_y);
+      break;
+    case MaterialType::kLafortune:
+      s.Key("type", "lafortune");
+      s.Key("kd", m.base_color);
+      out << "  lobes:\n";
+      for (int j = 0; j < m.lafortune_num_lobes && j < kMaxLafortuneLobes; ++j) {
+        const LafortuneLobe& l = m.lafortune_lobes[j];
+        out << "    - {cx: " << Num(l.cx) << ", cy: " << Num(l.cy) << ", cz: " << Num(l.cz)
+            << ", n: " << Num(l.n) << ", rho: " << Num(l.rho) << "}\n";
+      }
+      break;
+    case MaterialType::kMeasured:
+      s.Key("type", "measured");
+      s.Key("file", Quoted(m.measured_file));
+      s.Key("tint", m.measured_tint);
+      break;
   }
   if (HasAnyMap(textures)) WriteTextures(out, textures);
   return out.str();
@@ -197,7 +226,9 @@ void WriteMaterialFile(const std::string& path, const Material& material,
   for (std::string* p : {&t.base_color, &t.roughness, &t.metallic, &t.normal}) {
     *p = RelativeTo(*p, dir);
   }
-  WriteFileAtomic(path, MaterialFileYaml(material, t, comment));
+  Material m = material;
+  m.measured_file = RelativeTo(m.measured_file, dir);
+  WriteFileAtomic(path, MaterialFileYaml(m, t, comment));
 }
 
 }  // namespace flawforge::render

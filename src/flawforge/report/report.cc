@@ -46,7 +46,7 @@ std::string Escape(const std::string& s) {
   return out;
 }
 
-std::string Base64(const std::string& data) {
+std::string Base64Text(const std::string& data) {
   static const char kTable[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
   std::string out;
   out.reserve((data.size() + 2) / 3 * 4);
@@ -342,7 +342,7 @@ std::string Gallery(const std::vector<GalleryItem>& items) {
       const std::string name = std::filesystem::path(it.path).filename().string();
       row << "<figure class=\"gallery-item\" title=\"" << Escape(it.path) << "\">"
           << "<img alt=\"" << outcome << " patch " << Escape(name)
-          << "\" src=\"data:image/png;base64," << Base64(png) << "\"/>"
+          << "\" src=\"data:image/png;base64," << Base64Text(png) << "\"/>"
           << "<figcaption><b>score " << Number(it.score) << "</b>";
       if (std::isfinite(it.depth_um)) row << "<br/>depth " << Fmt("%.3g", it.depth_um) << " µm";
       row << "<br/><span class=\"path\">" << Escape(name) << "</span></figcaption></figure>";
@@ -407,6 +407,13 @@ footer{color:#888;font-size:11px;text-align:center;margin-top:24px}
 )css";
 
 }  // namespace
+
+std::string HtmlEscape(const std::string& s) { return Escape(s); }
+std::string Base64(const std::string& data) { return Base64Text(data); }
+const char* ReportStyle() { return kStyle; }
+std::string PngDataUri(const cv::Mat& image) {
+  return "data:image/png;base64," + Base64Text(image::Encode(image, ".png"));
+}
 
 std::string RenderReportHtml(const ReportInput& input) {
   const ClassificationReport& r = input.classification;

@@ -40,6 +40,14 @@ struct ReportInput {
 
 // The page as a string.
 std::string RenderReportHtml(const ReportInput& input);
+
+// Building blocks for other self-contained pages (compare-optics): text
+// escaped for HTML, bytes as base64, the report's style sheet (CSS), and an
+// image as an inline `data:image/png;base64,...` URI (8-bit BGR or grey).
+std::string HtmlEscape(const std::string& s);
+std::string Base64(const std::string& data);
+const char* ReportStyle();
+std::string PngDataUri(const cv::Mat& image);
 // Writes the page atomically to `path`; throws flawforge::Error on failure.
 void WriteReportHtml(const ReportInput& input, const std::string& path);
 
