@@ -11,6 +11,7 @@
 #include <string>
 
 #include "flawforge/exe/commands.h"
+#include "flawforge/fit/material_fit.h"
 #include "flawforge/image/io.h"
 #include "flawforge/ps/normal_io.h"
 #include "flawforge/render/aov.h"
@@ -80,7 +81,7 @@ RenderSummary RunRender(const RenderCommandOptions& opts) {
     throw Error("the output folder is not empty", out.string(),
                 "choose a new or empty folder for -o so that nothing in it is overwritten");
   }
-  render::SceneOptions scene_options = render::LoadScene(opts.scene_path);
+  render::SceneOptions scene_options = fit::LoadSceneAllowingFit(opts.scene_path);
   if (opts.threads >= 0) scene_options.render.threads = opts.threads;
   render::BuiltScene built = render::BuildScene(scene_options);
   ThreadPool pool(scene_options.render.threads);

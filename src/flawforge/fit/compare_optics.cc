@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "flawforge/fit/material_fit.h"
 #include "flawforge/fit/photo.h"
 #include "flawforge/fit/texture_fit.h"
 #include "flawforge/fit/texture_folder.h"
@@ -98,7 +99,7 @@ CompareOpticsResult RunCompareOptics(const CompareOpticsRequest& request) {
     throw Error("the output folder is not empty", out.string(),
                 "choose a new or empty folder for -o so that nothing in it is overwritten");
   }
-  render::SceneOptions scene = render::LoadScene(request.scene_path);
+  render::SceneOptions scene = fit::LoadSceneAllowingFit(request.scene_path);
   if (request.threads >= 0) scene.render.threads = request.threads;
   const render::MaterialFile brdf = render::LoadMaterialFile(request.brdf_path);
   if (HasMaps(brdf.textures)) {

@@ -574,6 +574,12 @@ MaterialFitResult FitMaterial(const render::SceneOptions& scene, const std::vect
   return result;
 }
 
+render::SceneOptions LoadSceneAllowingFit(const std::string& path) {
+  const recipe::Dict root = recipe::Dict::Load(path);
+  if (root.Has("fit")) ParseMaterialFitOptions(root.Child("fit"));
+  return render::ParseScene(root);
+}
+
 MaterialFitResult RunFitMaterial(const FitMaterialRequest& request) {
   if (request.scene_path.empty()) throw Error("no scene recipe given", {}, "give SCENE.yaml");
   if (request.output_path.empty()) {

@@ -85,6 +85,11 @@ struct MaterialFitOptions {
 // at file:line). Check() is the caller's, once the material is known.
 MaterialFitOptions ParseMaterialFitOptions(const recipe::Dict& fit);
 
+// Loads a scene recipe that may also hold a `fit:` section (as fit-material's
+// recipes do), so that the same file renders, compares and fits: the section
+// is parsed and checked (a bad key there is still an error), then set aside.
+render::SceneOptions LoadSceneAllowingFit(const std::string& path);
+
 // What a fit produced.
 struct MaterialFitResult {
   // The scene's material (clamped into the bounds) and the fitted one.

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
@@ -18,12 +19,14 @@
 #include "flawforge/render/scene.h"
 #include "flawforge/testing/cli_runner.h"
 #include "flawforge/testing/test_util.h"
+#include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
 #include "flawforge/util/thread_pool.h"
 
 namespace flawforge::fit {
 namespace {
 
+namespace fs = std::filesystem;
 using testing::ScratchDir;
 
 // A half cylinder seen side-on by a telecentric camera (normals sweep across
@@ -424,6 +427,30 @@ std::vector<std::string> WriteInputs(const ScratchDir& dir, const std::string& s
     args.push_back(p);
   }
   return args;
+}
+
+TEST(MaterialFit, SceneWithAFitSectionLoadsForOtherCommands) {
+  // The example recipe renders, compares and fits: its `fit:` is checked, then set aside.
+  const render::SceneOptions scene = LoadSceneAllowingFit(
+      (flawforge::testing::SourceDir() / "examples" / "fit_material_cylinder.yaml").string());
+  EXPECT_EQ(scene.lights.size(), 4u);
+  EXPECT_THROW(
+      render::LoadScene(
+          (flawforge::testing::SourceDir() / "examples" / "fit_material_cylinder.yaml").string()),
+      Error);
+  // A typo inside `fit:` is still an error.
+  const flawforge::testing::ScratchDir dir;
+  const fs::path bad = dir / "bad.yaml";
+  {
+    std::ofstream f(bad);
+    f << SceneText(16, "fit:\n  params: [roughness]\n  los: l1\n");
+  }
+  try {
+    LoadSceneAllowingFit(bad.string());
+    ADD_FAILURE() << "no error for fit.los";
+  } catch (const Error& e) {
+    EXPECT_NE(e.Format().find("los"), std::string::npos) << e.Format();
+  }
 }
 
 TEST(FitMaterialCommand, WritesMaterialReportAndImages) {

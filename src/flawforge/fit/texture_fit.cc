@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
+#include "flawforge/fit/material_fit.h"
 #include "flawforge/fit/photo.h"
 #include "flawforge/image/io.h"
 #include "flawforge/render/aov.h"
@@ -599,7 +600,7 @@ std::string RunFitTextures(const FitTexturesRun& run) {
     throw Error("the output folder is not empty", out.string(),
                 "choose a new or empty folder for -o so that nothing in it is overwritten");
   }
-  render::SceneOptions scene = render::LoadScene(run.scene_path);
+  render::SceneOptions scene = fit::LoadSceneAllowingFit(run.scene_path);
   if (run.fit.threads > 0) scene.render.threads = run.fit.threads;
   const render::BuiltScene built = render::BuildScene(scene);
   if (run.photo_paths.size() != built.lights.size()) {
