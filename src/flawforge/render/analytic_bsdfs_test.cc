@@ -7,6 +7,7 @@
 
 #include "flawforge/recipe/dict.h"
 #include "flawforge/render/bsdf.h"
+#include "flawforge/render/bsdf_testing.h"
 #include "flawforge/render/chi2_test_util.h"
 #include "flawforge/render/material_io.h"
 #include "flawforge/util/error.h"
@@ -69,32 +70,6 @@ std::vector<NamedBsdf> TestBsdfs() {
   grazing.lobes[0] = Lobe(-1.0f, -1.0f, 0.6f, 4, 1.0f);  // grows toward grazing
   out.push_back({"lafortune grazing", Bsdf(grazing), true});
   return out;
-}
-
-Vec3f Direction(float theta, float phi) {
-  return SphericalDirection(std::sin(theta), std::cos(theta), phi);
-}
-
-struct Estimate {
-  double mean = 0.0, sigma = 0.0;
-};
-
-// Mean and standard error of the brightest channel over n_side² stratified samples.
-template <typename Fn>
-Estimate Integrate(int n_side, uint64_t seed, Fn&& weight) {
-  Rng rng(seed, 0, Stream::kUser);
-  const int n = n_side * n_side;
-  Eigen::Array3d sum = Eigen::Array3d::Zero(), sum2 = Eigen::Array3d::Zero();
-  for (int i = 0; i < n; ++i) {
-    const Vec2f u = StratifiedSample2D(i, n_side, n_side, Vec2f(rng.UniformF(), rng.UniformF()));
-    const Eigen::Array3d v = weight(u, rng.UniformF()).template cast<double>();
-    sum += v;
-    sum2 += v * v;
-  }
-  const Eigen::Array3d mean = sum / n;
-  int c = 0;
-  mean.maxCoeff(&c);
-  return {mean[c], std::sqrt(std::max(0.0, sum2[c] / n - mean[c] * mean[c]) / n)};
 }
 
 TEST(AnalyticBsdfTest, WhiteFurnaceAtMostOneAndEstimatorsAgree) {

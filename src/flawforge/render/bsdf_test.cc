@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "flawforge/recipe/dict.h"
+#include "flawforge/render/bsdf_testing.h"
 #include "flawforge/render/chi2_test_util.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/rng.h"
@@ -83,37 +84,6 @@ std::vector<NamedBsdf> TestBsdfs() {
   strong.specular_tint = Rgb(1.0f, 0.7f, 0.4f);
   out.push_back({"principled", "principled ior=3 level=1 tinted", MakeBsdf(strong), 0.4f, true});
   return out;
-}
-
-Vec3f Direction(float theta, float phi) {
-  return SphericalDirection(std::sin(theta), std::cos(theta), phi);
-}
-
-// Mean and standard error of the brightest channel of an RGB estimate (the
-// channel is chosen after averaging: the mean of per-sample maxima would be
-// biased upward for coloured lobes).
-struct Estimate {
-  double mean = 0.0, sigma = 0.0;
-};
-
-template <typename Fn>
-Estimate Integrate(int n_side, uint64_t seed, Fn&& sample_weight) {
-  Rng rng(seed, 0, Stream::kUser);
-  const int n = n_side * n_side;
-  Eigen::Array3d sum = Eigen::Array3d::Zero(), sum2 = Eigen::Array3d::Zero();
-  for (int i = 0; i < n; ++i) {
-    const Vec2f u = StratifiedSample2D(i, n_side, n_side, Vec2f(rng.UniformF(), rng.UniformF()));
-    const Eigen::Array3d v = sample_weight(u, rng.UniformF()).template cast<double>();
-    sum += v;
-    sum2 += v * v;
-  }
-  const Eigen::Array3d mean = sum / n;
-  int c = 0;
-  mean.maxCoeff(&c);
-  Estimate e;
-  e.mean = mean[c];
-  e.sigma = std::sqrt(std::max(0.0, sum2[c] / n - mean[c] * mean[c]) / n);
-  return e;
 }
 
 // Reflected energy ∫ f cosθi dωi for wo, by the BSDF's own sampling.

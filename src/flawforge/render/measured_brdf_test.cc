@@ -16,6 +16,7 @@
 #include "flawforge/geometry/parts.h"
 #include "flawforge/recipe/dict.h"
 #include "flawforge/render/bsdf.h"
+#include "flawforge/render/bsdf_testing.h"
 #include "flawforge/render/chi2_test_util.h"
 #include "flawforge/render/integrator.h"
 #include "flawforge/render/material_io.h"
@@ -30,10 +31,6 @@ namespace flawforge::render {
 namespace {
 
 using flawforge::testing::ScratchDir;
-
-Vec3f Direction(float theta, float phi) {
-  return SphericalDirection(std::sin(theta), std::cos(theta), phi);
-}
 
 // A table sampled from an analytic BSDF at the cell positions; cells whose
 // directions fall below the horizon stay invalid, as in MERL's files.
