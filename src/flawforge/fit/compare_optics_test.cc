@@ -2,10 +2,9 @@
 
 #include <gtest/gtest.h>
 
-#include <cstdlib>
 #include <map>
 #include <nlohmann/json.hpp>
-#include <opencv2/imgcodecs.hpp>
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
 
@@ -13,6 +12,7 @@
 #include "flawforge/render/integrator.h"
 #include "flawforge/render/scene.h"
 #include "flawforge/render/sensor.h"
+#include "flawforge/testing/chromium.h"
 #include "flawforge/testing/cli_runner.h"
 #include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
@@ -100,8 +100,6 @@ Fixture MakeFixture(const testing::ScratchDir& dir) {
   return f;
 }
 
-int RunWithTimeout(const std::string& cmd) { return std::system(("timeout 60 " + cmd).c_str()); }
-
 TEST(CompareOptics, BothScoresHighestAndThePageRendersInChromium) {
   testing::ScratchDir dir;
   const Fixture f = MakeFixture(dir);
@@ -146,27 +144,9 @@ TEST(CompareOptics, BothScoresHighestAndThePageRendersInChromium) {
   const std::string page = ReadFile(html);
   EXPECT_EQ(page.find("http://"), std::string::npos);
   EXPECT_EQ(page.find("https://"), std::string::npos);
-  ASSERT_EQ(std::system("command -v chromium > /dev/null 2>&1"), 0)
-      << "chromium is not installed (scripts/setup installs it)";
-  const fs::path png = dir / "shot.png", dom = dir / "dom.html";
-  const std::string flags =
-      "--headless --no-sandbox --disable-gpu --disable-background-networking "
-      "--user-data-dir=" +
-      (dir / "profile").string();
-  ASSERT_EQ(
-      RunWithTimeout("chromium " + flags + " --screenshot=" + png.string() +
-                     " --window-size=1200,1400 file://" + html.string() + " > /dev/null 2>&1"),
-      0);
-  const cv::Mat shot = cv::imread(png.string(), cv::IMREAD_GRAYSCALE);
-  ASSERT_FALSE(shot.empty());
-  EXPECT_EQ(shot.cols, 1200);
-  cv::Scalar mean, stddev;
-  cv::meanStdDev(shot, mean, stddev);
-  EXPECT_GT(stddev[0], 10.0) << "screenshot looks blank";
-  ASSERT_EQ(RunWithTimeout("chromium " + flags + " --dump-dom file://" + html.string() + " > " +
-                           dom.string() + " 2>/dev/null"),
-            0);
-  const std::string d = ReadFile(dom);
+  testing::ChromiumPage chromium;
+  ASSERT_TRUE(testing::LoadInChromium(html, dir.path(), 1200, 1400, &chromium));
+  const std::string& d = chromium.dom;
   EXPECT_NE(d.find("id=\"compare-table\""), std::string::npos);
   for (const char* row : {"row-brdf", "row-texture", "row-both"}) {
     EXPECT_NE(d.find(row), std::string::npos) << row;

@@ -27,6 +27,7 @@ namespace flawforge::fit {
 namespace {
 
 namespace fs = std::filesystem;
+using testing::ErrorOf;
 using testing::ScratchDir;
 
 // A half cylinder seen side-on by a telecentric camera (normals sweep across
@@ -294,18 +295,6 @@ TEST(MaterialFit, SameResultOnAnyThreadCount) {
   const MaterialFitResult a = FitMaterial(one, photos, o), b = FitMaterial(two, photos, o);
   EXPECT_EQ(a.values_fitted, b.values_fitted);
   EXPECT_EQ(a.total_fitted, b.total_fitted);
-}
-
-// The error text of `f`, which must throw flawforge::Error.
-template <typename F>
-std::string ErrorOf(F&& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.Format();
-  }
-  ADD_FAILURE() << "no error";
-  return {};
 }
 
 TEST(MaterialFit, Errors) {

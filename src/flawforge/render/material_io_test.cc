@@ -18,21 +18,11 @@ namespace flawforge::render {
 namespace {
 
 namespace fs = std::filesystem;
+using flawforge::testing::ErrorOf;
 
 void WriteText(const fs::path& path, const std::string& text) {
   std::ofstream f(path);
   f << text;
-}
-
-// The error text of `f()`, or "" when it does not throw.
-template <typename F>
-std::string ErrorOf(F&& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.Format();
-  }
-  return "";
 }
 
 TEST(MaterialIo, PrincipledRoundTripsExactly) {

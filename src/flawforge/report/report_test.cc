@@ -2,10 +2,9 @@
 
 #include <gtest/gtest.h>
 
-#include <cstdlib>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "flawforge/testing/chromium.h"
 #include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
@@ -108,34 +107,14 @@ TEST(Report, WriteFailsOnBadPath) {
   EXPECT_THROW(WriteReportHtml(SyntheticInput(), (dir / "file" / "report.html").string()), Error);
 }
 
-// Runs `cmd` with a time limit; returns its exit status.
-int RunWithTimeout(const std::string& cmd) { return std::system(("timeout 60 " + cmd).c_str()); }
-
+// Chromium must be there (scripts/setup installs it): a missing one fails.
 TEST(Report, RendersInHeadlessChromium) {
-  if (std::system("command -v chromium > /dev/null 2>&1") != 0) {
-    GTEST_SKIP() << "chromium is not installed (scripts/setup installs it)";
-  }
   testing::ScratchDir dir;
-  const fs::path html = dir / "report.html", png = dir / "shot.png", dom = dir / "dom.html";
+  const fs::path html = dir / "report.html";
   WriteReportHtml(SyntheticInput(), html.string());
-  const std::string flags =
-      "--headless --no-sandbox --disable-gpu --disable-background-networking "
-      "--user-data-dir=" +
-      (dir / "profile").string();
-  ASSERT_EQ(
-      RunWithTimeout("chromium " + flags + " --screenshot=" + png.string() +
-                     " --window-size=1200,2000 file://" + html.string() + " > /dev/null 2>&1"),
-      0);
-  const cv::Mat shot = cv::imread(png.string(), cv::IMREAD_GRAYSCALE);
-  ASSERT_FALSE(shot.empty());
-  EXPECT_EQ(shot.cols, 1200);
-  cv::Scalar mean, stddev;
-  cv::meanStdDev(shot, mean, stddev);
-  EXPECT_GT(stddev[0], 10.0) << "screenshot looks blank";
-  ASSERT_EQ(RunWithTimeout("chromium " + flags + " --dump-dom file://" + html.string() + " > " +
-                           dom.string() + " 2>/dev/null"),
-            0);
-  ExpectParts(ReadFile(dom));
+  testing::ChromiumPage page;
+  ASSERT_TRUE(testing::LoadInChromium(html, dir.path(), 1200, 2000, &page));
+  ExpectParts(page.dom);
 }
 
 }  // namespace

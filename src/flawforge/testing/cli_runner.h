@@ -1,4 +1,5 @@
-// Runs the flawforge executable from tests (path in env FF_CLI, set by CTest).
+// Runs the flawforge executable (path in env FF_CLI, set by CTest) and other
+// programs from tests.
 #pragma once
 
 #include <sys/wait.h>
@@ -24,36 +25,49 @@ inline std::string CliPath() {
   return cli != nullptr ? cli : "build/bin/flawforge";
 }
 
-// Starts the CLI with `args` and extra environment `env` ("NAME=value");
-// stdout/stderr go to stdout.txt / stderr.txt in `dir`.
-inline pid_t SpawnCli(const std::vector<std::string>& args, const std::filesystem::path& dir,
-                      const std::vector<std::string>& env = {}) {
+// Starts `program` (looked up on PATH when it has no '/') with `args` and
+// extra environment `env` ("NAME=value"); its stdout and stderr go to the
+// files named.
+inline pid_t SpawnProgram(const std::string& program, const std::vector<std::string>& args,
+                          const std::filesystem::path& stdout_path,
+                          const std::filesystem::path& stderr_path,
+                          const std::vector<std::string>& env = {}) {
   std::fflush(stdout);  // else the child flushes our buffered output a second time
   std::fflush(stderr);
   const pid_t pid = fork();
   if (pid == 0) {
-    const std::string out = (dir / "stdout.txt").string(), err = (dir / "stderr.txt").string();
+    const std::string out = stdout_path.string(), err = stderr_path.string();
     if (!freopen(out.c_str(), "w", stdout) || !freopen(err.c_str(), "w", stderr)) _exit(127);
     for (const auto& e : env) putenv(const_cast<char*>(e.c_str()));
     std::vector<char*> argv;
-    const std::string cli = CliPath();
-    argv.push_back(const_cast<char*>(cli.c_str()));
+    argv.push_back(const_cast<char*>(program.c_str()));
     for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
     argv.push_back(nullptr);
-    execv(cli.c_str(), argv.data());
+    execvp(program.c_str(), argv.data());
     _exit(127);
   }
   return pid;
 }
 
+// Waits for `pid` to end; its exit code, or 128 + N for a death by signal N.
+inline int WaitForExit(pid_t pid) {
+  int status = 0;
+  waitpid(pid, &status, 0);
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+}
+
+// Starts the CLI with `args` and extra environment `env` ("NAME=value");
+// stdout/stderr go to stdout.txt / stderr.txt in `dir`.
+inline pid_t SpawnCli(const std::vector<std::string>& args, const std::filesystem::path& dir,
+                      const std::vector<std::string>& env = {}) {
+  return SpawnProgram(CliPath(), args, dir / "stdout.txt", dir / "stderr.txt", env);
+}
+
 // Runs the CLI to completion; exit code 128 + N for a death by signal N.
 inline CliResult RunCli(const std::vector<std::string>& args, const std::filesystem::path& dir,
                         const std::vector<std::string>& env = {}) {
-  const pid_t pid = SpawnCli(args, dir, env);
-  int status = 0;
-  waitpid(pid, &status, 0);
   CliResult r;
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  r.exit_code = WaitForExit(SpawnCli(args, dir, env));
   r.out = ReadFile(dir / "stdout.txt");
   r.err = ReadFile(dir / "stderr.txt");
   return r;

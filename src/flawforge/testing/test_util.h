@@ -8,6 +8,7 @@
 #include <map>
 #include <string>
 
+#include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
 
 namespace flawforge::testing {
@@ -56,6 +57,19 @@ inline std::map<std::string, std::string> TreeHashes(const fs::path& root) {
 inline fs::path SourceDir() {
   const char* s = std::getenv("FF_SOURCE_DIR");
   return s != nullptr ? fs::path(s) : fs::current_path();
+}
+
+// The full text of the flawforge::Error that `f()` throws; a test failure
+// (and "") when it throws none.
+template <typename F>
+std::string ErrorOf(F&& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.Format();
+  }
+  ADD_FAILURE() << "no flawforge::Error thrown";
+  return {};
 }
 
 }  // namespace flawforge::testing
