@@ -304,8 +304,9 @@ struct Material {
   int lafortune_num_lobes = 1;
   // Lafortune lobes (only the first lafortune_num_lobes count).
   std::array<LafortuneLobe, kMaxLafortuneLobes> lafortune_lobes{};
-  // Measured: the table (loaded once by ParseMaterial, shared by copies), the
-  // path it was read from, and a per-channel tint ∈ [0, 2] multiplying it.
+  // Measured: the table (recipe key `table:`, loaded once by ParseMaterial,
+  // shared by copies; required), the path it was read from, and a per-channel
+  // tint ∈ [0, 2] multiplying it.
   std::shared_ptr<const MeasuredBrdf> measured;
   std::string measured_file;
   Rgb measured_tint = Rgb::Constant(1.0f);
@@ -332,6 +333,7 @@ struct ShadingOverrides {
 Material ParseMaterial(const recipe::Dict& dict);
 
 // The BSDF of `material` at one point, with texture overrides if given.
+// Throws flawforge::Error for a measured material without its table.
 Bsdf MakeBsdf(const Material& material, const ShadingOverrides* overrides = nullptr);
 
 }  // namespace flawforge::render

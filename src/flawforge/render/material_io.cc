@@ -90,8 +90,8 @@ std::string RelativeTo(const std::string& p, const fs::path& dir) {
   return rel.empty() ? p : rel.generic_string();
 }
 
-// Whether `material` is `{file: PATH}`, an include; `type: measured` uses
-// `file` for its BRDF table instead.
+// Whether `material` is `{file: PATH}`, an include. A `type: measured` with
+// an old `file:` (now `table:`) is left to ParseMaterial, which says so.
 bool IsInclude(const recipe::Dict& material) {
   if (!material.Has("file")) return false;
   return !(material.Contains("type") && material.GetString("type", "") == "measured");
@@ -211,7 +211,7 @@ std::string MaterialFileYaml(const Material& m, const TextureOptions& textures,
       break;
     case MaterialType::kMeasured:
       s.Key("type", "measured");
-      s.Key("file", Quoted(m.measured_file));
+      s.Key("table", Quoted(m.measured_file));
       s.Key("tint", m.measured_tint);
       break;
   }

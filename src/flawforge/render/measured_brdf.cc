@@ -561,8 +561,9 @@ class SampleGrid {
  public:
   SampleGrid(const std::vector<Vec3f>& points, float cell) : points_(points), cell_(cell) {
     lo_ = Vec3f(-0.01f, -kHalfPi - 0.01f, -kHalfPi - 0.01f);
+    // Every embedded coordinate is at most pi / 2.
+    const float hi = kHalfPi + 0.01f;
     for (int a = 0; a < 3; ++a) {
-      const float hi = a == 0 ? kHalfPi + 0.01f : kHalfPi + 0.01f;
       dims_[a] = std::max(1, static_cast<int>(std::ceil((hi - lo_[a]) / cell_)));
     }
     std::vector<int> counts(static_cast<size_t>(dims_[0] * dims_[1] * dims_[2]) + 1, 0);
@@ -762,8 +763,13 @@ float MeasuredBsdf::Pdf(const Vec3f& wo, const Vec3f& wi) const { return table->
 namespace internal {
 
 void ParseMeasuredKeys(const recipe::Dict& dict, Material* m) {
-  std::string path = dict.RequireString("file");
-  if (path.empty()) dict.Fail("file", "'file' is empty", "name a .binary or .csv BRDF file");
+  // `file:` means "include a material file" everywhere; the table is `table:`.
+  if (dict.Has("file")) {
+    dict.Fail("file", "a measured material names its BRDF table with 'table:', not 'file:'",
+              "rename 'file:' to 'table:' ('file:' alone includes a material file)");
+  }
+  std::string path = dict.RequireString("table");
+  if (path.empty()) dict.Fail("table", "'table' is empty", "name a .binary or .csv BRDF file");
   const std::filesystem::path dir = std::filesystem::path(dict.file()).parent_path();
   if (!std::filesystem::path(path).is_absolute() && !dir.empty()) {
     path = (dir / path).lexically_normal().string();
@@ -771,7 +777,7 @@ void ParseMeasuredKeys(const recipe::Dict& dict, Material* m) {
   try {
     m->measured = MeasuredBrdf::Load(path);
   } catch (const Error& e) {
-    throw Error(e.what_text(), dict.LocationOf("file") + " (" + e.where() + ")", e.fix());
+    throw Error(e.what_text(), dict.LocationOf("table") + " (" + e.where() + ")", e.fix());
   }
   m->measured_file = path;
   const std::vector<double> tint = dict.GetDoubles("tint", {1.0, 1.0, 1.0});

@@ -182,8 +182,9 @@ std::vector<BrdfMeasurement> ReadBrdfCsv(const std::string& path);
 void WriteBrdfCsv(const std::string& path, const std::vector<BrdfMeasurement>& samples);
 
 namespace internal {
-// Reads the keys of `type: measured` (file, relative to the recipe's folder,
-// and tint) into `m`, loading the table; errors at the key's file:line.
+// Reads the keys of `type: measured` (table, relative to the recipe's folder,
+// and tint) into `m`, loading the table; errors at the key's file:line (an
+// old `file:` key is an error saying to use `table:`).
 void ParseMeasuredKeys(const recipe::Dict& dict, Material* m);
 }  // namespace internal
 

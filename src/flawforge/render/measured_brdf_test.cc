@@ -595,7 +595,7 @@ TEST(MeasuredBrdfTest, MaterialParsesLoadsOnceAndWritesBack) {
   Tabulate(LambertOf(albedo), 8, 8, 16)->WriteMerl((dir / "brdfs/paint.binary").string());
   const std::string recipe = (dir / "scene.yaml").string();
   const recipe::Dict d =
-      recipe::Dict::Parse("type: measured\nfile: brdfs/paint.binary\ntint: [0.5, 1, 1]\n", recipe);
+      recipe::Dict::Parse("type: measured\ntable: brdfs/paint.binary\ntint: [0.5, 1, 1]\n", recipe);
   const Material m = ParseMaterial(d);
   d.ReportUnused();
   ASSERT_EQ(m.type, MaterialType::kMeasured);
@@ -630,20 +630,65 @@ TEST(MeasuredBrdfTest, MaterialParsesLoadsOnceAndWritesBack) {
   ASSERT_EQ(back.material.type, MaterialType::kMeasured);
   EXPECT_FLOAT_EQ(back.material.measured_tint[0], 0.5f);
   EXPECT_NEAR(MakeBsdf(back.material).Eval(wo, wi)[2], albedo[2] * kInvPi, 1e-5f);
-  // A recipe's material section with type measured is not an include.
+  EXPECT_NE(text.find("table: "), std::string::npos) << text;
+  EXPECT_EQ(text.find("file: "), std::string::npos) << text;
   const recipe::Dict section =
-      recipe::Dict::Parse("type: measured\nfile: brdfs/paint.binary\n", recipe);
+      recipe::Dict::Parse("type: measured\ntable: brdfs/paint.binary\n", recipe);
   EXPECT_EQ(ParseMaterialSection(section).material.type, MaterialType::kMeasured);
+  // The table key was once `file:`, which now only ever includes a material
+  // file: a measured material with it says to use `table:`, from a recipe's
+  // section and from a material file alike.
+  const recipe::Dict old_key =
+      recipe::Dict::Parse("type: measured\nfile: brdfs/paint.binary\n", recipe);
+  ExpectError([&] { ParseMaterial(old_key); }, "scene.yaml:2", "'table:', not 'file:'");
+  ExpectError([&] { ParseMaterialSection(old_key); }, "scene.yaml:2", "'table:', not 'file:'");
+  const std::string old_file = (dir / "old.yaml").string();
+  WriteFileAtomic(old_file, "version: 1\nmaterial: {type: measured, file: brdfs/paint.binary}\n");
+  ExpectError([&] { LoadMaterialFile(old_file); }, "old.yaml:2", "'table:', not 'file:'");
 
   // Errors: a missing table names the recipe line and the path; a bad tint.
-  const recipe::Dict missing = recipe::Dict::Parse("type: measured\nfile: nope.binary\n", recipe);
+  const recipe::Dict missing = recipe::Dict::Parse("type: measured\ntable: nope.binary\n", recipe);
   ExpectError([&] { ParseMaterial(missing); }, "scene.yaml:2", "could not open");
   ExpectError([&] { ParseMaterial(missing); }, "nope.binary", "could not open");
   const recipe::Dict no_file = recipe::Dict::Parse("type: measured\n", recipe);
   ExpectError([&] { ParseMaterial(no_file); }, "scene.yaml", "required");
   const recipe::Dict bad_tint =
-      recipe::Dict::Parse("type: measured\nfile: brdfs/paint.binary\ntint: [3, 1, 1]\n", recipe);
+      recipe::Dict::Parse("type: measured\ntable: brdfs/paint.binary\ntint: [3, 1, 1]\n", recipe);
   ExpectError([&] { ParseMaterial(bad_tint); }, "scene.yaml:3", "tint");
+}
+
+// A measured material built in code without its table is an error wherever
+// it would be used, not a null dereference at the first Eval.
+TEST(MeasuredBrdfTest, MaterialWithoutTableIsAnError) {
+  Material m;
+  m.type = MaterialType::kMeasured;
+  ExpectError([&] { m.Check(); }, "table", "no BRDF table");
+  ExpectError([&] { MakeBsdf(m); }, "table", "no BRDF table");
+  ShadingOverrides ov;
+  ov.has_base_color = true;
+  ExpectError([&] { MakeBsdf(m, &ov); }, "table", "no BRDF table");
+  m.measured_file = "brdfs/paint.binary";  // named, but never loaded
+  ExpectError([&] { MakeBsdf(m); }, "brdfs/paint.binary", "no BRDF table");
+  try {
+    m.Check();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.field(), "table");
+  }
+  // The renderer makes its Bsdf before any worker runs, so it throws too.
+  Device device{DeviceOptions{.threads = 1}};
+  Scene scene{device};
+  scene.AddMesh(Plate(20));
+  scene.Commit();
+  Light sun;
+  sun.kind = LightKind::kDirectional;
+  sun.direction = Vec3f(0.0f, 0.0f, 1.0f);
+  ThreadPool pool(2);
+  ExpectError([&] { RenderDirect(scene, Telecentric(8, 4), {sun}, m, IntegratorOptions{}, pool); },
+              "brdfs/paint.binary", "no BRDF table");
+  // With a table it renders.
+  m.measured = Tabulate(LambertOf(Rgb::Constant(0.5f)), 4, 4, 8);
+  EXPECT_NO_THROW(m.Check());
+  EXPECT_NO_THROW(MakeBsdf(m));
 }
 
 }  // namespace
