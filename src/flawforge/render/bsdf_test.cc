@@ -159,7 +159,22 @@ TEST(BsdfTest, NonNegativeZeroBelowHorizonAndReciprocal) {
 // Eval's values exactly (images stay bit-identical), zeros below the horizon.
 TEST(BsdfTest, EvalManyEqualsEval) {
   Rng rng(6, 0, Stream::kUser);
-  for (const NamedBsdf& nb : TestBsdfs()) {
+  std::vector<NamedBsdf> cases = TestBsdfs();
+  // Tinted metals: their F82-tint Fresnel is not 1, unlike the white grid's
+  // (EvalMany evaluates them 8 lights per SIMD call).
+  Material metal = Principled(0.35f, 1.0f, 0.0f, 0.0f);
+  metal.base_color = Rgb(0.91f, 0.5f, 0.2f);
+  metal.specular_tint = Rgb(0.8f, 0.9f, 0.6f);
+  cases.push_back({"principled", "tinted bare metal", MakeBsdf(metal), 0.35f, false});
+  metal.anisotropic = 0.7f;
+  cases.push_back({"principled", "tinted anisotropic metal", MakeBsdf(metal), 0.35f, false});
+  Material conductor;
+  conductor.type = MaterialType::kConductor;
+  conductor.roughness = 0.2f;
+  conductor.conductor_f0 = Rgb(0.95f, 0.6f, 0.3f);
+  conductor.specular_tint = Rgb(0.7f, 0.8f, 0.9f);
+  cases.push_back({"conductor", "tinted f0/f82 conductor", MakeBsdf(conductor), 0.2f, false});
+  for (const NamedBsdf& nb : cases) {
     for (int i = 0; i < 50; ++i) {
       const Vec3f wo = SampleUniformSphere(Vec2f(rng.UniformF(), rng.UniformF()));
       Vec3f wi[9];

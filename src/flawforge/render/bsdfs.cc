@@ -1,13 +1,22 @@
 // The BSDF kinds of bsdf.h, the shared Fresnel terms, and the material parser.
+#include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstring>
 #include <string>
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 
 #include "flawforge/recipe/dict.h"
 #include "flawforge/render/analytic_bsdfs.h"
 #include "flawforge/render/bsdf.h"
 #include "flawforge/render/measured_brdf.h"
 #include "flawforge/util/error.h"
+
+// The 8-lane vectors of EvalGgxF82x8 never cross a non-inlined call by value
+// (GCC reports this ABI note at the end of the file, so it is off file-wide).
+#pragma GCC diagnostic ignored "-Wpsabi"
 
 namespace flawforge::render {
 
@@ -44,18 +53,27 @@ Rgb FresnelConductor(float cos_i, const Rgb& eta, const Rgb& k) {
   return out;
 }
 
-Rgb FresnelF82Tint(float cos_i, const Rgb& f0, const Rgb& f82) {
-  const float mu = std::clamp(cos_i, 0.0f, 1.0f);
-  const float m = 1.0f - mu;
-  const float m5 = (m * m) * (m * m) * m;
-  const Rgb schlick = f0 + (Rgb::Constant(1.0f) - f0) * m5;
+namespace {
+
+// The dip b of F82-tint: F = Schlick(f0) − b · μ(1 − μ)^6, clamped to [0, 1].
+Rgb F82TintDip(const Rgb& f0, const Rgb& f82) {
   // Schlick at μ̄ = 1/7 (θ ≈ 82°), where the tint is pinned.
   constexpr float kM = 6.0f / 7.0f;
   const float m5_bar = (kM * kM) * (kM * kM) * kM;
   const Rgb schlick_bar = f0 + (Rgb::Constant(1.0f) - f0) * m5_bar;
   // b · μ(1-μ)^6 subtracts (1 - f82) of Schlick at μ̄; 1/(μ̄(1-μ̄)^6) = 7^7/6^6.
   constexpr float kInvBasis = 823543.0f / 46656.0f;
-  const Rgb b = schlick_bar * (Rgb::Constant(1.0f) - f82) * kInvBasis;
+  return schlick_bar * (Rgb::Constant(1.0f) - f82) * kInvBasis;
+}
+
+}  // namespace
+
+Rgb FresnelF82Tint(float cos_i, const Rgb& f0, const Rgb& f82) {
+  const float mu = std::clamp(cos_i, 0.0f, 1.0f);
+  const float m = 1.0f - mu;
+  const float m5 = (m * m) * (m * m) * m;
+  const Rgb schlick = f0 + (Rgb::Constant(1.0f) - f0) * m5;
+  const Rgb b = F82TintDip(f0, f82);
   const float m6 = m5 * m;
   return (schlick - b * (mu * m6)).cwiseMax(0.0f).cwiseMin(1.0f);
 }
@@ -357,6 +375,118 @@ Rgb Bsdf::Eval(const Vec3f& wo, const Vec3f& wi) const {
 
 namespace {
 
+// A GGX reflection lobe with F82-tint Fresnel, f = F82(wo·wm) · D·G/(4 cosθo
+// cosθi) — the bare-metal Principled and the f0/f82 conductor — for 8 wi at
+// once, one lane per light: the operations of ConductorBsdf::Eval in the same
+// order, so the same bits (IEEE lanes, fp-contract off; bsdf_test checks
+// EvalMany == Eval). Built for AVX2 and for baseline x86-64 (two SSE halves).
+struct GgxF82Lobe {
+  Vec3f wo = Vec3f::UnitZ();  // wo.z > 0
+  GgxDistribution ggx;
+  float lambda_o = 0.0f;  // Λ(wo)
+  Rgb f0 = Rgb::Zero();
+  Rgb f82 = Rgb::Ones();
+  Rgb dip = Rgb::Zero();  // F82TintDip(f0, f82)
+
+  GgxF82Lobe(const Vec3f& wo_in, const GgxDistribution& g, const Rgb& f0_in, const Rgb& f82_in)
+      : wo(wo_in),
+        ggx(g),
+        lambda_o(g.Lambda(wo_in)),
+        f0(f0_in),
+        f82(f82_in),
+        dip(F82TintDip(f0_in, f82_in)) {}
+};
+
+#if defined(__x86_64__)
+typedef float F8 __attribute__((vector_size(32)));
+typedef int I8 __attribute__((vector_size(32)));
+
+inline __attribute__((always_inline)) F8 Broadcast8(float v) { return F8{} + v; }
+
+// Lane-wise sqrt (GCC does not vectorise std::sqrt at -O2): two SSE halves,
+// which the AVX2 build fuses.
+inline __attribute__((always_inline)) F8 Sqrt8(F8 v) {
+  __m128 half[2];
+  std::memcpy(half, &v, sizeof v);
+  half[0] = _mm_sqrt_ps(half[0]);
+  half[1] = _mm_sqrt_ps(half[1]);
+  std::memcpy(&v, half, sizeof v);
+  return v;
+}
+
+// f[i] for wi[i], i in [0, 8); lanes with wi.z ≤ 0 or a degenerate half
+// vector give 0.
+__attribute__((target_clones("avx2", "default"))) void EvalGgxF82x8(const GgxF82Lobe& p,
+                                                                    const Vec3f* wi, Rgb* f) {
+  F8 x, y, z;
+  for (int i = 0; i < 8; ++i) {
+    x[i] = wi[i].x();
+    y[i] = wi[i].y();
+    z[i] = wi[i].z();
+  }
+  const F8 zero = Broadcast8(0.0f), one = Broadcast8(1.0f);
+  const GgxDistribution& g = p.ggx;
+  const float cr = g.cos_rotation, sr = g.sin_rotation;
+  // HalfVector: wm = (wo + wi) / |wo + wi|.
+  const F8 hx = p.wo.x() + x, hy = p.wo.y() + y, hz = p.wo.z() + z;
+  const F8 len = Sqrt8(hx * hx + (hy * hy + hz * hz));
+  const I8 ok = (z > zero) & (len > Broadcast8(1e-7f));
+  const F8 mx = hx / len, my = hy / len, mz = hz / len;
+  const F8 cos_h = p.wo.x() * mx + (p.wo.y() * my + p.wo.z() * mz);
+  // D(wm), in the anisotropy axes.
+  const F8 ax = cr * mx + sr * my, ay = -sr * mx + cr * my;
+  const F8 tx = ax / g.alpha_x, ty = ay / g.alpha_y;
+  const F8 e = (tx * tx + ty * ty) + mz * mz;
+  const float pi_axy = kPi * g.alpha_x * g.alpha_y;
+  const F8 d = mz <= zero ? zero : one / (((pi_axy * e) * e));
+  // Λ(wi), and G = 1 / (1 + Λ(wo) + Λ(wi)).
+  const F8 bx = cr * x + sr * y, by = -sr * x + cr * y;
+  const F8 z2 = z * z;
+  const F8 sx = bx * g.alpha_x, sy = by * g.alpha_y;
+  const F8 a2_tan2 = (sx * sx + sy * sy) / z2;
+  const F8 lambda_i = z2 == zero ? Broadcast8(1e30f) : 0.5f * (Sqrt8(one + a2_tan2) - one);
+  const F8 mf = d * (one / ((1.0f + p.lambda_o) + lambda_i)) / ((4.0f * p.wo.z()) * z);
+  // FresnelF82Tint(cos_h).
+  const F8 mu = cos_h < zero ? zero : (one < cos_h ? one : cos_h);
+  const F8 m = one - mu;
+  const F8 m5 = ((m * m) * (m * m)) * m;
+  const F8 t = mu * (m5 * m);
+  F8 rgb[3];
+  for (int ch = 0; ch < 3; ++ch) {
+    F8 v = (p.f0[ch] + (1.0f - p.f0[ch]) * m5) - p.dip[ch] * t;
+    v = v < zero ? zero : v;
+    v = one < v ? one : v;
+    rgb[ch] = ok ? v * mf : zero;
+  }
+  for (int i = 0; i < 8; ++i) f[i] = Rgb(rgb[0][i], rgb[1][i], rgb[2][i]);
+}
+#else
+void EvalGgxF82x8(const GgxF82Lobe& p, const Vec3f* wi, Rgb* f) {
+  ConductorBsdf c;
+  c.ggx = p.ggx;
+  c.fresnel = ConductorBsdf::FresnelModel::kF82Tint;
+  c.f0 = p.f0;
+  c.f82 = p.f82;
+  for (int i = 0; i < 8; ++i) f[i] = c.Eval(p.wo, wi[i]);
+}
+#endif
+
+// EvalGgxF82x8 over n wi, 8 at a time (the last group padded).
+void EvalGgxF82Many(const GgxF82Lobe& p, const Vec3f* wi, int n, Rgb* f) {
+  for (int i0 = 0; i0 < n; i0 += 8) {
+    const int m = std::min(8, n - i0);
+    if (m == 8) {
+      EvalGgxF82x8(p, wi + i0, f + i0);
+      continue;
+    }
+    Vec3f w[8];
+    Rgb v[8];
+    for (int i = 0; i < 8; ++i) w[i] = i < m ? wi[i0 + i] : Vec3f::UnitZ();
+    EvalGgxF82x8(p, w, v);
+    for (int i = 0; i < m; ++i) f[i0 + i] = v[i];
+  }
+}
+
 // PrincipledBsdf::Eval for many wi: the lobe weights and Smith's Λ(wo) once,
 // then per wi the same operations in the same order (bit-identical values).
 void PrincipledEvalMany(const PrincipledBsdf& b, const Vec3f& wo, const Vec3f* wi, int n, Rgb* f) {
@@ -364,10 +494,14 @@ void PrincipledEvalMany(const PrincipledBsdf& b, const Vec3f& wo, const Vec3f* w
     for (int i = 0; i < n; ++i) f[i] = Rgb::Zero();
     return;
   }
-  const bool bare_metal = b.metallic >= 1.0f && b.coat_weight <= 0.0f;
+  if (b.metallic >= 1.0f && b.coat_weight <= 0.0f) {
+    // A bare metal: Eval's single F82-tint lobe.
+    EvalGgxF82Many(GgxF82Lobe(wo, b.ggx, b.base_color, b.specular_tint), wi, n, f);
+    return;
+  }
   float coat_albedo = 0.0f, spec_albedo = 0.0f;
-  PrincipledBsdf::Lobes l;
-  if (!bare_metal) l = LobeWeights(b, std::clamp(wo.z(), 0.0f, 1.0f), &coat_albedo, &spec_albedo);
+  const PrincipledBsdf::Lobes l =
+      LobeWeights(b, std::clamp(wo.z(), 0.0f, 1.0f), &coat_albedo, &spec_albedo);
   const float lambda_o = b.ggx.Lambda(wo);
   const float coat_lambda_o = b.coat_weight > 0.0f ? b.coat_ggx.Lambda(wo) : 0.0f;
   for (int i = 0; i < n; ++i) {
@@ -380,10 +514,6 @@ void PrincipledEvalMany(const PrincipledBsdf& b, const Vec3f& wo, const Vec3f* w
     // MicrofacetTerm with G = 1 / (1 + Λ(wo) + Λ(wi)).
     const float mf = b.ggx.D(wm) * (1.0f / (1.0f + lambda_o + b.ggx.Lambda(wi[i]))) /
                      (4.0f * wo.z() * wi[i].z());
-    if (bare_metal) {
-      f[i] = FresnelF82Tint(cos_h, b.base_color, b.specular_tint) * mf;
-      continue;
-    }
     Rgb v = l.diffuse * kInvPi;
     if (b.coat_weight > 0.0f) {
       const float coat_mf = b.coat_ggx.D(wm) *
@@ -402,6 +532,11 @@ void PrincipledEvalMany(const PrincipledBsdf& b, const Vec3f& wo, const Vec3f* w
 void Bsdf::EvalMany(const Vec3f& wo, const Vec3f* wi, int n, Rgb* f) const {
   if (const auto* p = std::get_if<PrincipledBsdf>(&impl_)) {
     PrincipledEvalMany(*p, wo, wi, n, f);
+    return;
+  }
+  if (const auto* c = std::get_if<ConductorBsdf>(&impl_);
+      c != nullptr && c->fresnel == ConductorBsdf::FresnelModel::kF82Tint && wo.z() > 0.0f) {
+    EvalGgxF82Many(GgxF82Lobe(wo, c->ggx, c->f0, c->f82), wi, n, f);
     return;
   }
   std::visit(
@@ -467,6 +602,17 @@ const MetalPreset* FindMetal(const std::string& name) {
   return nullptr;
 }
 
+// A measured material shades only with its table; one built in code without
+// MeasuredBrdf::Load would otherwise dereference null at the first Eval.
+void CheckMeasuredTable(const Material& m) {
+  if (m.type != MaterialType::kMeasured || m.measured != nullptr) return;
+  throw Error("a measured material has no BRDF table",
+              m.measured_file.empty() ? "material 'table'" : m.measured_file,
+              "give 'table: FILE' (.binary or .csv) in the material, or set Material::measured "
+              "from MeasuredBrdf::Load in code")
+      .WithField("table");
+}
+
 }  // namespace
 
 void Material::Check() const {
@@ -494,8 +640,7 @@ void Material::Check() const {
   internal::CheckAnalyticMaterial(*this);
   FF_CHECK_OPTION((measured_tint >= 0.0f).all() && (measured_tint <= 2.0f).all(), "tint",
                   "use linear RGB factors in [0, 2]");
-  FF_CHECK_OPTION(type != MaterialType::kMeasured || measured != nullptr, "file",
-                  "give the measured BRDF's file (.binary or .csv)");
+  CheckMeasuredTable(*this);
 }
 
 std::vector<MaterialParam> Material::Params() {
@@ -660,6 +805,7 @@ Bsdf MakeBsdf(const Material& material, const ShadingOverrides* overrides) {
     case MaterialType::kLafortune:
       return internal::MakeAnalyticBsdf(material, base_color);
     case MaterialType::kMeasured: {
+      CheckMeasuredTable(material);
       // A base-colour map multiplies the tint.
       Rgb tint = material.measured_tint;
       if (overrides != nullptr && overrides->has_base_color) tint *= base_color;

@@ -76,6 +76,21 @@ Eigen::Vector3f FaceNormal(const std::vector<float>& vertices, const uint32_t* t
   return len > 0.0 ? Eigen::Vector3f((n / len).cast<float>()) : Eigen::Vector3f::UnitZ();
 }
 
+// ∂p/∂u of triangle `t` from its UVs, or world x where there are none or
+// they are degenerate.
+Eigen::Vector3f UvTangent(const geometry::TriangleMesh& mesh, size_t t) {
+  if (mesh.uvs.empty()) return Eigen::Vector3f::UnitX();
+  const geometry::Triangle& tri = mesh.triangles[t];
+  const Eigen::Vector3f e1 = mesh.positions[tri[1]] - mesh.positions[tri[0]];
+  const Eigen::Vector3f e2 = mesh.positions[tri[2]] - mesh.positions[tri[0]];
+  const Eigen::Vector2f d1 = mesh.uvs[tri[1]] - mesh.uvs[tri[0]];
+  const Eigen::Vector2f d2 = mesh.uvs[tri[2]] - mesh.uvs[tri[0]];
+  const float det = d1.x() * d2.y() - d1.y() * d2.x();
+  if (!(std::abs(det) > 1e-20f)) return Eigen::Vector3f::UnitX();
+  const Eigen::Vector3f dpdu = (d2.y() * e1 - d1.y() * e2) / det;
+  return dpdu.squaredNorm() > 0.0f ? dpdu : Eigen::Vector3f::UnitX();
+}
+
 // Per-thread ray buffers of the batch queries, grown on demand and reused.
 thread_local std::vector<RTCRayHit> tls_ray_hits;
 thread_local std::vector<RTCRay> tls_rays;
@@ -169,6 +184,8 @@ uint32_t Scene::AddMesh(geometry::TriangleMesh mesh, const std::string& where) {
     }
     entry.face_normals[t] = FaceNormal(entry.vertices, &entry.indices[3 * t]);
   }
+  entry.tangents.resize(mesh.num_triangles());
+  for (size_t t = 0; t < mesh.num_triangles(); ++t) entry.tangents[t] = UvTangent(mesh, t);
 
   RTCGeometry geom = rtcNewGeometry(device_->handle(), RTC_GEOMETRY_TYPE_TRIANGLE);
   device_->ThrowIfError("creating a triangle geometry");

@@ -122,6 +122,11 @@ class Scene {
 
   // The mesh `mesh_id` as added.
   const geometry::TriangleMesh& mesh(uint32_t mesh_id) const { return *meshes_[mesh_id].mesh; }
+  // The shading tangent of a triangle, computed once: ∂p/∂u from its UVs
+  // (unnormalised), or world x where the mesh has no UVs or they are degenerate.
+  const Eigen::Vector3f& tangent(uint32_t mesh_id, uint32_t triangle) const {
+    return meshes_[mesh_id].tangents[triangle];
+  }
   // Number of meshes.
   size_t num_meshes() const { return meshes_.size(); }
   // Bounds of all meshes (zero box if empty).
@@ -135,6 +140,8 @@ class Scene {
     std::vector<uint32_t> indices;
     // Unit geometric normal per triangle (Hit::geometric_normal), computed once.
     std::vector<Eigen::Vector3f> face_normals;
+    // tangent() per triangle.
+    std::vector<Eigen::Vector3f> tangents;
   };
   Hit MakeHit(uint32_t geom_id, uint32_t prim_id, float u, float v, float t) const;
 

@@ -110,6 +110,26 @@ TEST(EmbreeTest, StreamMatchesSingleRays) {
   EXPECT_LT(num_hits, 257);
 }
 
+// The shading tangent is ∂p/∂u of the UVs, world x without (or with degenerate) UVs.
+TEST(EmbreeTest, TangentIsDpDuOfTheUvs) {
+  Device device(DeviceOptions{.threads = 1});
+  Scene scene(device);
+  geometry::TriangleMesh wide = OneTriangle();
+  wide.positions[1] = Vector3f(2, 0, 0);  // u runs 0..1 over 2 mm of x
+  wide.uvs = {Eigen::Vector2f(0, 0), Eigen::Vector2f(1, 0), Eigen::Vector2f(0, 1)};
+  geometry::TriangleMesh turned = OneTriangle();
+  turned.uvs = {Eigen::Vector2f(0, 0), Eigen::Vector2f(0, 1), Eigen::Vector2f(1, 0)};
+  geometry::TriangleMesh degenerate = OneTriangle();
+  degenerate.uvs.assign(3, Eigen::Vector2f(0.5f, 0.5f));
+  const uint32_t a = scene.AddMesh(wide), b = scene.AddMesh(turned);
+  const uint32_t c = scene.AddMesh(degenerate), d = scene.AddMesh(OneTriangle(1.0f));
+  scene.Commit();
+  EXPECT_NEAR((scene.tangent(a, 0) - Vector3f(2, 0, 0)).norm(), 0.0f, 1e-6f);
+  EXPECT_NEAR((scene.tangent(b, 0) - Vector3f(0, 1, 0)).norm(), 0.0f, 1e-6f);
+  EXPECT_EQ(scene.tangent(c, 0), Vector3f::UnitX());
+  EXPECT_EQ(scene.tangent(d, 0), Vector3f::UnitX());
+}
+
 TEST(EmbreeTest, BadMeshesAreErrors) {
   Device device(DeviceOptions{.threads = 1});
   {

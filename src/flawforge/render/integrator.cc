@@ -51,33 +51,24 @@ ShadingPoint MakeShadingPoint(const Scene& scene, const Ray& ray, const Hit& hit
     ns = -ns;
   }
   sp.geometric_normal = ng;
-  Vec3f tangent = Vec3f::UnitX();
   if (!mesh.uvs.empty()) {
     sp.uv = w0 * mesh.uvs[tri[0]] + hit.u * mesh.uvs[tri[1]] + hit.v * mesh.uvs[tri[2]];
-    const Vec3f e1 = mesh.positions[tri[1]] - mesh.positions[tri[0]];
-    const Vec3f e2 = mesh.positions[tri[2]] - mesh.positions[tri[0]];
-    const Vec2f d1 = mesh.uvs[tri[1]] - mesh.uvs[tri[0]];
-    const Vec2f d2 = mesh.uvs[tri[2]] - mesh.uvs[tri[0]];
-    const float det = d1.x() * d2.y() - d1.y() * d2.x();
-    if (std::abs(det) > 1e-20f) {
-      const Vec3f dpdu = (d2.y() * e1 - d1.y() * e2) / det;
-      if (dpdu.squaredNorm() > 0.0f) tangent = dpdu;
-    }
   }
-  sp.frame = Frame::FromXZ(tangent, ns);
+  sp.frame = Frame::FromXZ(scene.tangent(hit.mesh_id, hit.triangle), ns);
   return sp;
 }
 
-// A ray leaving `sp` toward `dir`, offset to the side `dir` points to.
-Ray SpawnRay(const ShadingPoint& sp, const Vec3f& dir, float offset, float distance) {
-  Ray r;
+// Sets *r to a ray leaving `sp` toward `dir`, offset to the side `dir` points
+// to (in place: shadow rays go straight into their batch). Always inlined:
+// GCC leaves it a call in the large row loop, once per light and hit.
+inline __attribute__((always_inline)) void SpawnRay(const ShadingPoint& sp, const Vec3f& dir,
+                                                    float offset, float distance, Ray* r) {
   const float side = sp.geometric_normal.dot(dir) >= 0.0f ? 1.0f : -1.0f;
-  r.origin = sp.position + side * offset * sp.geometric_normal;
-  r.direction = dir;
-  r.t_near = 0.0f;
-  r.t_far = std::isfinite(distance) ? std::max(0.0f, distance - 2.0f * offset)
-                                    : std::numeric_limits<float>::infinity();
-  return r;
+  r->origin = sp.position + side * offset * sp.geometric_normal;
+  r->direction = dir;
+  r->t_near = 0.0f;
+  r->t_far = std::isfinite(distance) ? std::max(0.0f, distance - 2.0f * offset)
+                                     : std::numeric_limits<float>::infinity();
 }
 
 // The power heuristic (β = 2) weight of a sample drawn with density `pdf_a`
@@ -119,15 +110,16 @@ struct PendingShadow {
 
 // Per-thread scratch of one image row, grown on demand and reused by every row.
 struct RowScratch {
-  std::vector<Rng> pixel_rngs;
   std::vector<Rng> rngs;
   std::vector<Ray> camera_rays;
   std::vector<Hit> hits;
   std::vector<PathState> paths;
   std::vector<Rgb> sums;  // col-major: sums[col * num_lights + k]
-  // Per light: the pending contributions and their shadow rays.
+  // Per light: the pending contributions and their shadow rays, at most one
+  // per pixel of the row; num_pending[k] of them are in use.
   std::vector<std::vector<PendingShadow>> pending;
   std::vector<std::vector<Ray>> shadow_rays;
+  std::vector<size_t> num_pending;
   std::vector<uint8_t> occluded;
 };
 
@@ -139,6 +131,10 @@ struct RenderContext {
   const TextureSet* textures = nullptr;
   const Bsdf* constant_bsdf = nullptr;
   std::vector<size_t> area_lights;
+  // Per light: its sample where that is the same at every point (a
+  // directional light's: light.h), so that it is drawn once, not per hit.
+  std::vector<LightSample> fixed_samples;
+  std::vector<uint8_t> has_fixed_sample;
   bool textured = false;
   float offset = 0.0f;
   int bounces = 0;
@@ -159,15 +155,17 @@ const Bsdf& ShadeBsdf(const RenderContext& c, ShadingPoint* sp, Bsdf* textured_b
 }
 
 // Next-event estimation at one path vertex: for each light k with a sample
-// above the horizon and f > 0, calls emit(k, shadow_ray, contribution), the
-// contribution counting only if the shadow ray is unblocked. The Bsdf is
-// evaluated for up to kChunk lights at once (Bsdf::EvalMany).
+// above the horizon and f > 0, calls emit(k, light_sample, contribution), the
+// contribution counting only if the shadow ray toward the sample (SpawnRay)
+// is unblocked. The Bsdf is evaluated for up to kChunk lights at once
+// (Bsdf::EvalMany).
 template <typename Emit>
 void SampleLights(const RenderContext& c, const ShadingPoint& sp, const Bsdf& bsdf, const Vec3f& wo,
                   const Vec2f& u_light, const Rgb& throughput, Emit&& emit) {
   constexpr int kChunk = 16;
   const std::vector<Light>& lights = *c.lights;
-  LightSample samples[kChunk];
+  LightSample drawn[kChunk];
+  const LightSample* samples[kChunk];
   Vec3f wis[kChunk];
   Rgb fs[kChunk];
   size_t ks[kChunk];
@@ -175,9 +173,13 @@ void SampleLights(const RenderContext& c, const ShadingPoint& sp, const Bsdf& bs
     const size_t k1 = std::min(lights.size(), k0 + kChunk);
     int n = 0;
     for (size_t k = k0; k < k1; ++k) {
-      const LightSample ls = lights[k].SampleLi(sp.position, sp.frame.z, u_light);
-      if (!(ls.pdf > 0.0f) || (ls.radiance <= 0.0f).all()) continue;
-      const Vec3f wi = sp.frame.ToLocal(ls.wi);
+      const LightSample* ls = &c.fixed_samples[k];
+      if (!c.has_fixed_sample[k]) {
+        drawn[n] = lights[k].SampleLi(sp.position, sp.frame.z, u_light);
+        ls = &drawn[n];
+      }
+      if (!(ls->pdf > 0.0f) || (ls->radiance <= 0.0f).all()) continue;
+      const Vec3f wi = sp.frame.ToLocal(ls->wi);
       // Below the horizon: no Bsdf value and no shadow ray.
       if (wi.z() <= 0.0f) continue;
       samples[n] = ls;
@@ -189,13 +191,12 @@ void SampleLights(const RenderContext& c, const ShadingPoint& sp, const Bsdf& bs
     for (int i = 0; i < n; ++i) {
       const Rgb& f = fs[i];
       if ((f <= 0.0f).all()) continue;
-      const LightSample& ls = samples[i];
+      const LightSample& ls = *samples[i];
       const Vec3f& wi = wis[i];
       // MIS with the BSDF sample (power heuristic); delta lights are found by
       // light sampling only.
       const float w = ls.delta ? 1.0f : PowerHeuristic(ls.pdf, bsdf.Pdf(wo, wi));
-      emit(ks[i], SpawnRay(sp, ls.wi, c.offset, ls.distance),
-           throughput * f * (w * wi.z() * ls.radiance / ls.pdf));
+      emit(ks[i], ls, throughput * f * (w * wi.z() * ls.radiance / ls.pdf));
     }
   }
 }
@@ -227,7 +228,8 @@ void ContinuePath(const RenderContext& c, PathState& path, Rng& rng, Rgb* sum,
     const Rgb weight = throughput * bs.f * (std::abs(bs.wi.z()) / bs.pdf);
     if (!(weight > 0.0f).any() || !weight.allFinite()) break;
     const Vec3f wi_world = sp.frame.FromLocal(bs.wi);
-    const Ray ray = SpawnRay(sp, wi_world, c.offset, std::numeric_limits<float>::infinity());
+    Ray ray;
+    SpawnRay(sp, wi_world, c.offset, std::numeric_limits<float>::infinity(), &ray);
     // One ray serves the next vertex and the emission of every area light.
     const Hit hit = c.scene->Intersect(ray);
     for (const size_t k : c.area_lights) {
@@ -253,8 +255,10 @@ void ContinuePath(const RenderContext& c, PathState& path, Rng& rng, Rgb* sum,
     if (wo.z() <= 0.0f) break;
     if (!SpecularOnly(*bsdf)) {
       SampleLights(c, sp, *bsdf, wo, u_light, throughput,
-                   [&](size_t k, const Ray& shadow, const Rgb& contribution) {
+                   [&](size_t k, const LightSample& ls, const Rgb& contribution) {
                      ++*shadow_count;
+                     Ray shadow;
+                     SpawnRay(sp, ls.wi, c.offset, ls.distance, &shadow);
                      if (!c.scene->Occluded(shadow)) sum[k] += contribution;
                    });
     }
@@ -287,8 +291,14 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
                                          : std::max(1e-6f, 1e-5f * scene.bounds().diagonal());
   c.bounces = options.bounces;
   // Area lights and the dome can be reached by BSDF rays (MIS); delta lights cannot.
+  c.fixed_samples.resize(num_lights);
+  c.has_fixed_sample.assign(num_lights, 0);
   for (size_t k = 0; k < num_lights; ++k) {
     if (!lights[k].is_delta()) c.area_lights.push_back(k);
+    if (lights[k].kind == LightKind::kDirectional) {
+      c.fixed_samples[k] = lights[k].SampleLi(Vec3f::Zero(), Vec3f::UnitZ(), Vec2f::Zero());
+      c.has_fixed_sample[k] = 1;
+    }
   }
   // Whether paths go on past their first vertex's light samples.
   const bool continue_paths = options.bounces > 0 || !c.area_lights.empty();
@@ -310,33 +320,31 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
     thread_local RowScratch scratch;
     RowScratch& r = scratch;
     const size_t w = static_cast<size_t>(width);
-    r.pixel_rngs.clear();
-    for (int col = 0; col < width; ++col) {
-      r.pixel_rngs.emplace_back(options.seed, static_cast<uint64_t>(row) * width + col,
-                                kRenderStream);
-    }
-    r.rngs.assign(r.pixel_rngs.begin(), r.pixel_rngs.end());
+    r.rngs.resize(w, Rng(0, 0, kRenderStream));
     r.camera_rays.resize(w);
     r.hits.resize(w);
     if (continue_paths) r.paths.resize(w);
     r.sums.assign(w * num_lights, Rgb::Zero());
     r.pending.resize(num_lights);
     r.shadow_rays.resize(num_lights);
+    r.num_pending.resize(num_lights);
+    for (size_t k = 0; k < num_lights; ++k) {
+      r.pending[k].resize(w);
+      r.shadow_rays[k].resize(w);
+    }
     int64_t row_hits = 0, row_shadow = 0;
     for (int s = 0; s < options.spp; ++s) {
       for (int col = 0; col < width; ++col) {
         Rng& rng = r.rngs[col];
-        rng = r.pixel_rngs[col].Fork(static_cast<uint64_t>(s));
+        rng = Rng(options.seed, static_cast<uint64_t>(row) * width + col, kRenderStream)
+                  .Fork(static_cast<uint64_t>(s));
         const float jx = rng.UniformF(), jy = rng.UniformF();
         const Vec2f cell = StratifiedSample2D(s, nx, ny, Vec2f(jx, jy));
         r.camera_rays[col] =
             camera.GenerateRay(col - 0.5 + cell.x(), static_cast<double>(row) - 0.5 + cell.y());
       }
       scene.IntersectBatch(r.camera_rays.data(), w, r.hits.data(), /*coherent=*/true);
-      for (size_t k = 0; k < num_lights; ++k) {
-        r.pending[k].clear();
-        r.shadow_rays[k].clear();
-      }
+      std::fill(r.num_pending.begin(), r.num_pending.end(), 0);
       for (int col = 0; col < width; ++col) {
         if (continue_paths) r.paths[col].alive = false;
         const Hit& hit = r.hits[col];
@@ -348,16 +356,24 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
         Bsdf textured_bsdf;
         const Bsdf& bsdf = ShadeBsdf(c, &sp, &textured_bsdf);
         const Vec3f wo = sp.frame.ToLocal(-ray.direction);
-        // Drawn whether used or not, so that the stream never depends on the lights.
-        const Vec2f u_light(rng.UniformF(), rng.UniformF());
-        const Vec2f u_bsdf(rng.UniformF(), rng.UniformF());
-        const float u_lobe = rng.UniformF();
+        // Drawn whether used or not by this hit, so that the stream never
+        // depends on the hit; delta lights alone (no area light, no bounce)
+        // use none of them, and leaving the stream's tail undrawn changes no
+        // value drawn before it.
+        Vec2f u_light = Vec2f::Zero(), u_bsdf = Vec2f::Zero();
+        float u_lobe = 0.0f;
+        if (continue_paths) {
+          u_light = Vec2f(rng.UniformF(), rng.UniformF());
+          u_bsdf = Vec2f(rng.UniformF(), rng.UniformF());
+          u_lobe = rng.UniformF();
+        }
         if (wo.z() <= 0.0f) continue;
         if (!SpecularOnly(bsdf)) {
           SampleLights(c, sp, bsdf, wo, u_light, Rgb::Ones(),
-                       [&](size_t k, const Ray& shadow, const Rgb& contribution) {
-                         r.shadow_rays[k].push_back(shadow);
-                         r.pending[k].push_back(PendingShadow{col, contribution});
+                       [&](size_t k, const LightSample& ls, const Rgb& contribution) {
+                         const size_t i = r.num_pending[k]++;
+                         SpawnRay(sp, ls.wi, c.offset, ls.distance, &r.shadow_rays[k][i]);
+                         r.pending[k][i] = PendingShadow{col, contribution};
                        });
         }
         if (continue_paths) {
@@ -371,7 +387,7 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
         }
       }
       for (size_t k = 0; k < num_lights; ++k) {
-        const size_t n = r.shadow_rays[k].size();
+        const size_t n = r.num_pending[k];
         if (n == 0) continue;
         row_shadow += static_cast<int64_t>(n);
         r.occluded.resize(n);

@@ -18,7 +18,8 @@
 // Randomness. Every uniform is drawn from flawforge::Rng keyed by
 // (seed, pixel index, kRenderStream) forked by the sample index, in a fixed
 // order that does not depend on the number or kind of lights: the light
-// uniforms at a path vertex are shared by all lights. Each light's image is
+// uniforms at a path vertex are shared by all lights (with delta lights alone
+// and no bounces only the camera jitter is drawn: the tail no light uses). Each light's image is
 // therefore bit-identical to rendering that light alone, and the output is
 // independent of the thread count. Camera rays that miss give 0 (black
 // background). Images are CV_32FC3 in OpenCV's BGR channel order (image/io.h).
