@@ -39,6 +39,8 @@ ratio() {  # label, flawforge line pattern, peer line pattern
 }
 ratio "solve 1024x8 vs numpy" "case=solve size=1024 lights=8 " "numpy case=solve size=1024 lights=8 "
 ratio "solve 2048x96 vs numpy" "case=solve size=2048 lights=96 " "numpy case=solve size=2048 lights=96 "
+ratio "solve16 1024x8 vs numpy" "case=solve16 size=1024 lights=8 " "numpy case=solve16 size=1024 lights=8 "
+ratio "solve16 2048x96 vs numpy" "case=solve16 size=2048 lights=96 " "numpy case=solve16 size=2048 lights=96 "
 for m in poisson frankot_chellappa; do
   ratio "$m 1024 vs numpy.fft" "case=$m size=1024 " "numpy case=$m size=1024 "
   ratio "$m 1024 vs scipy.fft" "case=$m size=1024 " "scipy case=$m size=1024 "

@@ -1,6 +1,8 @@
 // Throughput of flawforge's photometric-stereo core, in memory, on 2 threads:
 //  - the least-squares normal solve (ps::Solve, solver "lambertian": normals,
-//    albedo, residual, confidence) at 1024^2 x 8 lights and 2048^2 x 96 lights;
+//    albedo, residual, confidence) at 1024^2 x 8 lights and 2048^2 x 96 lights,
+//    on float32 images (case solve) and on 16-bit codes with a scale (case
+//    solve16: 16-bit PNGs or a 16-bit sensor, read without a float copy);
 //  - height from gradients (ps::IntegratePoisson, ps::IntegrateFrankotChellappa)
 //    at 1024^2.
 // The same synthetic data as bench/ps_numpy.py. Prints one line per case:
@@ -8,7 +10,8 @@
 //   flawforge case=solve size=1024 lights=8 threads=2 median_ms=... mpix_per_s=...
 //   flawforge case=poisson size=1024 threads=2 median_ms=... mpix_per_s=...
 //
-// Usage: ps_bench [reps]   (bench/compare_ps.sh runs it beside numpy / scipy)
+// Usage: ps_bench [reps]   (bench/compare_ps.sh runs it beside numpy / scipy;
+// FF_PS_STREAM=1 turns SolverOptions::stream_outputs on)
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -17,6 +20,7 @@
 #include <functional>
 #include <numbers>
 #include <opencv2/core/utility.hpp>
+#include <string>
 #include <vector>
 
 #include "flawforge/ps/integrate.h"
@@ -62,8 +66,11 @@ cv::Vec3f Normal(int r, int c, int n) {
           static_cast<float>(1.0 / len)};
 }
 
-void BenchSolve(int n, int m, int reps) {
+// codes: 16-bit images (round(60000 x value), image_scale 1 / 60000), else float32.
+void BenchSolve(int n, int m, int reps, bool codes) {
   ps::Capture capture;
+  constexpr double kFullScale = 60000.0;
+  if (codes) capture.image_scale = 1.0 / kFullScale;
   cv::Mat normal(n, n, CV_32FC3);
   for (int r = 0; r < n; ++r) {
     for (int c = 0; c < n; ++c) normal.at<cv::Vec3f>(r, c) = Normal(r, c, n);
@@ -71,13 +78,17 @@ void BenchSolve(int n, int m, int reps) {
   for (int k = 0; k < m; ++k) {
     const cv::Vec3d l = Light(k, m);
     // On huge pages, like numpy's arrays, so that both sides read the same kind of memory.
-    cv::Mat img = flawforge::MakeHugePageMat(n, n, CV_32FC1);
+    cv::Mat img = flawforge::MakeHugePageMat(n, n, codes ? CV_16UC1 : CV_32FC1);
     for (int r = 0; r < n; ++r) {
       const cv::Vec3f* nr = normal.ptr<cv::Vec3f>(r);
-      float* o = img.ptr<float>(r);
       for (int c = 0; c < n; ++c) {
-        o[c] =
+        const float v =
             std::max(0.0f, static_cast<float>(nr[c][0] * l[0] + nr[c][1] * l[1] + nr[c][2] * l[2]));
+        if (codes) {
+          img.ptr<uint16_t>(r)[c] = static_cast<uint16_t>(std::lround(v * kFullScale));
+        } else {
+          img.ptr<float>(r)[c] = v;
+        }
       }
     }
     capture.images.push_back(img);
@@ -86,6 +97,9 @@ void BenchSolve(int n, int m, int reps) {
   }
   ps::SolverOptions options;
   options.threads = kThreads;
+  // FF_PS_STREAM=1: streaming stores for the outputs, to compare with the plain ones.
+  const char* stream = std::getenv("FF_PS_STREAM");
+  options.stream_outputs = stream != nullptr && std::string(stream) == "1";
   double checksum = 0.0;
   const double s = TimeMedian(reps, [&] {
     const ps::SolverResult res = ps::Solve(capture, options);
@@ -93,8 +107,9 @@ void BenchSolve(int n, int m, int reps) {
   });
   std::fprintf(stderr, "checksum %.6f\n", checksum);
   std::printf(
-      "flawforge case=solve size=%d lights=%d threads=%d median_ms=%.2f mpix_per_s=%.1f reps=%d\n",
-      n, m, kThreads, s * 1e3, n * static_cast<double>(n) / s * 1e-6, reps);
+      "flawforge case=%s size=%d lights=%d threads=%d median_ms=%.2f mpix_per_s=%.1f reps=%d\n",
+      codes ? "solve16" : "solve", n, m, kThreads, s * 1e3, n * static_cast<double>(n) / s * 1e-6,
+      reps);
 }
 
 void BenchIntegrate(int n, int reps) {
@@ -123,8 +138,10 @@ void BenchIntegrate(int n, int reps) {
 
 int main(int argc, char** argv) {
   const int reps = argc > 1 ? std::max(1, std::atoi(argv[1])) : 11;
-  BenchSolve(1024, 8, reps);
-  BenchSolve(2048, 96, std::max(3, reps / 2));
+  for (bool codes : {false, true}) {
+    BenchSolve(1024, 8, reps, codes);
+    BenchSolve(2048, 96, std::max(3, reps / 2), codes);
+  }
   BenchIntegrate(1024, reps);
   return 0;
 }

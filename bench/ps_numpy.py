@@ -6,6 +6,12 @@ The same synthetic data and the same work as flawforge's bench:
            n = b / |b|, albedo |b|; I is the (lights x pixels) float32 matrix.
            Two formulations, the faster reported: one matmul (BLAS sgemm), and
            a loop over lights accumulating b += p_i * I_i.
+  solve16  the same from a (lights x pixels) uint16 matrix of codes (16-bit
+           PNGs; linear = code / 60000): the scale folded into L+, and the
+           codes converted to float32 either all at once into a preallocated
+           buffer (np.copyto) then one matmul, or in column chunks that stay in
+           the cache (copyto + matmul per chunk), or by the loop over lights
+           (b += p_i * I_i, numpy widening each row): the fastest reported.
   poisson  the Neumann (DCT) Poisson solution of the gradients' divergence:
            numpy.fft on the mirrored field (rfft2, numpy has no DCT);
            scipy.fft dctn / idctn (orthonormal, float32, workers=2).
@@ -83,6 +89,47 @@ def bench_solve(n, m, reps):
         if best is None or s < best[1]:
             best = (name, s)
     line("numpy", "solve", n, best[1], reps, f" lights={m} variant={best[0]}")
+
+
+def bench_solve16(n, m, reps):
+    L = lights(m)
+    nx, ny, nz = normals(n)
+    N = np.stack([nx.ravel(), ny.ravel(), nz.ravel()])
+    I16 = np.rint(np.maximum(0.0, L @ N) * 60000.0).astype(np.uint16)  # m x P codes
+    del N
+    P = (np.linalg.pinv(L) / 60000.0).astype(np.float32)  # the scale folded in
+    F = np.empty(I16.shape, np.float32)  # preallocated, reused by every call
+    chunk = 16384
+    Fc = np.empty((m, chunk), np.float32)
+
+    def finish(b):
+        rho = np.sqrt(np.einsum("ij,ij->j", b, b))
+        return b / np.maximum(rho, np.float32(1e-12)), rho
+
+    def copyto_matmul():
+        np.copyto(F, I16, casting="unsafe")
+        return finish(P @ F)
+
+    def chunked():
+        b = np.empty((3, I16.shape[1]), np.float32)
+        for j in range(0, I16.shape[1], chunk):
+            k = min(chunk, I16.shape[1] - j)
+            np.copyto(Fc[:, :k], I16[:, j:j + k], casting="unsafe")
+            np.matmul(P, Fc[:, :k], out=b[:, j:j + k])
+        return finish(b)
+
+    def loop():
+        b = np.zeros((3, I16.shape[1]), np.float32)
+        for i in range(m):
+            b += P[:, i:i + 1] * I16[i]
+        return finish(b)
+
+    best = None
+    for name, fn in (("copyto_matmul", copyto_matmul), ("chunked", chunked), ("light_loop", loop)):
+        s = median_seconds(reps, fn)
+        if best is None or s < best[1]:
+            best = (name, s)
+    line("numpy", "solve16", n, best[1], reps, f" lights={m} variant={best[0]}")
 
 
 def gradients(n):
@@ -203,6 +250,8 @@ def main():
     blas_info()
     bench_solve(1024, 8, args.reps)
     bench_solve(2048, 96, max(3, args.reps // 2))
+    bench_solve16(1024, 8, args.reps)
+    bench_solve16(2048, 96, max(3, args.reps // 2))
     bench_integrate(1024, args.reps)
 
 

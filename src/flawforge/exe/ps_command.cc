@@ -17,8 +17,9 @@ void AddPsCommand(CLI::App& app) {
   cmd->add_option("-o,--output", opts->output_dir, "Output folder")->required();
   cmd->add_option("--solver", opts->solver, "Normal solver: lambertian, robust or material");
   cmd->add_option("--material", opts->material_path,
-                  "Material file for --solver material (a material mapping, or a YAML file "
-                  "with 'material:' such as a scene recipe); default: the rig.yaml's");
+                  "Material file for --solver material ('version: 1' + 'material:', as "
+                  "fit-material writes, or a scene recipe with 'material:'); default: the "
+                  "rig.yaml's");
   cmd->add_option("--gt", opts->gt_path,
                   "Ground-truth normals (.mat as DiLiGenT's Normal_gt, .png, .exr, .pfm)");
   cmd->add_option("--pixel-size-um", opts->pixel_size_um,

@@ -73,7 +73,7 @@ TEST(PsCli, WritesMapsAndMetrics) {
   WriteSphereCapture(in);
   // The sphere is Lambertian: the material solver given that material is exact too.
   const fs::path material = dir / "lambert.yaml";
-  WriteFileAtomic(material, "{type: lambert, albedo: [0.9, 0.9, 0.9]}\n");
+  WriteFileAtomic(material, "version: 1\nmaterial: {type: lambert, albedo: [0.9, 0.9, 0.9]}\n");
   for (const std::string solver : {"lambertian", "robust", "material"}) {
     std::vector<std::string> args = {"ps",
                                      in.string(),

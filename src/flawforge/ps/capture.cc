@@ -81,11 +81,29 @@ cv::Mat ReadMask(const fs::path& path, cv::Size size) {
   return mask;
 }
 
+// Reads the images. When every one is a 16-bit grey or colour image (16-bit
+// PNGs, as DiLiGenT's), they are kept as their codes with image_scale
+// 1 / 65535, so the solvers read them without a float copy; otherwise each is
+// converted to linear float (8-bit / 65535, float as it is).
 void ReadImages(const std::vector<fs::path>& paths, Capture& capture) {
+  std::vector<cv::Mat> raw;
+  bool all_16 = true;
   for (const auto& p : paths) {
     capture.image_paths.push_back(p.string());
-    capture.images.push_back(image::ReadLinear(p.string(), image::ColorSpace::kLinear));
+    raw.push_back(image::Read(p.string()));
+    const cv::Mat& r = raw.back();
+    all_16 = all_16 && r.depth() == CV_16U && (r.channels() == 1 || r.channels() == 3);
   }
+  if (all_16 && !raw.empty()) {
+    capture.images = std::move(raw);
+    capture.image_scale = 1.0 / 65535.0;
+    return;
+  }
+  for (size_t i = 0; i < raw.size(); ++i) {
+    capture.images.push_back(
+        image::RawToLinear(std::move(raw[i]), image::ColorSpace::kLinear, paths[i].string()));
+  }
+  capture.image_scale = 1.0;
 }
 
 }  // namespace

@@ -17,7 +17,7 @@
 //     - {azimuth_deg: 45, elevation_deg: 45, intensity: 1.0}
 //   images: [img0.png, img1.png]   # one per light, relative to the rig file
 //   mask: mask.png                 # optional
-//   material: {type: principled, metallic: 1, roughness: 0.35}   # optional
+//   material: {type: principled, metallic: 1, roughness: 0.35}   # optional; or {file: m.yaml}
 //   camera: {type: telecentric}    # or {type: pinhole, fx_px, fy_px, cx_px, cy_px}
 // Azimuth is measured in the image plane from +x toward +y (counter-clockwise
 // as seen from the camera), elevation from the image plane toward the camera:
@@ -36,7 +36,9 @@
 namespace flawforge::ps {
 
 // Reads a capture from a DiLiGenT folder, a folder with rig.yaml, or a rig
-// .yaml file. Images are read as linear float; the result passes
+// .yaml file. Images are linear: kept as 16-bit codes (image_scale 1 / 65535)
+// when every one is a 16-bit grey or colour image, else converted to float
+// (8-bit / 255, 16-bit / 65535, float as stored); the result passes
 // CheckCapture. Throws flawforge::Error (which file, which line, how to fix)
 // on anything malformed or missing.
 Capture ReadCapture(const std::string& path);

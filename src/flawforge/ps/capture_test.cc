@@ -55,8 +55,10 @@ TEST(Capture, ReadsDiligentLayout) {
     if (!with_names) fs::remove(dir / "filenames.txt");
     const Capture cap = ReadCapture(dir.path().string());
     ASSERT_EQ(cap.images.size(), 4u);
-    EXPECT_EQ(cap.images[0].type(), CV_32FC3);
-    EXPECT_NEAR(cap.images[2].at<cv::Vec3f>(3, 3)[0], 3000.0 / 65535.0, 1e-6);
+    // 16-bit PNGs stay 16-bit codes, scaled to linear by image_scale.
+    EXPECT_EQ(cap.images[0].type(), CV_16UC3);
+    EXPECT_DOUBLE_EQ(cap.image_scale, 1.0 / 65535.0);
+    EXPECT_NEAR(cap.images[2].at<cv::Vec3w>(3, 3)[0] * cap.image_scale, 3000.0 / 65535.0, 1e-9);
     // The last direction was not unit length; it is normalised.
     EXPECT_NEAR(cap.light_directions[3][0], -0.5 / std::sqrt(0.25 + 3.0), 1e-6);
     EXPECT_NEAR(cv::norm(cap.light_directions[3]), 1.0, 1e-9);
@@ -64,6 +66,19 @@ TEST(Capture, ReadsDiligentLayout) {
     EXPECT_EQ(cv::countNonZero(cap.mask), 24);
     EXPECT_EQ(cap.image_paths[1], (dir / "img1.png").string());
   }
+}
+
+TEST(Capture, MixedBitDepthsAreReadAsFloat) {
+  ScratchDir dir;
+  WriteFixture(dir.path());
+  // One 8-bit image among 16-bit ones: every image becomes linear float.
+  ASSERT_TRUE(
+      cv::imwrite((dir / "img1.png").string(), cv::Mat(6, 8, CV_8UC3, cv::Scalar::all(51))));
+  const Capture cap = ReadCapture(dir.path().string());
+  EXPECT_EQ(cap.images[0].type(), CV_32FC3);
+  EXPECT_EQ(cap.image_scale, 1.0);
+  EXPECT_NEAR(cap.images[1].at<cv::Vec3f>(2, 2)[0], 51.0 / 255.0, 1e-6);
+  EXPECT_NEAR(cap.images[2].at<cv::Vec3f>(3, 3)[0], 3000.0 / 65535.0, 1e-6);
 }
 
 TEST(Capture, DiligentErrorsNameFileLineAndFix) {

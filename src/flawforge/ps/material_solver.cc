@@ -1,15 +1,23 @@
 #include "flawforge/ps/material_solver.h"
 
-#include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <filesystem>
 #include <limits>
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 
 #include "flawforge/recipe/dict.h"
 #include "flawforge/render/math.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/thread_pool.h"
+
+// The vector helpers are always inlined, so the ABI note about passing AVX
+// vectors without AVX does not apply.
+#pragma GCC diagnostic ignored "-Wpsabi"
 
 namespace flawforge::ps {
 namespace {
@@ -45,6 +53,114 @@ constexpr int kMaxDarkDrops = 3;
 
 constexpr float kDegToRad = 3.14159265358979323846f / 180.0f;
 
+// Sixteen float lanes (GCC vector extension): one AVX-512 register in the
+// avx512f clones, two AVX registers in the avx2 clones, four SSE registers
+// otherwise; unaligned loads and stores through memcpy. With -ffp-contract=off
+// every clone does the same float operations in the same order, so the
+// scores agree to the bit whatever the CPU.
+typedef float VF __attribute__((vector_size(64)));
+constexpr int kLanes = 16;
+inline __attribute__((always_inline)) VF LoadVF(const float* p) {
+  VF v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+inline __attribute__((always_inline)) void StoreVF(float* p, VF v) { std::memcpy(p, &v, sizeof v); }
+inline __attribute__((always_inline)) VF MaxVF(VF a, VF b) { return a > b ? a : b; }
+
+// out[p] = bias[p] + sum_i y[i] cols[i * cells + p] over p in [0, cells) (a
+// multiple of kLanes), four lights per step.
+__attribute__((target_clones("avx512f", "avx2", "default"))) void ScoreCells(
+    const float* cols, const float* bias, int cells, const float* y, int m, float* out) {
+  for (int p = 0; p < cells; p += kLanes) {
+    VF acc = LoadVF(bias + p);
+    const float* c = cols + p;
+    const size_t n = static_cast<size_t>(cells);
+    int i = 0;
+    for (; i + 4 <= m; i += 4) {
+      acc += y[i] * LoadVF(c + i * n) + y[i + 1] * LoadVF(c + (i + 1) * n) +
+             y[i + 2] * LoadVF(c + (i + 2) * n) + y[i + 3] * LoadVF(c + (i + 3) * n);
+    }
+    for (; i < m; ++i) acc += y[i] * LoadVF(c + i * n);
+    StoreVF(out + p, acc);
+  }
+}
+
+// The same over the lights with keep[i] only, as a monotone stand-in for the
+// normalised correlation dot / sqrt(norm2) (dot = sum y_i c_i, norm2 = sum
+// c_i^2 over the kept lights): dot |dot| / norm2 orders the cells as the
+// correlation does, and needs no square root (the coarse scan only compares
+// scores); -infinity where norm2 is 0 (no candidate, or every kept light dark).
+__attribute__((target_clones("avx512f", "avx2", "default"))) void ScoreCellsMasked(
+    const float* cols, int cells, const float* y, const bool* keep, int m, float* out) {
+  const VF zero = {}, one = zero + 1.0f, minus_inf = zero - std::numeric_limits<float>::infinity();
+  for (int p = 0; p < cells; p += kLanes) {
+    VF dot = {}, norm2 = {};
+    const float* c = cols + p;
+    for (int i = 0; i < m; ++i) {
+      if (!keep[i]) continue;
+      const VF t = LoadVF(c + static_cast<size_t>(i) * cells);
+      dot += y[i] * t;
+      norm2 += t * t;
+    }
+    const auto ok = norm2 > zero;
+    const VF mag = dot < zero ? zero - dot : dot;
+    StoreVF(out + p, ok ? dot * mag / (ok ? norm2 : one) : minus_inf);
+  }
+}
+
+// box[p] = the maximum of c over the 3 x 3 cells around p (rows of `stride`
+// cells), for every p at least one row and one cell from the ends of [0,
+// cells); `row` is scratch. Scalar at the ends, vectors in between.
+__attribute__((target_clones("avx512f", "avx2", "default"))) void BoxMax3(const float* c, int cells,
+                                                                          int stride, float* row,
+                                                                          float* box) {
+  auto row_at = [&](int p) { row[p] = std::max(std::max(c[p - 1], c[p]), c[p + 1]); };
+  int p = 1;
+  for (; p < kLanes; ++p) row_at(p);
+  for (; p + kLanes + 1 <= cells; p += kLanes) {
+    StoreVF(row + p, MaxVF(MaxVF(LoadVF(c + p - 1), LoadVF(c + p)), LoadVF(c + p + 1)));
+  }
+  for (; p < cells - 1; ++p) row_at(p);
+  const int lo = stride, hi = cells - stride;
+  p = lo;
+  for (; p + kLanes <= hi; p += kLanes) {
+    StoreVF(box + p,
+            MaxVF(MaxVF(LoadVF(row + p - stride), LoadVF(row + p)), LoadVF(row + p + stride)));
+  }
+  for (; p < hi; ++p) box[p] = std::max(std::max(row[p - stride], row[p]), row[p + stride]);
+}
+
+// The cells p in [lo, hi) (lo and hi multiples of 4) holding a candidate
+// (bias 0) with a finite score that no neighbour outscores (c[p] >= box[p]),
+// in increasing order, into `out`; returns how many. Four cells are tested
+// at once (SSE2, every x86-64 has it) and only the set lanes visited: local
+// maxima are few.
+int LocalMaxima(const float* c, const float* box, const float* bias, int lo, int hi, int* out) {
+  int num = 0;
+#if defined(__x86_64__)
+  const __m128 zero = _mm_setzero_ps();
+  const __m128 minus_inf = _mm_set1_ps(-std::numeric_limits<float>::infinity());
+  for (int p = lo; p < hi; p += 4) {
+    const __m128 v = _mm_loadu_ps(c + p);
+    const __m128 flag = _mm_and_ps(_mm_and_ps(_mm_cmpge_ps(v, _mm_loadu_ps(box + p)),
+                                              _mm_cmpeq_ps(_mm_loadu_ps(bias + p), zero)),
+                                   _mm_cmpgt_ps(v, minus_inf));
+    for (unsigned mask = static_cast<unsigned>(_mm_movemask_ps(flag)); mask != 0;
+         mask &= mask - 1) {
+      out[num++] = p + __builtin_ctz(mask);
+    }
+  }
+#else
+  for (int p = lo; p < hi; ++p) {
+    if (bias[p] == 0.0f && c[p] >= box[p] && c[p] > -std::numeric_limits<float>::infinity()) {
+      out[num++] = p;
+    }
+  }
+#endif
+  return num;
+}
+
 // The BSDF under the rig's lights: predicted intensities of a normal.
 class Model {
  public:
@@ -64,10 +180,22 @@ class Model {
     const Frame frame = Frame::FromXZ(Vec3f::UnitX(), n);
     const Vec3f wo = frame.ToLocal(v);
     const int m = num_lights();
+    // The lights above the surface, evaluated together (Bsdf::EvalMany: what
+    // depends on wo alone is computed once; the same values as Eval).
+    Vec3f wi[kMaxLights];
+    int lit[kMaxLights];
+    Rgb f[kMaxLights];
+    int num_lit = 0;
     for (int i = 0; i < m; ++i) {
-      Rgb value = Rgb::Zero();
-      const Vec3f wi = frame.ToLocal(lights_[i]);
-      if (wo.z() > 0.0f && wi.z() > 0.0f) value = bsdf_.Eval(wo, wi) * wi.z();
+      const Vec3f w = frame.ToLocal(lights_[i]);
+      if (wo.z() > 0.0f && w.z() > 0.0f) wi[num_lit] = w, lit[num_lit++] = i;
+      lum[i] = 0.0f;
+      if (rgb != nullptr) rgb[i] = Rgb::Zero();
+    }
+    if (num_lit > 0) bsdf_.EvalMany(wo, wi, num_lit, f);
+    for (int j = 0; j < num_lit; ++j) {
+      const int i = lit[j];
+      const Rgb value = f[j] * wi[j].z();
       lum[i] = static_cast<float>(kLumaR) * value[0] + static_cast<float>(kLumaG) * value[1] +
                static_cast<float>(kLumaB) * value[2];
       if (rgb != nullptr) rgb[i] = value;
@@ -95,8 +223,17 @@ struct Grid {
   std::vector<int> index;      // [row * side + col] -> candidate or -1
   std::vector<int> row, col;   // per candidate
   std::vector<Vec3f> normals;  // per candidate, camera frame
-  // Unit-length vectors of the square roots of the predictions, by light
-  // ([light * count + k], for the coarse scan) and by candidate ([k * m + light]).
+  // The coarse scan works on the grid padded by one cell on each side, row
+  // by row (stride side + 2): candidate k is at cell[k]; cells without a
+  // candidate score -infinity (bias), so that the local-maximum test needs no
+  // bounds and runs on whole rows.
+  int stride = 0, cells = 0;   // cells: (side + 2)^2 rounded up to whole vectors (kLanes)
+  std::vector<int> cell;       // per candidate
+  std::vector<int> cell_to_k;  // per cell: its candidate, or -1
+  std::vector<float> bias;     // per cell: 0 at a candidate, -infinity elsewhere
+  // Unit-length vectors of the square roots of the predictions, by light and
+  // padded cell ([light * cells + cell], 0 off the candidates: the coarse
+  // scan) and by candidate ([k * m + light]).
   std::vector<float> by_light, by_candidate;
   int count() const { return static_cast<int>(normals.size()); }
 };
@@ -122,8 +259,17 @@ Grid MakeGrid(const Model& model, const Frame& view_frame, float step_deg, Threa
     }
   }
   const int m = model.num_lights(), count = g.count();
+  g.stride = g.side + 2;
+  g.cells = (g.stride * g.stride + kLanes - 1) / kLanes * kLanes;  // whole vectors
+  g.bias.assign(g.cells, -std::numeric_limits<float>::infinity());
+  g.cell_to_k.assign(g.cells, -1);
+  for (int k = 0; k < count; ++k) {
+    g.cell.push_back((g.row[k] + 1) * g.stride + g.col[k] + 1);
+    g.bias[g.cell[k]] = 0.0f;
+    g.cell_to_k[g.cell[k]] = k;
+  }
   const Vec3f v = view_frame.z;
-  g.by_light.assign(static_cast<size_t>(m) * count, 0.0f);
+  g.by_light.assign(static_cast<size_t>(m) * g.cells, 0.0f);
   g.by_candidate.assign(static_cast<size_t>(m) * count, 0.0f);
   constexpr int kChunk = 256;
   ParallelFor(pool, 0, (count + kChunk - 1) / kChunk, [&](int64_t chunk) {
@@ -135,7 +281,7 @@ Grid MakeGrid(const Model& model, const Frame& view_frame, float step_deg, Threa
       for (int i = 0; i < m; ++i) norm2 += lum[i] * lum[i];
       const float inv = norm2 > 0.0f ? 1.0f / std::sqrt(norm2) : 0.0f;
       for (int i = 0; i < m; ++i) {
-        g.by_light[static_cast<size_t>(i) * count + k] = lum[i] * inv;
+        g.by_light[static_cast<size_t>(i) * g.cells + g.cell[k]] = lum[i] * inv;
         g.by_candidate[static_cast<size_t>(k) * m + i] = lum[i] * inv;
       }
     }
@@ -178,54 +324,51 @@ float MaskedScore(const Grid& grid, int k, const float* y, const bool* keep, int
 }
 
 // Normalised correlation of `y` with every candidate of `grid` into `corr`
-// (grid.count() floats), over the kept observations.
+// (grid.cells floats, by padded cell; -infinity off the candidates), over the
+// kept observations (not all kept: ScoreCellsMasked's stand-in, same order).
 void CoarseScores(const Grid& grid, const float* y, const bool* keep, bool all_kept, int m,
                   float* corr) {
-  const int count = grid.count();
+  const int cells = grid.cells;
   if (!all_kept) {
-    for (int k = 0; k < count; ++k) corr[k] = MaskedScore(grid, k, y, keep, m);
+    ScoreCellsMasked(grid.by_light.data(), cells, y, keep, m, corr);
     return;
   }
-  // Eigen's explicit SIMD: the compiler does not vectorise this at -O2.
-  using Column = Eigen::Map<const Eigen::ArrayXf>;
-  const auto column = [&](int i) {
-    return Column(&grid.by_light[static_cast<size_t>(i) * count], count);
-  };
-  Eigen::Map<Eigen::ArrayXf> out(corr, count);
-  out.setZero();
-  int i = 0;
-  for (; i + 4 <= m; i += 4) {  // four lights per pass over `out`
-    out += y[i] * column(i) + y[i + 1] * column(i + 1) + y[i + 2] * column(i + 2) +
-           y[i + 3] * column(i + 3);
-  }
-  for (; i < m; ++i) out += y[i] * column(i);
+  ScoreCells(grid.by_light.data(), grid.bias.data(), cells, y, m, corr);
 }
 
 // The (up to) kPeaks best local maxima of `corr` over the grid's 8-neighbourhood,
 // best first: a specular lobe makes the score steep near the true normal and
 // flat far from it, so the coarse grid's single best can lie in a wrong basin.
-int CoarsePeaks(const Grid& grid, const float* corr, int* peaks) {
+// `corr` holds the scores by padded cell (CoarseScores); `scratch`, 2 * grid.cells floats.
+// A candidate is a local maximum where no neighbour scores more, i.e. where
+// it equals the maximum of its 3 x 3 cells (a separable maximum filter over
+// the padded grid); the candidates are visited in order, so ties break as a
+// scan of the grid does.
+int CoarsePeaks(const Grid& grid, const float* corr, float* scratch, int* peaks) {
+  // Padding cells (the first and last of each row, the first and last row) are never tested.
+  float* box_max = scratch + grid.cells;
+  BoxMax3(corr, grid.cells, grid.stride, scratch, box_max);
+  // Candidates lie in rows 1 .. side of the padded grid: whole vectors covering them.
+  const int lo = grid.stride / kLanes * kLanes;
+  const int hi = std::min(grid.cells, (grid.cells - grid.stride + kLanes - 1) / kLanes * kLanes);
+  thread_local std::vector<int> maxima;
+  maxima.resize(static_cast<size_t>(grid.cells));
+  const int num_maxima = LocalMaxima(corr, box_max, grid.bias.data(), lo, hi, maxima.data());
   int num = 0;
-  for (int k = 0; k < grid.count(); ++k) {
-    const float score = corr[k];
-    if (num == kPeaks && !(score > corr[peaks[num - 1]])) continue;
-    bool is_max = true;
-    for (int dr = -1; dr <= 1 && is_max; ++dr) {
-      for (int dc = -1; dc <= 1 && is_max; ++dc) {
-        const int r = grid.row[k] + dr, c = grid.col[k] + dc;
-        if ((dr == 0 && dc == 0) || r < 0 || c < 0 || r >= grid.side || c >= grid.side) continue;
-        const int j = grid.index[static_cast<size_t>(r) * grid.side + c];
-        if (j >= 0 && corr[j] > score) is_max = false;
-      }
-    }
-    if (!is_max) continue;
+  float worst = -std::numeric_limits<float>::infinity();  // the kPeaks-th best so far
+  for (int j = 0; j < num_maxima; ++j) {
+    const int p = maxima[j];
+    const int k = grid.cell_to_k[p];
+    const float score = corr[p];
+    if (num == kPeaks && !(score > worst)) continue;
     int at = std::min(num, kPeaks - 1);
-    while (at > 0 && corr[peaks[at - 1]] < score) {
+    while (at > 0 && corr[grid.cell[peaks[at - 1]]] < score) {
       peaks[at] = peaks[at - 1];
       --at;
     }
     peaks[at] = k;
     num = std::min(num + 1, kPeaks);
+    if (num == kPeaks) worst = corr[grid.cell[peaks[kPeaks - 1]]];
   }
   return num;
 }
@@ -241,20 +384,31 @@ int BestFineNear(const Context& ctx, int kc, const float* y, const bool* keep, b
   const int c0 = static_cast<int>(std::lround((c.col[kc] - c.half) * ratio)) + f.half;
   int best = -1;
   float best_score = -std::numeric_limits<float>::infinity();
+  const int m = ctx.num_lights;
   for (int r = std::max(0, r0 - kFineRadius); r <= std::min(f.side - 1, r0 + kFineRadius); ++r) {
+    // The row's candidates, scored side by side (independent sums, each in light order).
+    constexpr int kRow = 2 * kFineRadius + 1;
+    int ks[kRow];
+    const float* ts[kRow];
+    int num = 0;
     for (int cc = std::max(0, c0 - kFineRadius); cc <= std::min(f.side - 1, c0 + kFineRadius);
          ++cc) {
       const int k = f.index[static_cast<size_t>(r) * f.side + cc];
       if (k < 0) continue;
-      float s = 0.0f;
-      if (all_kept) {
-        // The table's vectors are unit length over all lights.
-        const float* t = &f.by_candidate[static_cast<size_t>(k) * ctx.num_lights];
-        for (int i = 0; i < ctx.num_lights; ++i) s += y[i] * t[i];
-      } else {
-        s = MaskedScore(f, k, y, keep, ctx.num_lights);
+      ks[num] = k;
+      ts[num++] = &f.by_candidate[static_cast<size_t>(k) * m];
+    }
+    float s[kRow] = {};
+    if (all_kept) {
+      // The table's vectors are unit length over all lights.
+      for (int i = 0; i < m; ++i) {
+        for (int j = 0; j < num; ++j) s[j] += y[i] * ts[j][i];
       }
-      if (s > best_score) best_score = s, best = k;
+    } else {
+      for (int j = 0; j < num; ++j) s[j] = MaskedScore(f, ks[j], y, keep, m);
+    }
+    for (int j = 0; j < num; ++j) {
+      if (s[j] > best_score) best_score = s[j], best = ks[j];
     }
   }
   *score = best_score;
@@ -381,7 +535,7 @@ PixelFit FitPixel(const Context& ctx, const Vec3f& v, const float* y, const bool
   const int m = ctx.num_lights;
   CoarseScores(ctx.coarse, y, keep, all_kept, m, corr);
   int peaks[kPeaks];
-  const int num_peaks = CoarsePeaks(ctx.coarse, corr, peaks);
+  const int num_peaks = CoarsePeaks(ctx.coarse, corr, corr + ctx.coarse.cells, peaks);
   PixelFit fit;
   int best = -1;
   float best_score = -std::numeric_limits<float>::infinity();
@@ -431,14 +585,16 @@ int ShadowedBy(const Model& model, const PixelFit& fit, const Vec3f& view, const
   return dropped;
 }
 
+// T: the images' pixel type, float or uint16_t (codes, scaled by the context's coefficients).
+template <typename T>
 void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& corr) {
   const Capture& cap = *ctx.capture;
   const SolverOptions& opt = *ctx.options;
   const int w = cap.images[0].cols, m = ctx.num_lights, nc = ctx.channels;
   const uint8_t* mask = cap.mask.empty() ? nullptr : cap.mask.ptr<uint8_t>(r);
   const cv::Vec3f* views = ctx.telecentric ? nullptr : cap.view_directions.ptr<cv::Vec3f>(r);
-  std::vector<const float*> rows(m);
-  for (int i = 0; i < m; ++i) rows[i] = cap.images[i].ptr<float>(r);
+  std::vector<const T*> rows(m);
+  for (int i = 0; i < m; ++i) rows[i] = cap.images[i].ptr<T>(r);
   float* out_n = res.normal.ptr<float>(r);
   float* out_a = res.albedo.ptr<float>(r);
   float* out_res = res.residual.ptr<float>(r);
@@ -604,16 +760,17 @@ SolverResult SolveMaterial(const Capture& capture, const SolverOptions& options)
   ctx.telecentric = capture.view_directions.empty();
   for (int i = 0; i < m; ++i) {
     const cv::Vec3d& e = capture.light_intensities[i];  // (r, g, b)
+    const double scale = capture.image_scale;           // stored units to linear
     if (ctx.channels == 1) {
       const double grey = kLumaR * e[0] + kLumaG * e[1] + kLumaB * e[2];
-      ctx.inv_intensity.push_back(static_cast<float>(1.0 / grey));
-      ctx.luma_coeff.push_back(static_cast<float>(1.0 / grey));
+      ctx.inv_intensity.push_back(static_cast<float>(scale / grey));
+      ctx.luma_coeff.push_back(static_cast<float>(scale / grey));
     } else {
       const double luma_bgr[3] = {kLumaB, kLumaG, kLumaR};
       for (int c = 0; c < 3; ++c) {
         const double ec = e[2 - c];
-        ctx.inv_intensity.push_back(static_cast<float>(1.0 / ec));
-        ctx.luma_coeff.push_back(static_cast<float>(luma_bgr[c] / ec));
+        ctx.inv_intensity.push_back(static_cast<float>(scale / ec));
+        ctx.luma_coeff.push_back(static_cast<float>(luma_bgr[c] * scale / ec));
       }
     }
   }
@@ -639,33 +796,65 @@ SolverResult SolveMaterial(const Capture& capture, const SolverOptions& options)
   res.residual = cv::Mat::zeros(size, CV_32FC1);
   res.confidence = cv::Mat::zeros(size, CV_32FC1);
   res.valid = cv::Mat::zeros(size, CV_8UC1);
+  const bool codes = capture.images[0].depth() == CV_16U;
   ParallelFor(pool, 0, size.height, [&](int64_t row) {
-    std::vector<float> corr(static_cast<size_t>(ctx.coarse.count()));
-    SolveRow(ctx, static_cast<int>(row), res, corr);
+    std::vector<float> corr(3 * static_cast<size_t>(ctx.coarse.cells));  // scores, scratch
+    if (codes) {
+      SolveRow<uint16_t>(ctx, static_cast<int>(row), res, corr);
+    } else {
+      SolveRow<float>(ctx, static_cast<int>(row), res, corr);
+    }
   });
   return res;
 }
 
-render::Material ParsePsMaterial(const recipe::Dict& dict) {
-  if (dict.Has("textures")) {
-    dict.Fail("textures",
-              "the material solver models a constant material; texture maps are not used",
-              "remove 'textures:' from the material given to the solver");
+namespace {
+
+// The constant material of `file`; an error at `where` if it has texture maps.
+render::Material ConstantMaterial(const render::MaterialFile& file, const std::string& where) {
+  const render::TextureOptions& t = file.textures;
+  if (!t.base_color.empty() || !t.roughness.empty() || !t.metallic.empty() || !t.normal.empty()) {
+    throw Error("the material solver models a constant material; texture maps are not used", where,
+                "remove 'textures:' from the material given to the solver");
   }
-  const render::Material material = render::ParseMaterial(dict);
-  dict.ReportUnused();
-  return material;
+  return file.material;
 }
 
-render::Material LoadMaterialFile(const std::string& path) {
+}  // namespace
+
+render::Material ParsePsMaterial(const recipe::Dict& section) {
+  if (section.Has("textures")) {
+    section.Fail("textures",
+                 "the material solver models a constant material; texture maps are not used",
+                 "remove 'textures:' from the material given to the solver");
+  }
+  const render::MaterialFile file = render::ParseMaterialSection(section);
+  section.ReportUnused();
+  return ConstantMaterial(file, section.LocationOf("file"));
+}
+
+render::Material LoadPsMaterial(const std::string& path) {
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec)) {
     throw Error("the material file does not exist", path,
-                "give a YAML file with e.g. '{type: principled, metallic: 1, roughness: 0.35}'");
+                "give a material file ('version: 1' and 'material: {type: principled, ...}', as "
+                "fit-material writes), or a recipe or rig.yaml with 'material:'");
   }
   const recipe::Dict root = recipe::Dict::Load(path);
-  if (root.Has("material")) return ParsePsMaterial(root.Child("material"));
-  return ParsePsMaterial(root);
+  if (!root.Has("material")) {
+    throw Error("the file has no 'material:' section", path,
+                "write the material's keys under 'material:' (e.g. 'version: 1' then "
+                "'material: {type: principled, metallic: 1, roughness: 0.35}'), or give a "
+                "recipe or rig.yaml that has one");
+  }
+  bool material_file = true;
+  for (const std::string& key : root.Keys()) {
+    material_file = material_file && (key == "version" || key == "material");
+  }
+  // A material file proper: render's reader (version, includes, unknown keys).
+  if (material_file) return ConstantMaterial(render::LoadMaterialFile(path), path);
+  // A recipe or rig: its `material:` section, the rest ignored.
+  return ParsePsMaterial(root.Child("material"));
 }
 
 }  // namespace flawforge::ps

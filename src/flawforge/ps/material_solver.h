@@ -57,6 +57,7 @@
 
 #include "flawforge/ps/solver.h"
 #include "flawforge/render/bsdf.h"
+#include "flawforge/render/material_io.h"
 
 namespace flawforge::recipe {
 class Dict;
@@ -70,16 +71,19 @@ namespace flawforge::ps {
 // directions of the wrong size or type).
 SolverResult SolveMaterial(const Capture& capture, const SolverOptions& options);
 
-// Reads the material mapping `dict` as a scene's `material:` section is read
-// (render::ParseMaterial) and reports unused keys; `textures:` is an error,
+// The material of a capture rig's or a recipe's `material:` section, read as
+// a scene's is (render::ParseMaterialSection: the keys inline, or
+// `{file: fitted.yaml}`), unused keys reported; texture maps are an error,
 // since the solver models constant materials only.
-render::Material ParsePsMaterial(const recipe::Dict& dict);
+render::Material ParsePsMaterial(const recipe::Dict& section);
 
-// Reads a material file: a YAML file whose root either has a `material:`
-// mapping (a scene recipe or a rig.yaml can be given as they are; the file's
-// other keys are then ignored) or is the material mapping itself
-// (`{type: principled, metallic: 1, roughness: 0.35}`). Throws
-// flawforge::Error (file:line) for a missing file or bad keys.
-render::Material LoadMaterialFile(const std::string& path);
+// The material for `flawforge ps --material FILE`: a material file as the
+// fitting commands write it (`version: 1` and `material:`, read by
+// render::LoadMaterialFile), or a scene recipe or rig.yaml with a
+// `material:` section (its other keys are ignored). A file without
+// `material:` (e.g. a bare `{type: principled, ...}` mapping) is an error that
+// names the format. Throws flawforge::Error (file:line) for a missing file or
+// bad keys.
+render::Material LoadPsMaterial(const std::string& path);
 
 }  // namespace flawforge::ps

@@ -305,6 +305,25 @@ TEST_P(SphereTest, RecoversEveryNormalOfTheModel) {
 
 INSTANTIATE_TEST_SUITE_P(Views, SphereTest, ::testing::Values(false, true));
 
+// 16-bit codes with a scale (a 16-bit sensor, 16-bit PNGs) solve as the same
+// values in float do.
+TEST(MaterialSolver, SixteenBitCodesEqualTheFloatPath) {
+  cv::Mat truth;
+  const Capture cap = BsdfSphere(Metal(), false, &truth);
+  Capture codes, floats;
+  testing::QuantiseCapture(cap, &codes, &floats);
+  ASSERT_EQ(codes.images[0].type(), CV_16UC3);
+  const SolverResult a = Solve(codes, MaterialOptions(Metal()));
+  const SolverResult b = Solve(floats, MaterialOptions(Metal()));
+  ASSERT_GT(cv::countNonZero(a.valid), 3000);
+  EXPECT_EQ(cv::norm(a.valid, b.valid, cv::NORM_INF), 0.0);
+  EXPECT_LT(AngularError(a.normal, b.normal, a.valid).mean_deg, 1e-3);
+  EXPECT_LT(cv::norm(a.normal, b.normal, cv::NORM_L1) / cv::countNonZero(a.valid), 1e-5);
+  EXPECT_LT(cv::norm(a.albedo, b.albedo, cv::NORM_L1) / cv::countNonZero(a.valid), 1e-4);
+  // Quantised to 16 bits, the sphere is still recovered.
+  EXPECT_LT(AngularError(a.normal, truth, cap.mask).mean_deg, 0.1);
+}
+
 TEST(MaterialSolver, LambertMaterialMatchesLeastSquares) {
   cv::Mat mask;
   const cv::Mat truth = testing::SphereNormals(64, 30.0, &mask);
@@ -342,26 +361,48 @@ TEST(MaterialSolver, RejectsMissingMaterialAndBadViews) {
   EXPECT_THROW(o.Check(), Error);
 }
 
-TEST(MaterialFile, BothLayoutsAndErrors) {
+// `--material FILE`: material files as render/material_io.h reads them (the
+// fitting commands' output, includes), recipes with `material:`; the rest are
+// errors that say what to write.
+TEST(MaterialFile, MaterialFilesRecipesAndErrors) {
   flawforge::testing::ScratchDir dir;
-  const fs::path a = dir / "a.yaml", b = dir / "b.yaml", c = dir / "c.yaml", d = dir / "d.yaml";
-  WriteFileAtomic(a, "{type: principled, metallic: 1, roughness: 0.35}\n");
-  WriteFileAtomic(b, "version: 1\npart: {type: plate}\nmaterial: {type: conductor, metal: gold}\n");
-  WriteFileAtomic(c, "material: {type: principled, roughnes: 0.3}\n");
-  WriteFileAtomic(d, "material: {type: principled, textures: {normal: n.png}}\n");
-  const render::Material ma = LoadMaterialFile(a.string());
+  auto path = [&](const char* name) { return (dir / name).string(); };
+  const render::Material metal = Metal();
+  // As fit-material writes it: render::WriteMaterialFile, read back exactly.
+  render::WriteMaterialFile(path("fitted.yaml"), metal, {}, "fitted");
+  const render::Material ma = LoadPsMaterial(path("fitted.yaml"));
   EXPECT_EQ(ma.type, render::MaterialType::kPrincipled);
-  EXPECT_FLOAT_EQ(ma.metallic, 1.0f);
-  EXPECT_FLOAT_EQ(ma.roughness, 0.35f);
-  EXPECT_EQ(LoadMaterialFile(b.string()).type, render::MaterialType::kConductor);
+  EXPECT_FLOAT_EQ(ma.metallic, metal.metallic);
+  EXPECT_FLOAT_EQ(ma.roughness, metal.roughness);
+  // A scene recipe: the other keys are ignored; an include is followed.
+  WriteFileAtomic(dir / "b.yaml",
+                  "version: 1\npart: {type: plate}\nmaterial: {type: conductor, metal: gold}\n");
+  EXPECT_EQ(LoadPsMaterial(path("b.yaml")).type, render::MaterialType::kConductor);
+  WriteFileAtomic(dir / "inc.yaml", "part: {type: plate}\nmaterial: {file: fitted.yaml}\n");
+  EXPECT_FLOAT_EQ(LoadPsMaterial(path("inc.yaml")).roughness, metal.roughness);
+  // A misspelt key, with its location; a material file of an unknown version.
+  WriteFileAtomic(dir / "c.yaml", "material: {type: principled, roughnes: 0.3}\n");
   try {
-    LoadMaterialFile(c.string());
+    LoadPsMaterial(path("c.yaml"));
     FAIL() << "a misspelt key accepted";
   } catch (const Error& e) {
     EXPECT_NE(e.Format().find("c.yaml:1"), std::string::npos) << e.Format();
   }
-  EXPECT_THROW(LoadMaterialFile(d.string()), Error);
-  EXPECT_THROW(LoadMaterialFile((dir / "missing.yaml").string()), Error);
+  WriteFileAtomic(dir / "v2.yaml", "version: 2\nmaterial: {type: principled}\n");
+  EXPECT_THROW(LoadPsMaterial(path("v2.yaml")), Error);
+  // A bare mapping is not a material file: the error says what to write.
+  WriteFileAtomic(dir / "bare.yaml", "{type: principled, metallic: 1, roughness: 0.35}\n");
+  try {
+    LoadPsMaterial(path("bare.yaml"));
+    FAIL() << "a bare mapping accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(e.Format().find("under 'material:'"), std::string::npos) << e.Format();
+  }
+  // Texture maps are not modelled, inline or in an included material file.
+  WriteFileAtomic(dir / "n.png", "");
+  WriteFileAtomic(dir / "d.yaml", "material: {type: principled, textures: {normal: n.png}}\n");
+  EXPECT_THROW(LoadPsMaterial(path("d.yaml")), Error);
+  EXPECT_THROW(LoadPsMaterial(path("missing.yaml")), Error);
 }
 
 }  // namespace

@@ -2,6 +2,7 @@
 // rendered in closed form), shared by the ps tests. Header-only, tests only.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <opencv2/core.hpp>
@@ -39,6 +40,33 @@ inline cv::Mat SphereNormals(int size, double radius_px, cv::Mat* mask) {
     }
   }
   return n;
+}
+
+// The capture `cap` (float images) quantised to 16-bit codes: `codes` holds
+// CV_16U images with image_scale = (the brightest value, over 60000) so that
+// no code clips, and `floats` the same codes times that scale as float images
+// (image_scale 1): both describe the same linear values.
+inline void QuantiseCapture(const Capture& cap, Capture* codes, Capture* floats) {
+  double vmax = 0.0;
+  for (const cv::Mat& img : cap.images) {
+    double lo = 0.0, hi = 0.0;
+    cv::minMaxLoc(img.reshape(1), &lo, &hi);
+    vmax = std::max(vmax, hi);
+  }
+  const double scale = vmax / 60000.0;
+  *codes = cap;
+  *floats = cap;
+  codes->images.clear();
+  floats->images.clear();
+  codes->image_scale = scale;
+  floats->image_scale = 1.0;
+  for (const cv::Mat& img : cap.images) {
+    cv::Mat c, f;
+    img.convertTo(c, CV_MAKETYPE(CV_16U, img.channels()), 1.0 / scale);
+    c.convertTo(f, CV_MAKETYPE(CV_32F, img.channels()), scale);
+    codes->images.push_back(c);
+    floats->images.push_back(f);
+  }
 }
 
 // Renders a Lambertian capture of a normal map: albedo * max(0, n.l) * intensity,

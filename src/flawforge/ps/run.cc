@@ -42,11 +42,11 @@ PsRunResult RunPs(const PsRunOptions& options) {
   if (options.solver == "material") {
     if (!options.material_path.empty()) {
       solver_options.material =
-          std::make_shared<const render::Material>(LoadMaterialFile(options.material_path));
+          std::make_shared<const render::Material>(LoadPsMaterial(options.material_path));
     } else if (!capture.material) {
       throw Error("--solver material needs the part's material", options.input,
-                  "give --material FILE (a material mapping, or a scene recipe with "
-                  "'material:'), or add 'material:' to the capture's rig.yaml");
+                  "give --material FILE (a material file as fit-material writes, or a scene "
+                  "recipe with 'material:'), or add 'material:' to the capture's rig.yaml");
     }
   }
   const SolverResult solved = Solve(capture, solver_options);

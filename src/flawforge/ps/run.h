@@ -18,7 +18,7 @@ struct PsRunOptions {
   std::string output_dir;
   // Normal solver: "lambertian", "robust" or "material".
   std::string solver = "lambertian";
-  // Material file for solver "material" (material_solver.h's LoadMaterialFile);
+  // Material file for solver "material" (material_solver.h's LoadPsMaterial);
   // empty: the capture's rig.yaml `material:`.
   std::string material_path;
   // Ground-truth normals (.png, .exr, .pfm, .mat) to score against; empty: none.

@@ -3,8 +3,10 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <numeric>
+#include <string>
 #if defined(__x86_64__)
 #include <immintrin.h>
 #endif
@@ -60,16 +62,18 @@ LightTable MakeLightTable(const Capture& capture) {
     t.gram[0] += l[0] * l[0], t.gram[1] += l[0] * l[1], t.gram[2] += l[0] * l[2];
     t.gram[3] += l[1] * l[1], t.gram[4] += l[1] * l[2], t.gram[5] += l[2] * l[2];
     const cv::Vec3d& e = capture.light_intensities[i];  // (r, g, b)
+    // The images' scale to linear values is folded into the normalisation.
+    const double scale = capture.image_scale;
     if (t.channels == 1) {
       // A grey camera sees the light's luminance.
       const double grey = kLumaR * e[0] + kLumaG * e[1] + kLumaB * e[2];
-      t.inv_intensity.push_back(static_cast<float>(1.0 / grey));
-      t.luma_coeff.push_back(static_cast<float>(1.0 / grey));
+      t.inv_intensity.push_back(static_cast<float>(scale / grey));
+      t.luma_coeff.push_back(static_cast<float>(scale / grey));
     } else {
       for (int c = 0; c < 3; ++c) {
         const double ec = e[2 - c];  // BGR channel c is RGB component 2 - c
-        t.inv_intensity.push_back(static_cast<float>(1.0 / ec));
-        t.luma_coeff.push_back(static_cast<float>(luma_bgr[c] / ec));
+        t.inv_intensity.push_back(static_cast<float>(scale / ec));
+        t.luma_coeff.push_back(static_cast<float>(luma_bgr[c] * scale / ec));
       }
     }
   }
@@ -85,6 +89,8 @@ struct RowOut {
   uint8_t* valid;
   const uint8_t* mask;  // null: every pixel
   int albedo_channels;
+  // Write the grey least-squares outputs with non-temporal stores (large outputs).
+  bool stream = false;
 };
 
 RowOut OutRow(SolverResult& res, const cv::Mat& mask, int r) {
@@ -140,6 +146,13 @@ inline __attribute__((always_inline)) VF LoadVF(const float* p) {
   return v;
 }
 inline __attribute__((always_inline)) void StoreVF(float* p, VF v) { std::memcpy(p, &v, sizeof v); }
+// Sixteen 16-bit codes as floats (exact: every uint16 is a float).
+typedef unsigned short VU16 __attribute__((vector_size(32)));
+inline __attribute__((always_inline)) VF LoadVF(const uint16_t* p) {
+  VU16 v;
+  std::memcpy(&v, p, sizeof v);
+  return __builtin_convertvector(v, VF);
+}
 typedef int VI __attribute__((vector_size(64)));
 typedef signed char VB __attribute__((vector_size(16)));
 
@@ -180,13 +193,15 @@ inline __attribute__((always_inline)) VF SqrtVF(VF v) {
 }
 
 // Adds the lights [i0, i1) (at most kLightGroup) of a grey capture to the sums
-// of pixels [0, n) of a tile; rows[i] points at pixel 0 of the tile in image i.
-// first: the sums start at 0 (they are not read).
-__attribute__((target_clones("avx512f", "avx2", "default"))) void AccumulateGrey(
-    const LightTable& t, const float* const* rows, int i0, int i1, int n, bool first,
-    const LambertianSums& s) {
+// of pixels [0, n) of a tile; rows[i] points at pixel 0 of the tile in image i
+// (T: float, or uint16_t codes). first: the sums start at 0 (they are not read).
+template <typename T>
+inline __attribute__((always_inline)) void AccumulateGreyBody(const LightTable& t,
+                                                              const T* const* rows, int i0, int i1,
+                                                              int n, bool first,
+                                                              const LambertianSums& s) {
   float lc[kLightGroup], p0[kLightGroup], p1[kLightGroup], p2[kLightGroup];
-  const float* src[kLightGroup];
+  const T* src[kLightGroup];
   const int g = i1 - i0;
   for (int i = i0; i < i1; ++i) {
     lc[i - i0] = t.luma_coeff[static_cast<size_t>(i)];
@@ -233,6 +248,19 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void AccumulateGrey
     }
     s.bx[x] = bx, s.by[x] = by, s.bz[x] = bz, s.ymax[x] = ymax, s.yy[x] = yy, s.ysum[x] = ysum;
   }
+}
+
+// The body for each pixel type, cloned per instruction set (GCC clones
+// functions, not templates).
+__attribute__((target_clones("avx512f", "avx2", "default"))) void AccumulateGrey(
+    const LightTable& t, const float* const* rows, int i0, int i1, int n, bool first,
+    const LambertianSums& s) {
+  AccumulateGreyBody(t, rows, i0, i1, n, first, s);
+}
+__attribute__((target_clones("avx512f", "avx2", "default"))) void AccumulateGrey(
+    const LightTable& t, const uint16_t* const* rows, int i0, int i1, int n, bool first,
+    const LambertianSums& s) {
+  AccumulateGreyBody(t, rows, i0, i1, n, first, s);
 }
 
 // Turns the sums of pixels [0, n) of a tile into normals (in bx, by, bz), the
@@ -348,15 +376,62 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void WriteGreyTile(
   }
 }
 
+// Copies `bytes` bytes from `src` to `dst` (not overlapping) with
+// non-temporal stores where `dst` is 16-byte aligned: large outputs then go
+// to memory without first being read for ownership. The caller fences.
+void StreamCopy(void* dst, const void* src, size_t bytes) {
+  auto* d = static_cast<unsigned char*>(dst);
+  const auto* p = static_cast<const unsigned char*>(src);
+#if defined(__x86_64__)
+  const size_t head = std::min(bytes, (16 - reinterpret_cast<uintptr_t>(d) % 16) % 16);
+  std::memcpy(d, p, head);
+  size_t i = head;
+  for (; i + 16 <= bytes; i += 16) {
+    _mm_stream_si128(reinterpret_cast<__m128i*>(d + i),
+                     _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + i)));
+  }
+  std::memcpy(d + i, p + i, bytes - i);
+#else
+  std::memcpy(d, p, bytes);
+#endif
+}
+
+// WriteGreyTile into a per-thread staging tile in the L1 cache, then streamed
+// to the outputs (see RowOut::stream).
+void WriteGreyTileStreamed(const LambertianSums& s, int n, int x0, const RowOut& out) {
+  constexpr int kMaxTile = 512;
+  thread_local std::vector<float> stage(static_cast<size_t>(kMaxTile) * 7);
+  thread_local std::vector<uint8_t> stage_valid(kMaxTile);
+  float* base = stage.data();
+  const RowOut tile{base,
+                    base + 3 * kMaxTile,
+                    base + 5 * kMaxTile,
+                    base + 6 * kMaxTile,
+                    stage_valid.data(),
+                    out.mask == nullptr ? nullptr : out.mask + x0,
+                    1};
+  WriteGreyTile(s, n, 0, tile);
+  const size_t f = sizeof(float);
+  StreamCopy(out.normal + 3 * static_cast<size_t>(x0), tile.normal, 3 * f * n);
+  StreamCopy(out.albedo + x0, tile.albedo, f * n);
+  StreamCopy(out.residual + x0, tile.residual, f * n);
+  StreamCopy(out.confidence + x0, tile.confidence, f * n);
+  StreamCopy(out.valid + x0, tile.valid, n);
+#if defined(__x86_64__)
+  _mm_sfence();
+#endif
+}
+
 // Least squares on all lights, one row, in one pass over the images: tiles of
 // columns whose sums stay in the L1 cache while every light's row is added.
+template <typename T>
 void SolveRowLambertian(const Capture& capture, const LightTable& t, const SolverOptions& opt,
                         int r, const RowOut& out) {
   constexpr int kTile = 512;
   const int w = capture.images[0].cols, m = t.num_lights, nc = t.channels;
   const int ac = out.albedo_channels;
   thread_local std::vector<float> buf;
-  thread_local std::vector<const float*> rows;
+  thread_local std::vector<const T*> rows;
   buf.assign(static_cast<size_t>(kTile) * (6 + (ac == 3 ? 9 : 0)), 0.0f);
   rows.resize(static_cast<size_t>(m));
   float* base = buf.data();
@@ -372,7 +447,7 @@ void SolveRowLambertian(const Capture& capture, const LightTable& t, const Solve
     // The grey path's first light group overwrites the sums; the colour one adds to them.
     if (nc != 1) std::fill(buf.begin(), buf.end(), 0.0f);
     for (int i = 0; i < m; ++i) {
-      rows[i] = capture.images[i].ptr<float>(r) + static_cast<size_t>(nc) * x0;
+      rows[i] = capture.images[i].ptr<T>(r) + static_cast<size_t>(nc) * x0;
     }
     if (nc == 1) {
       for (int i0 = 0; i0 < m; i0 += kLightGroup) {
@@ -380,12 +455,12 @@ void SolveRowLambertian(const Capture& capture, const LightTable& t, const Solve
       }
     } else {
       for (int i = 0; i < m; ++i) {
-        const float* img = rows[i];
+        const T* img = rows[i];
         const float* lc = &t.luma_coeff[static_cast<size_t>(i) * nc];
         const float* ic = &t.inv_intensity[static_cast<size_t>(i) * nc];
         const float l[3] = {t.lx[i], t.ly[i], t.lz[i]};
         for (int x = 0; x < n; ++x) {
-          const float* px = img + 3 * x;
+          const T* px = img + 3 * x;
           const float y = lc[0] * px[0] + lc[1] * px[1] + lc[2] * px[2];
           s.bx[x] += t.px[i] * y;
           s.by[x] += t.py[i] * y;
@@ -404,7 +479,11 @@ void SolveRowLambertian(const Capture& capture, const LightTable& t, const Solve
     }
     FinishSums(t, static_cast<float>(opt.min_intensity), n, s);
     if (ac != 3) {
-      WriteGreyTile(s, n, x0, out);
+      if (out.stream) {
+        WriteGreyTileStreamed(s, n, x0, out);
+      } else {
+        WriteGreyTile(s, n, x0, out);
+      }
       continue;
     }
     // Every output pixel is written (zero where unsolved), so the outputs need no clearing.
@@ -433,6 +512,9 @@ void SolveRowLambertian(const Capture& capture, const LightTable& t, const Solve
   }
 }
 
+// Outputs of at least this many bytes are written with non-temporal stores.
+constexpr size_t kStreamOutputBytes = size_t{16} << 20;
+
 // Solves the symmetric 3x3 system a * b = rhs by Cramer's rule; false if
 // (nearly) singular relative to a's scale.
 bool Solve3x3(const double a[6], const double rhs[3], double b[3]) {
@@ -454,12 +536,13 @@ bool Solve3x3(const double a[6], const double rhs[3], double b[3]) {
 }
 
 // Rank-trimmed least squares, one row.
+template <typename T>
 void SolveRowRobust(const Capture& capture, const LightTable& t, const SolverOptions& opt,
                     int drop_dark, int drop_bright, int r, const RowOut& out) {
   const int w = capture.images[0].cols, m = t.num_lights, nc = t.channels;
   const int ac = out.albedo_channels;
-  std::vector<const float*> rows(m);
-  for (int i = 0; i < m; ++i) rows[i] = capture.images[i].ptr<float>(r);
+  std::vector<const T*> rows(m);
+  for (int i = 0; i < m; ++i) rows[i] = capture.images[i].ptr<T>(r);
   std::vector<float> lum(static_cast<size_t>(m) * w);  // [i * w + x]
   for (int i = 0; i < m; ++i) {
     const float* lc = &t.luma_coeff[static_cast<size_t>(i) * nc];
@@ -600,13 +683,18 @@ void CheckCapture(const Capture& capture) {
                     std::to_string(capture.light_intensities.size()) + " light intensities",
                 {}, "give exactly one light direction and intensity per image");
   }
+  if (!(capture.image_scale > 0.0 && std::isfinite(capture.image_scale))) {
+    throw Error("the images' scale to linear values is not a positive number", {},
+                "give image_scale > 0, e.g. 1 / 65535 for 16-bit codes");
+  }
   const cv::Size size = capture.images[0].size();
   const int type = capture.images[0].type();
   for (size_t i = 0; i < m; ++i) {
     const cv::Mat& img = capture.images[i];
-    if (img.type() != CV_32FC1 && img.type() != CV_32FC3) {
-      throw Error("image is not linear float grey or colour", name(i),
-                  "read captures with image::ReadLinear");
+    if (img.type() != CV_32FC1 && img.type() != CV_32FC3 && img.type() != CV_16UC1 &&
+        img.type() != CV_16UC3) {
+      throw Error("image is neither linear float nor 16-bit, grey or colour", name(i),
+                  "read captures with image::ReadLinear, or keep 16-bit codes with image_scale");
     }
     if (img.size() != size) {
       throw Error("image is " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +
@@ -615,9 +703,14 @@ void CheckCapture(const Capture& capture) {
                   name(i), "give every image of a capture the same size");
     }
     if (img.type() != type) {
-      throw Error("image has " + std::to_string(img.channels()) + " channels but the first has " +
-                      std::to_string(capture.images[0].channels()),
-                  name(i), "use all grey or all colour images");
+      throw Error(img.depth() != capture.images[0].depth()
+                      ? "image is " + std::string(img.depth() == CV_16U ? "16-bit" : "float") +
+                            " but the first is " +
+                            (capture.images[0].depth() == CV_16U ? "16-bit" : "float")
+                      : "image has " + std::to_string(img.channels()) +
+                            " channels but the first has " +
+                            std::to_string(capture.images[0].channels()),
+                  name(i), "use all grey or all colour images, all float or all 16-bit");
     }
     const cv::Vec3d& l = capture.light_directions[i];
     if (!(std::abs(cv::norm(l) - 1.0) < 1e-3)) {
@@ -657,6 +750,7 @@ SolverResult Solve(const Capture& capture, const SolverOptions& options) {
   const cv::Size size = capture.images[0].size();
   const int m = table.num_lights;
   const bool robust = options.solver == "robust";
+  const bool codes = capture.images[0].depth() == CV_16U;
   SolverResult res;
   // The least-squares solver writes every pixel; the robust one only those it solves.
   auto make = [&](int type) {
@@ -682,14 +776,26 @@ SolverResult Solve(const Capture& capture, const SolverOptions& options) {
     }
   }
 
+  // Outputs far larger than the caches are streamed to memory (RowOut::stream).
+  const size_t out_bytes = static_cast<size_t>(size.area()) *
+                           (res.normal.elemSize() + res.albedo.elemSize() + 2 * sizeof(float) + 1);
+  const bool stream = !robust && out_bytes >= kStreamOutputBytes && options.stream_outputs;
+
   ThreadPool pool(options.threads);
   ParallelFor(pool, 0, size.height, [&](int64_t row) {
     const int r = static_cast<int>(row);
-    const RowOut out = OutRow(res, capture.mask, r);
+    RowOut out = OutRow(res, capture.mask, r);
+    out.stream = stream;
     if (robust) {
-      SolveRowRobust(capture, table, options, drop_dark, drop_bright, r, out);
+      if (codes) {
+        SolveRowRobust<uint16_t>(capture, table, options, drop_dark, drop_bright, r, out);
+      } else {
+        SolveRowRobust<float>(capture, table, options, drop_dark, drop_bright, r, out);
+      }
+    } else if (codes) {
+      SolveRowLambertian<uint16_t>(capture, table, options, r, out);
     } else {
-      SolveRowLambertian(capture, table, options, r, out);
+      SolveRowLambertian<float>(capture, table, options, r, out);
     }
   });
   return res;

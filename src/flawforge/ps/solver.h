@@ -7,8 +7,9 @@
 //    image is at y = -r in this frame.
 //  - A normal map is CV_32FC3 with channels (x, y, z) in that order (not BGR);
 //    a pixel without a normal (outside the mask, or unsolvable) holds (0, 0, 0).
-//  - Captures are linear float images (CV_32FC1, or CV_32FC3 in OpenCV's BGR
-//    order), all the same size; light intensities are given as (r, g, b).
+//  - Captures are linear images (CV_32FC1, or CV_32FC3 in OpenCV's BGR
+//    order; or the same as 16-bit codes, CV_16UC1 / CV_16UC3, with a scale to
+//    linear), all the same size; light intensities are given as (r, g, b).
 #pragma once
 
 #include <memory>
@@ -24,8 +25,14 @@ namespace flawforge::ps {
 
 // One capture set: an image per light, the lights, and where the object is.
 struct Capture {
-  // Linear float images, CV_32FC1 or CV_32FC3 (BGR), one per light.
+  // One image per light, all of one type: linear float (CV_32FC1 or CV_32FC3,
+  // BGR), or 16-bit codes (CV_16UC1 or CV_16UC3: 16-bit PNGs, a 16-bit
+  // sensor) that the solvers read as they are, never widened to a float copy.
   std::vector<cv::Mat> images;
+  // Linear value of one stored unit: the solvers see image values times this
+  // (1 for float images in linear units; 1 / 65535 for 16-bit codes whose full
+  // scale is 1). Folded into the per-light normalisation, so it costs nothing.
+  double image_scale = 1.0;
   // Unit light directions (toward the light) in the camera frame, one per image.
   std::vector<cv::Vec3d> light_directions;
   // Light intensities (r, g, b), one per image; images are divided by them.
@@ -68,6 +75,11 @@ struct SolverOptions {
   double min_intensity = 1e-6;
   // Worker threads; <= 0 means all cores.
   int threads = 0;
+  // Lambertian, grey albedo: write outputs of 16 MiB or more with
+  // non-temporal stores (straight to memory, not read for ownership first).
+  // Off by default: on the shared 2-core VM it measured no faster
+  // (docs/photometric-stereo.md, Speed).
+  bool stream_outputs = false;
   // Material: the part's BSDF; null: the capture's (Capture::material).
   std::shared_ptr<const render::Material> material;
   // Material: an observation below this fraction of its prediction is a cast shadow.

@@ -111,6 +111,62 @@ TEST(Solver, ThreadCountDoesNotChangeTheResult) {
   }
 }
 
+// 16-bit codes with a scale solve to what the same values as floats solve to,
+// for every solver path (grey and colour, least squares and robust; a width
+// that is not a multiple of the vector width, highlights for the robust trim).
+TEST(Solver, SixteenBitCodesEqualTheFloatPath) {
+  cv::Mat mask;
+  const cv::Mat truth = SphereNormals(70, 30.0, &mask);
+  const auto lights = RingLights(10, 35.0, 60.0);
+  for (int channels : {1, 3}) {
+    const std::vector<float> albedo =
+        channels == 3 ? std::vector<float>{0.3f, 0.6f, 0.9f} : std::vector<float>{0.7f};
+    const Capture cap = RenderCapture(truth, mask, lights, VaryingIntensities(10), albedo, 0.4);
+    Capture codes, floats;
+    testing::QuantiseCapture(cap, &codes, &floats);
+    ASSERT_EQ(codes.images[0].depth(), CV_16U);
+    for (const char* solver : {"lambertian", "robust"}) {
+      SolverOptions o;
+      o.solver = solver;
+      const SolverResult a = Solve(codes, o), b = Solve(floats, o);
+      const std::string what = std::string(solver) + " " + std::to_string(channels);
+      EXPECT_GT(cv::countNonZero(a.valid), 2000) << what;
+      EXPECT_EQ(cv::norm(a.valid, b.valid, cv::NORM_INF), 0.0) << what;
+      EXPECT_LT(cv::norm(a.normal, b.normal, cv::NORM_INF), 2e-6) << what;
+      EXPECT_LT(cv::norm(a.albedo, b.albedo, cv::NORM_INF), 1e-5) << what;
+      // The least-squares residual is sqrt(sum Y^2 - |b|^2 n^T G n): a difference of
+      // near-equal sums, so float rounding shows more there than in the normals.
+      EXPECT_LT(cv::norm(a.residual, b.residual, cv::NORM_INF), 1e-4) << what;
+      // Not trivially equal: the solve sees the scale (unscaled codes give 1/scale the albedo).
+      Capture unscaled = codes;
+      unscaled.image_scale = 1.0;
+      EXPECT_NEAR(cv::mean(Solve(unscaled, o).albedo, a.valid)[0] * codes.image_scale,
+                  cv::mean(a.albedo, a.valid)[0], 1e-4)
+          << what;
+    }
+  }
+}
+
+// Outputs above 16 MiB go out with streaming stores: the same bytes as plain
+// stores (a width whose rows are not 16-byte aligned in every output).
+TEST(Solver, StreamedOutputsEqualPlainOnes) {
+  cv::Mat mask;
+  const cv::Mat truth = SphereNormals(842, 400.0, &mask);
+  const auto lights = RingLights(4, 45.0, 60.0);
+  const Capture cap = RenderCapture(truth, mask, lights, VaryingIntensities(4), {0.5f});
+  SolverOptions streamed, plain;
+  streamed.stream_outputs = true;
+  plain.stream_outputs = false;
+  const SolverResult a = Solve(cap, streamed), b = Solve(cap, plain);
+  ASSERT_GT(cv::countNonZero(a.valid), 400000);
+  EXPECT_EQ(cv::norm(a.valid, b.valid, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(a.normal, b.normal, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(a.albedo, b.albedo, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(a.residual, b.residual, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(a.confidence, b.confidence, cv::NORM_INF), 0.0);
+  EXPECT_LT(AngularError(a.normal, truth, UnshadowedMask(truth, mask, lights)).mean_deg, 0.01);
+}
+
 TEST(Solver, RejectsBadCapturesAndOptions) {
   cv::Mat mask;
   const cv::Mat truth = SphereNormals(16, 7.0, &mask);
@@ -131,6 +187,17 @@ TEST(Solver, RejectsBadCapturesAndOptions) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("8x8"), std::string::npos) << e.what();
   }
+  Capture mixed = cap;
+  mixed.images[1].convertTo(mixed.images[1], CV_16U, 1000.0);
+  try {
+    Solve(mixed, SolverOptions{});
+    FAIL() << "mixed float and 16-bit images accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("16-bit"), std::string::npos) << e.what();
+  }
+  Capture bad_scale = cap;
+  bad_scale.image_scale = 0.0;
+  EXPECT_THROW(Solve(bad_scale, SolverOptions{}), Error);
   SolverOptions bad;
   bad.solver = "material";
   EXPECT_THROW(Solve(cap, bad), Error);
