@@ -1,7 +1,9 @@
 // Judge classifier throughput (learn/models.h): training (forward, backward,
 // AdamW step) and inference images/s of MobileNetV2 on random batches, as
 // the paper's setting (200x200 patches, batch 32, 2 classes) and the fast
-// preset (128 px, width 0.5). bench/compare_train.sh runs it beside the
+// preset (128 px, width 0.5), with channels-last batches and, for inference,
+// batch norm folded into the convolutions, as flawforge trains and scores.
+// bench/compare_train.sh runs it beside the
 // PyTorch peer bench/train_torch.py. Prints medians over repetitions, and the
 // median milliseconds of each phase of a training step.
 //
@@ -31,7 +33,10 @@ void Run(const char* name, double width, int size, int batch, int reps, int step
   torch::manual_seed(0);
   ClassifierNet net = MakeClassifier(spec);
   torch::optim::AdamW opt(net->parameters(), torch::optim::AdamWOptions(1e-3).weight_decay(1e-4));
-  const torch::Tensor x = torch::randn({batch, 3, size, size});
+  // As learn/train.cc: channels-last batches, and for inference batch norm folded into the
+  // convolutions under InferenceMode (the same outputs to float rounding).
+  const torch::Tensor x =
+      torch::randn({batch, 3, size, size}).contiguous(torch::MemoryFormat::ChannelsLast);
   const torch::Tensor y = torch::randint(0, 2, {batch}, torch::kLong);
   // Seconds of each phase of one step: zero_grad, forward (with the loss), backward, AdamW step.
   using Clock = std::chrono::steady_clock;
@@ -62,7 +67,8 @@ void Run(const char* name, double width, int size, int batch, int reps, int step
   }
   net->eval();
   {
-    torch::NoGradGuard no_grad;
+    c10::InferenceMode inference;
+    const flawforge::learn::FoldedBatchNorm folded(*net);
     net->forward(x);  // warm-up
     for (int r = 0; r < reps; ++r) {
       const auto t0 = std::chrono::steady_clock::now();

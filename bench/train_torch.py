@@ -3,9 +3,10 @@
 on random batches, training (forward, backward, AdamW step) and inference
 images/s, as the paper's setting (200x200, batch 32) and the fast preset
 (128 px, width 0.5). Prints medians over repetitions, and the median
-milliseconds of each phase of a training step.
+milliseconds of each phase of a training step. With "channels_last" it also
+runs both with channels-last batches (a second peer line, flawforge's layout).
 
-    train_torch.py [threads=2] [reps=5] [steps=3]
+    train_torch.py [threads=2] [reps=5] [steps=3] [channels_last]
 """
 import sys
 import time
@@ -14,11 +15,13 @@ import torch
 import torchvision
 
 
-def run(name, width, size, batch, reps, steps):
+def run(name, width, size, batch, reps, steps, channels_last=False):
     torch.manual_seed(0)
     net = torchvision.models.mobilenet_v2(num_classes=2, width_mult=width)
     opt = torch.optim.AdamW(net.parameters(), lr=1e-3, weight_decay=1e-4)
     x = torch.randn(batch, 3, size, size)
+    if channels_last:  # the batches only, as flawforge (the weights stay contiguous)
+        x = x.contiguous(memory_format=torch.channels_last)
     y = torch.randint(0, 2, (batch,))
 
     # Seconds of each phase of one step: zero_grad, forward (with the loss), backward, AdamW step.
@@ -71,6 +74,9 @@ def main():
           % (torch.__version__, threads, reps, steps))
     run("mobilenet_v2 w1.0 200px", 1.0, 200, 32, reps, steps)
     run("fast preset w0.5 128px", 0.5, 128, 32, reps, steps)
+    if len(sys.argv) > 4 and sys.argv[4] == "channels_last":
+        run("w1.0 200px channels_last", 1.0, 200, 32, reps, steps, True)
+        run("w0.5 128px channels_last", 0.5, 128, 32, reps, steps, True)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,9 @@ std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
   cmd->add_option("--val-fraction", o->val_fraction,
                   "Share of each class held out for validation when there is no val split");
   cmd->add_option("--patience", o->patience, "Early stopping patience in epochs (0: off)");
+  cmd->add_option(
+      "--precise-bn", o->precise_bn_batches,
+      "Batch-norm statistics recomputed on N training batches after each epoch (0: off)");
   cmd->add_option("--threshold-rule", *rule,
                   "Threshold on validation: max_f1, target_tpr:0.9 or fixed:0.5");
   cmd->add_option("--cache-mb", o->cache_mb, "Memory for decoded training images, MiB");

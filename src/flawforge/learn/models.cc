@@ -97,7 +97,32 @@ ConvBnActImpl::ConvBnActImpl(int in, int out, int kernel, int the_stride, int th
   bn = register_module("bn", torch::nn::BatchNorm2d(out));
 }
 
-torch::Tensor ConvBnActImpl::forward(torch::Tensor x) { return Activate(bn(conv(x)), act); }
+torch::Tensor ConvBnActImpl::forward(torch::Tensor x) {
+  if (folded_weight.defined() && !is_training()) {
+    return Activate(torch::conv2d(x, folded_weight, folded_bias, stride, padding, 1, groups), act);
+  }
+  return Activate(bn(conv(x)), act);
+}
+
+FoldedBatchNorm::FoldedBatchNorm(ClassifierNetImpl& net) {
+  torch::NoGradGuard no_grad;
+  for (auto& m : net.modules(/*include_self=*/false)) {
+    auto* l = m->as<ConvBnActImpl>();
+    if (l == nullptr) continue;
+    const torch::Tensor scale =
+        l->bn->weight / torch::sqrt(l->bn->running_var + l->bn->options.eps());
+    l->folded_weight = (l->conv->weight * scale.view({-1, 1, 1, 1})).contiguous();
+    l->folded_bias = l->bn->bias - l->bn->running_mean * scale;
+    layers_.push_back(l);
+  }
+}
+
+FoldedBatchNorm::~FoldedBatchNorm() {
+  for (ConvBnActImpl* l : layers_) {
+    l->folded_weight = torch::Tensor();
+    l->folded_bias = torch::Tensor();
+  }
+}
 
 BlockImpl::BlockImpl(std::vector<ConvBnAct> the_layers, bool the_residual, ConvBnAct the_shortcut,
                      Act the_post)

@@ -31,6 +31,9 @@ struct ConvBnActImpl : torch::nn::Module {
   torch::nn::BatchNorm2d bn{nullptr};
   Act act = Act::kNone;
   int stride = 1, padding = 0, groups = 1;
+  // Set by FoldedBatchNorm (eval mode only): the batch norm folded into the
+  // convolution's weight and a bias. Not parameters; never saved.
+  torch::Tensor folded_weight, folded_bias;
 };
 TORCH_MODULE(ConvBnAct);
 
@@ -71,6 +74,22 @@ struct ClassifierNetImpl : torch::nn::Module {
   int64_t feature_dim_ = 0;
 };
 TORCH_MODULE(ClassifierNet);
+
+// While alive, `net`'s eval-mode forward and features run each batch norm
+// folded into its convolution (weight scaled by gamma / sqrt(var + eps), bias
+// beta - mean * that scale): one pass over the activations fewer per layer,
+// the same outputs up to float rounding. For scoring only: `net` must be in
+// eval mode and its parameters and buffers unchanged while the guard lives.
+class FoldedBatchNorm {
+ public:
+  explicit FoldedBatchNorm(ClassifierNetImpl& net);
+  ~FoldedBatchNorm();
+  FoldedBatchNorm(const FoldedBatchNorm&) = delete;
+  FoldedBatchNorm& operator=(const FoldedBatchNorm&) = delete;
+
+ private:
+  std::vector<ConvBnActImpl*> layers_;
+};
 
 // Builds the network `spec` describes, with torchvision's initialisation
 // (Kaiming-normal fan-out convolutions, unit BN, N(0, 0.01) linear for

@@ -89,6 +89,53 @@ TEST(Models, TorchScriptExportGivesTheSameOutputs) {
   }
 }
 
+TEST(Models, FoldedBatchNormGivesTheSameOutputs) {
+  for (const std::string arch : {"mobilenet_v2", "resnet18"}) {
+    ModelSpec s;
+    s.arch = arch;
+    s.width = arch == "resnet18" ? 1.0 : 0.5;
+    torch::manual_seed(4);
+    ClassifierNet net = MakeClassifier(s);
+    // Non-trivial BN parameters and statistics.
+    {
+      torch::NoGradGuard no_grad;
+      for (auto& m : net->modules(false)) {
+        if (auto* bn = m->as<torch::nn::BatchNorm2d>()) {
+          bn->weight.uniform_(0.5, 1.5);
+          bn->bias.uniform_(-0.5, 0.5);
+        }
+      }
+      net->train();
+      for (int i = 0; i < 3; ++i) net->forward(torch::rand({4, 3, 48, 48}));
+    }
+    net->eval();
+    const torch::Tensor x = torch::rand({3, 3, 48, 48});
+    torch::Tensor want, want_f, got, got_f;
+    {
+      torch::NoGradGuard no_grad;
+      want = net->forward(x);
+      want_f = net->features(x);
+    }
+    {
+      c10::InferenceMode inference;
+      const FoldedBatchNorm folded(*net);
+      const torch::Tensor xc = x.contiguous(torch::MemoryFormat::ChannelsLast);
+      got = net->forward(xc).clone();
+      got_f = net->features(xc).clone();
+    }
+    const double scale = want_f.abs().max().item<double>();
+    EXPECT_GT(scale, 0.1) << arch;
+    EXPECT_LT((got_f - want_f).abs().max().item<double>(), 1e-5 * scale) << arch;
+    EXPECT_LT((got - want).abs().max().item<double>(),
+              1e-5 * std::max(1.0, want.abs().max().item<double>()))
+        << arch << "\n"
+        << got << want;
+    // Gone with the guard: the unfolded layers again, bit for bit.
+    torch::NoGradGuard no_grad;
+    EXPECT_TRUE(torch::equal(net->forward(x), want)) << arch;
+  }
+}
+
 TEST(Models, WeightsRoundTrip) {
   testing::ScratchDir dir;
   ModelSpec s;

@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <future>
 #include <nlohmann/json.hpp>
 #include <numeric>
@@ -75,7 +76,8 @@ struct Scored {
 
 Scored ScoreAll(ClassifierNet& net, BatchLoader& loader, int batch_size) {
   net->eval();
-  torch::NoGradGuard no_grad;
+  c10::InferenceMode inference;
+  const FoldedBatchNorm folded(*net);
   Scored out;
   const auto n = static_cast<int64_t>(loader.items().size());
   const InputSpec& spec = loader.spec();
@@ -86,7 +88,7 @@ Scored ScoreAll(ClassifierNet& net, BatchLoader& loader, int batch_size) {
     std::iota(idx.begin(), idx.end(), begin);
     torch::Tensor x = torch::empty({end - begin, spec.channels, spec.size, spec.size});
     loader.Fill(idx, {}, x.data_ptr<float>());
-    const torch::Tensor logits = net->forward(x);
+    const torch::Tensor logits = net->forward(x.contiguous(torch::MemoryFormat::ChannelsLast));
     std::vector<int64_t> labels;
     for (const int64_t i : idx) labels.push_back(loader.items()[static_cast<size_t>(i)].label);
     const torch::Tensor y = torch::tensor(labels, torch::kLong);
@@ -100,6 +102,31 @@ Scored ScoreAll(ClassifierNet& net, BatchLoader& loader, int batch_size) {
   }
   out.loss = n > 0 ? loss_sum / static_cast<double>(n) : 0.0;
   return out;
+}
+
+// "Precise BN" (Wu & Johnson 2021, "Rethinking 'Batch' in BatchNorm"): the batch-norm
+// running statistics recomputed with the epoch's final weights, as the plain average of
+// `batches` training batches' statistics, in place of the exponential average (momentum
+// 0.1) collected while the weights were still changing. Parameters are untouched.
+void RecalibrateBatchNorm(ClassifierNet& net, int64_t batches,
+                          const std::function<torch::Tensor(int64_t)>& batch_at) {
+  if (batches <= 0) return;
+  std::vector<torch::nn::BatchNorm2dImpl*> bns;
+  for (auto& m : net->modules(/*include_self=*/false)) {
+    if (auto* bn = m->as<torch::nn::BatchNorm2d>()) bns.push_back(bn);
+  }
+  std::vector<c10::optional<double>> momentum;
+  for (auto* bn : bns) {
+    momentum.push_back(bn->options.momentum());
+    bn->reset_running_stats();
+    bn->options.momentum(c10::nullopt);  // cumulative average: 1 / batches seen
+  }
+  net->train();
+  {
+    torch::NoGradGuard no_grad;
+    for (int64_t b = 0; b < batches; ++b) net->features(batch_at(b));
+  }
+  for (size_t i = 0; i < bns.size(); ++i) bns[i]->options.momentum(momentum[i]);
 }
 
 std::vector<metrics::ScoredItem> ToScored(const std::vector<Item>& items,
@@ -136,7 +163,8 @@ json Fingerprint(const TrainOptions& o, const ModelSpec& spec, const InputSpec& 
           {"balance", o.balance},
           {"augment", o.augment},
           {"val_fraction", o.val_fraction},
-          {"patience", o.patience}};
+          {"patience", o.patience},
+          {"precise_bn_batches", o.precise_bn_batches}};
 }
 
 json ToJson(const EpochRecord& e) {
@@ -282,6 +310,8 @@ void TrainOptions::Check() const {
                   "use auto, yes or no");
   FF_CHECK_OPTION(val_fraction > 0.0 && val_fraction < 1.0, "val-fraction", "use (0, 1)");
   FF_CHECK_OPTION(patience >= 0, "patience", "use 0 (never stop early) or more epochs");
+  FF_CHECK_OPTION(precise_bn_batches >= 0, "precise-bn",
+                  "use 0 (keep the running averages) or a number of batches");
   FF_CHECK_OPTION(cache_mb >= 0, "cache-mb", "use a non-negative cache size");
   FF_CHECK_OPTION(max_epochs_this_run >= 0, "max-epochs-this-run", "use 0 (no limit) or more");
   threshold_rule.Check();
@@ -448,7 +478,10 @@ TrainResult Train(const TrainOptions& opts) {
       // One batch is loaded at a time (the next starts after this one was taken).
       load_seconds +=
           std::chrono::duration<double>(std::chrono::steady_clock::now() - load_start).count();
-      return std::make_pair(x, torch::tensor(labels, torch::kLong));
+      // Channels-last (NHWC) batches: oneDNN's convolutions then run without reordering
+      // every activation to and from its blocked layout; the arithmetic is the same.
+      return std::make_pair(x.contiguous(torch::MemoryFormat::ChannelsLast),
+                            torch::tensor(labels, torch::kLong));
     };
     net->train();
     double loss_sum = 0.0;
@@ -472,6 +505,9 @@ TrainResult Train(const TrainOptions& opts) {
       optimizer->step();
       loss_sum += loss.item<double>();
     }
+    const double epoch_load_seconds = load_seconds;
+    RecalibrateBatchNorm(net, std::min<int64_t>(o.precise_bn_batches, steps_per_epoch),
+                         [&](int64_t b) { return make_batch(b).first; });
     const Scored val = ScoreAll(net, val_loader, o.batch_size);
     EpochRecord rec;
     rec.epoch = epoch;
@@ -496,7 +532,7 @@ TrainResult Train(const TrainOptions& opts) {
     Info(line);
     std::snprintf(line, sizeof(line),
                   "  data: loader %.0f images/s (beside training), training waited %.2f s for it",
-                  static_cast<double>(steps_per_epoch * batch) / std::max(load_seconds, 1e-9),
+                  static_cast<double>(steps_per_epoch * batch) / std::max(epoch_load_seconds, 1e-9),
                   wait_seconds);
     Info(line);
 
@@ -747,7 +783,8 @@ std::vector<std::vector<float>> ExtractFeatures(const std::string& model_dir,
   }
   BatchLoader loader(items, m.input, ThreadsOrAll(threads), 0);
   std::vector<std::vector<float>> out;
-  torch::NoGradGuard no_grad;
+  c10::InferenceMode inference;
+  const FoldedBatchNorm folded(*m.net);
   const auto n = static_cast<int64_t>(items.size());
   for (int64_t begin = 0; begin < n; begin += 64) {
     const int64_t end = std::min<int64_t>(n, begin + 64);
@@ -755,7 +792,8 @@ std::vector<std::vector<float>> ExtractFeatures(const std::string& model_dir,
     std::iota(idx.begin(), idx.end(), begin);
     torch::Tensor x = torch::empty({end - begin, m.input.channels, m.input.size, m.input.size});
     loader.Fill(idx, {}, x.data_ptr<float>());
-    const torch::Tensor f = m.net->features(x).contiguous();
+    const torch::Tensor f =
+        m.net->features(x.contiguous(torch::MemoryFormat::ChannelsLast)).contiguous();
     const float* p = f.data_ptr<float>();
     for (int64_t i = 0; i < end - begin; ++i) {
       out.emplace_back(p + i * f.size(1), p + (i + 1) * f.size(1));

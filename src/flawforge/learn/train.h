@@ -64,6 +64,12 @@ struct TrainOptions {
   double val_fraction = 0.2;
   // Stop after this many epochs without a lower validation loss (0 = never).
   int patience = 5;
+  // "Precise BN": after each epoch, before validation, the batch-norm running
+  // statistics are recomputed as the plain average over this many training
+  // batches with the epoch's final weights, in place of the running averages
+  // collected while the weights changed (see docs/judge.md, "The first
+  // epoch"); 0 = keep the running averages.
+  int precise_bn_batches = 8;
   // Operating threshold chosen on the validation set.
   metrics::ThresholdRule threshold_rule;
   // Memory for decoded training images, MiB.

@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <set>
 
 #include "flawforge/learn/learn_testing.h"
 #include "flawforge/learn/models.h"
@@ -61,6 +62,35 @@ TEST(Train, SameSeedGivesTheSameModelAndResumeEqualsOneRun) {
   EXPECT_TRUE(resumed.finished);
   EXPECT_EQ(resumed.history.size(), 3u);
   EXPECT_TRUE(SameWeights(dir / "a", dir / "d"));
+}
+
+TEST(Train, PreciseBnRecomputesTheStatisticsAfterEachEpoch) {
+  ScratchDir dir;
+  WriteToyImageFolder(dir / "data", 24, 2);
+  // Batch-norm statistics tracked over how many batches, in every layer.
+  auto tracked = [](const fs::path& model) {
+    std::set<int64_t> counts;
+    for (const auto& b : LoadNet(model)->named_buffers()) {
+      if (b.key().find("num_batches_tracked") != std::string::npos)
+        counts.insert(b.value().item<int64_t>());
+    }
+    return counts;
+  };
+  TrainOptions o = TinyOptions(dir / "data", dir / "off");
+  o.epochs = 2;
+  o.precise_bn_batches = 0;  // running averages of every training step up to the kept epoch
+  const TrainResult off = Train(o);
+  const int64_t steps = off.train_items / o.batch_size;
+  ASSERT_GE(steps, 2);
+  EXPECT_EQ(tracked(dir / "off"), (std::set<int64_t>{steps * off.best_epoch}));
+  o.output_dir = (dir / "one").string();
+  o.precise_bn_batches = 1;  // reset and recomputed from 1 batch after each epoch
+  Train(o);
+  EXPECT_EQ(tracked(dir / "one"), (std::set<int64_t>{1}));
+  EXPECT_FALSE(SameWeights(dir / "off", dir / "one"));
+  o.output_dir = (dir / "bad").string();
+  o.precise_bn_batches = -1;
+  EXPECT_THROW(Train(o), Error);
 }
 
 TEST(Train, BadInputsAreErrors) {
