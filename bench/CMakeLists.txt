@@ -24,6 +24,12 @@ add_executable(ps_bench ps_bench.cc)
 ff_target_defaults(ps_bench)
 target_link_libraries(ps_bench PRIVATE flawforge::lib)
 
+# Memory bandwidth on 2 threads (read, write, streaming write, copy) at the
+# normal solve's sizes: the floor under bench/compare_ps.sh's solve times.
+add_executable(membw_bench membw_bench.cc)
+ff_target_defaults(membw_bench)
+target_link_libraries(membw_bench PRIVATE flawforge::lib)
+
 # Judge classifier: MobileNetV2 training and inference images/s (200 px, batch
 # 32, and the fast preset); bench/compare_train.sh runs it beside the PyTorch
 # peer bench/train_torch.py.
