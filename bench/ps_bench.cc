@@ -11,7 +11,7 @@
 //   flawforge case=poisson size=1024 threads=2 median_ms=... mpix_per_s=...
 //
 // Usage: ps_bench [reps]   (bench/compare_ps.sh runs it beside numpy / scipy;
-// FF_PS_STREAM=1 turns SolverOptions::stream_outputs on)
+// FF_PS_STREAM=0 turns SolverOptions::stream_outputs off)
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -97,9 +97,9 @@ void BenchSolve(int n, int m, int reps, bool codes) {
   }
   ps::SolverOptions options;
   options.threads = kThreads;
-  // FF_PS_STREAM=1: streaming stores for the outputs, to compare with the plain ones.
+  // FF_PS_STREAM=0: plain stores for the outputs, to compare with the streamed ones.
   const char* stream = std::getenv("FF_PS_STREAM");
-  options.stream_outputs = stream != nullptr && std::string(stream) == "1";
+  options.stream_outputs = stream == nullptr || std::string(stream) != "0";
   double checksum = 0.0;
   const double s = TimeMedian(reps, [&] {
     const ps::SolverResult res = ps::Solve(capture, options);

@@ -77,9 +77,9 @@ struct SolverOptions {
   int threads = 0;
   // Lambertian, grey albedo: write outputs of 16 MiB or more with
   // non-temporal stores (straight to memory, not read for ownership first).
-  // Off by default: on the shared 2-core VM it measured no faster
-  // (docs/photometric-stereo.md, Speed).
-  bool stream_outputs = false;
+  // On by default: on a quiet machine the 1024² x 8 solve took 5.4 ms with
+  // them against 7.7 ms without (docs/photometric-stereo.md, Speed).
+  bool stream_outputs = true;
   // Material: the part's BSDF; null: the capture's (Capture::material).
   std::shared_ptr<const render::Material> material;
   // Material: an observation below this fraction of its prediction is a cast shadow.
