@@ -376,6 +376,9 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void WriteGreyTile(
   }
 }
 
+// Columns of a row tile of the lambertian solve, whose sums stay in L1.
+constexpr int kTile = 512;
+
 // Copies `bytes` bytes from `src` to `dst` (not overlapping) with
 // non-temporal stores where `dst` is 16-byte aligned: large outputs then go
 // to memory without first being read for ownership. The caller fences.
@@ -399,14 +402,13 @@ void StreamCopy(void* dst, const void* src, size_t bytes) {
 // WriteGreyTile into a per-thread staging tile in the L1 cache, then streamed
 // to the outputs (see RowOut::stream).
 void WriteGreyTileStreamed(const LambertianSums& s, int n, int x0, const RowOut& out) {
-  constexpr int kMaxTile = 512;
-  thread_local std::vector<float> stage(static_cast<size_t>(kMaxTile) * 7);
-  thread_local std::vector<uint8_t> stage_valid(kMaxTile);
+  thread_local std::vector<float> stage(static_cast<size_t>(kTile) * 7);
+  thread_local std::vector<uint8_t> stage_valid(kTile);
   float* base = stage.data();
   const RowOut tile{base,
-                    base + 3 * kMaxTile,
-                    base + 5 * kMaxTile,
-                    base + 6 * kMaxTile,
+                    base + 3 * kTile,
+                    base + 5 * kTile,
+                    base + 6 * kTile,
                     stage_valid.data(),
                     out.mask == nullptr ? nullptr : out.mask + x0,
                     1};
@@ -427,7 +429,6 @@ void WriteGreyTileStreamed(const LambertianSums& s, int n, int x0, const RowOut&
 template <typename T>
 void SolveRowLambertian(const Capture& capture, const LightTable& t, const SolverOptions& opt,
                         int r, const RowOut& out) {
-  constexpr int kTile = 512;
   const int w = capture.images[0].cols, m = t.num_lights, nc = t.channels;
   const int ac = out.albedo_channels;
   thread_local std::vector<float> buf;
@@ -495,15 +496,10 @@ void SolveRowLambertian(const Capture& capture, const LightTable& t, const Solve
       out.normal[3 * xo] = k * s.bx[x];
       out.normal[3 * xo + 1] = k * s.by[x];
       out.normal[3 * xo + 2] = k * s.bz[x];
-      if (ac == 3) {
-        for (int c = 0; c < 3; ++c) {
-          const float* qc = s.q + 3 * c * kTile + x;
-          out.albedo[3 * xo + c] =
-              solved ? (s.bx[x] * qc[0] + s.by[x] * qc[kTile] + s.bz[x] * qc[2 * kTile]) / ss
-                     : 0.0f;
-        }
-      } else {
-        out.albedo[xo] = k * s.ymax[x];
+      for (int c = 0; c < 3; ++c) {
+        const float* qc = s.q + 3 * c * kTile + x;
+        out.albedo[3 * xo + c] =
+            solved ? (s.bx[x] * qc[0] + s.by[x] * qc[kTile] + s.bz[x] * qc[2 * kTile]) / ss : 0.0f;
       }
       out.residual[xo] = k * s.yy[x];
       out.confidence[xo] = k * std::max(0.0f, 1.0f - s.yy[x]);

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <optional>
 
 #include "flawforge/render/texture.h"
 #include "flawforge/util/error.h"
@@ -133,8 +134,7 @@ struct RenderContext {
   std::vector<size_t> area_lights;
   // Per light: its sample where that is the same at every point (a
   // directional light's: light.h), so that it is drawn once, not per hit.
-  std::vector<LightSample> fixed_samples;
-  std::vector<uint8_t> has_fixed_sample;
+  std::vector<std::optional<LightSample>> fixed_samples;
   bool textured = false;
   float offset = 0.0f;
   int bounces = 0;
@@ -173,8 +173,8 @@ void SampleLights(const RenderContext& c, const ShadingPoint& sp, const Bsdf& bs
     const size_t k1 = std::min(lights.size(), k0 + kChunk);
     int n = 0;
     for (size_t k = k0; k < k1; ++k) {
-      const LightSample* ls = &c.fixed_samples[k];
-      if (!c.has_fixed_sample[k]) {
+      const LightSample* ls = c.fixed_samples[k] ? &*c.fixed_samples[k] : nullptr;
+      if (ls == nullptr) {
         drawn[n] = lights[k].SampleLi(sp.position, sp.frame.z, u_light);
         ls = &drawn[n];
       }
@@ -292,12 +292,10 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
   c.bounces = options.bounces;
   // Area lights and the dome can be reached by BSDF rays (MIS); delta lights cannot.
   c.fixed_samples.resize(num_lights);
-  c.has_fixed_sample.assign(num_lights, 0);
   for (size_t k = 0; k < num_lights; ++k) {
     if (!lights[k].is_delta()) c.area_lights.push_back(k);
     if (lights[k].kind == LightKind::kDirectional) {
       c.fixed_samples[k] = lights[k].SampleLi(Vec3f::Zero(), Vec3f::UnitZ(), Vec2f::Zero());
-      c.has_fixed_sample[k] = 1;
     }
   }
   // Whether paths go on past their first vertex's light samples.
