@@ -184,7 +184,6 @@ uint32_t LafortuneBsdf::Flags() const {
 // ---------------------------------------------------------------- Material ----
 
 namespace internal {
-namespace {
 
 bool InUnit(const Rgb& c) { return (c >= 0.0f).all() && (c <= 1.0f).all(); }
 
@@ -197,6 +196,8 @@ Rgb GetRgb(const recipe::Dict& dict, const std::string& key, const Rgb& def) {
 float GetFloat(const recipe::Dict& dict, const std::string& key, float def) {
   return static_cast<float>(dict.GetDouble(key, def));
 }
+
+namespace {
 
 // The checks of one Lafortune lobe; fields named as its keys.
 void CheckLobe(const LafortuneLobe& l) {

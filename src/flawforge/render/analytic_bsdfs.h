@@ -3,11 +3,19 @@
 // ParseMaterial, Material::Check and Material::Params call for those types.
 #pragma once
 
+#include <string>
 #include <vector>
 
 #include "flawforge/render/bsdf.h"
 
 namespace flawforge::render::internal {
+
+// Material-key helpers of both parsers (bsdfs.cc, analytic_bsdfs.cc): every
+// channel of `c` in [0, 1]; an [r, g, b] key (three values, else an error at
+// its line) or `def`; a number key or `def`.
+bool InUnit(const Rgb& c);
+Rgb GetRgb(const recipe::Dict& dict, const std::string& key, const Rgb& def);
+float GetFloat(const recipe::Dict& dict, const std::string& key, float def);
 
 // Reads the keys of `type: ward` (kd, ks, alpha_x, alpha_y) into `m`.
 void ParseWardKeys(const recipe::Dict& dict, Material* m);

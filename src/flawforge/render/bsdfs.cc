@@ -570,17 +570,9 @@ bool Bsdf::IsReciprocal() const {
 
 namespace {
 
-bool InUnit(const Rgb& c) { return (c >= 0.0f).all() && (c <= 1.0f).all(); }
-
-Rgb GetRgb(const recipe::Dict& dict, const std::string& key, const Rgb& def) {
-  const std::vector<double> v = dict.GetDoubles(key, {def[0], def[1], def[2]});
-  if (v.size() != 3) dict.Fail(key, "must have three values (linear R, G, B)", "write [r, g, b]");
-  return Rgb(static_cast<float>(v[0]), static_cast<float>(v[1]), static_cast<float>(v[2]));
-}
-
-float GetFloat(const recipe::Dict& dict, const std::string& key, float def) {
-  return static_cast<float>(dict.GetDouble(key, def));
-}
+using internal::GetFloat;
+using internal::GetRgb;
+using internal::InUnit;
 
 struct MetalPreset {
   const char* name;
