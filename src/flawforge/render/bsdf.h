@@ -225,6 +225,10 @@ class Bsdf {
   // f[i] = Eval(wo, wi[i]) for i in [0, n) (the same values), with what
   // depends on wo alone computed once: the N lights of one hit.
   void EvalMany(const Vec3f& wo, const Vec3f* wi, int n, Rgb* f) const;
+  // f[i] = Eval(wo[i], wi[i]) for i in [0, n) (the same values): one light
+  // at the hits of neighbouring pixels. 8 pairs per SIMD pass for the F82
+  // lobe of a bare metal or an f0/f82 conductor.
+  void EvalPairs(const Vec3f* wo, const Vec3f* wi, int n, Rgb* f) const;
   // Draws wi from (approximately) f·cosθi, using `u2` for the direction and
   // `uc` for the choice of lobe. Returns pdf 0 when no direction results.
   BsdfSample Sample(const Vec3f& wo, const Vec2f& u2, float uc) const;

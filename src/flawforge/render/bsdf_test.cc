@@ -155,9 +155,10 @@ TEST(BsdfTest, NonNegativeZeroBelowHorizonAndReciprocal) {
   }
 }
 
-// The integrator evaluates all lights of a hit with EvalMany; it must give
-// Eval's values exactly (images stay bit-identical), zeros below the horizon.
-TEST(BsdfTest, EvalManyEqualsEval) {
+// The integrator evaluates a light at a block of hits with EvalPairs (and
+// EvalMany evaluates many lights at one hit); both must give Eval's values
+// exactly (images stay bit-identical), zeros below the horizon.
+TEST(BsdfTest, EvalManyAndEvalPairsEqualEval) {
   Rng rng(6, 0, Stream::kUser);
   std::vector<NamedBsdf> cases = TestBsdfs();
   // Tinted metals: their F82-tint Fresnel is not 1, unlike the white grid's
@@ -185,6 +186,20 @@ TEST(BsdfTest, EvalManyEqualsEval) {
         const Rgb g = nb.bsdf.Eval(wo, wi[k]);
         EXPECT_TRUE((f[k] == g).all())
             << nb.name << " many=" << f[k].transpose() << " one=" << g.transpose();
+      }
+      // EvalPairs: a wo per wi (one light at neighbouring hits), 17 pairs so
+      // that two SIMD groups and a padded tail run.
+      Vec3f wos[17], wis[17];
+      for (int k = 0; k < 17; ++k) {
+        wos[k] = SampleUniformSphere(Vec2f(rng.UniformF(), rng.UniformF()));
+        wis[k] = SampleUniformSphere(Vec2f(rng.UniformF(), rng.UniformF()));
+      }
+      Rgb fp[17];
+      nb.bsdf.EvalPairs(wos, wis, 17, fp);
+      for (int k = 0; k < 17; ++k) {
+        const Rgb g = nb.bsdf.Eval(wos[k], wis[k]);
+        EXPECT_TRUE((fp[k] == g).all())
+            << nb.name << " pairs=" << fp[k].transpose() << " one=" << g.transpose();
       }
     }
   }

@@ -414,8 +414,52 @@ inline __attribute__((always_inline)) F8 Sqrt8(F8 v) {
   return v;
 }
 
-// f[i] for wi[i], i in [0, 8); lanes with wi.z ≤ 0 or a degenerate half
-// vector give 0.
+// Smith's Λ(w) of GgxDistribution::Lambda, lane-wise (the same operations).
+inline __attribute__((always_inline)) F8 Lambda8(const GgxDistribution& g, F8 x, F8 y, F8 z) {
+  const float cr = g.cos_rotation, sr = g.sin_rotation;
+  const F8 bx = cr * x + sr * y, by = -sr * x + cr * y;
+  const F8 z2 = z * z;
+  const F8 sx = bx * g.alpha_x, sy = by * g.alpha_y;
+  const F8 a2_tan2 = (sx * sx + sy * sy) / z2;
+  return z2 == Broadcast8(0.0f) ? Broadcast8(1e30f) : 0.5f * (Sqrt8(1.0f + a2_tan2) - 1.0f);
+}
+
+// The lobe's value for 8 (wo, wi) pairs, lane-wise; lanes with wi.z ≤ 0 or a
+// degenerate half vector give 0 (the caller handles wo.z ≤ 0).
+inline __attribute__((always_inline)) void GgxF82Lanes(const GgxF82Lobe& p, F8 wox, F8 woy, F8 woz,
+                                                       F8 lambda_o, F8 x, F8 y, F8 z, F8 rgb[3]) {
+  const F8 zero = Broadcast8(0.0f), one = Broadcast8(1.0f);
+  const GgxDistribution& g = p.ggx;
+  const float cr = g.cos_rotation, sr = g.sin_rotation;
+  // HalfVector: wm = (wo + wi) / |wo + wi|.
+  const F8 hx = wox + x, hy = woy + y, hz = woz + z;
+  const F8 len = Sqrt8(hx * hx + (hy * hy + hz * hz));
+  const I8 ok = (z > zero) & (len > Broadcast8(1e-7f));
+  const F8 mx = hx / len, my = hy / len, mz = hz / len;
+  const F8 cos_h = wox * mx + (woy * my + woz * mz);
+  // D(wm), in the anisotropy axes.
+  const F8 ax = cr * mx + sr * my, ay = -sr * mx + cr * my;
+  const F8 tx = ax / g.alpha_x, ty = ay / g.alpha_y;
+  const F8 e = (tx * tx + ty * ty) + mz * mz;
+  const float pi_axy = kPi * g.alpha_x * g.alpha_y;
+  const F8 d = mz <= zero ? zero : one / (((pi_axy * e) * e));
+  // G = 1 / (1 + Λ(wo) + Λ(wi)).
+  const F8 lambda_i = Lambda8(g, x, y, z);
+  const F8 mf = d * (one / ((1.0f + lambda_o) + lambda_i)) / ((4.0f * woz) * z);
+  // FresnelF82Tint(cos_h).
+  const F8 mu = cos_h < zero ? zero : (one < cos_h ? one : cos_h);
+  const F8 m = one - mu;
+  const F8 m5 = ((m * m) * (m * m)) * m;
+  const F8 t = mu * (m5 * m);
+  for (int ch = 0; ch < 3; ++ch) {
+    F8 v = (p.f0[ch] + (1.0f - p.f0[ch]) * m5) - p.dip[ch] * t;
+    v = v < zero ? zero : v;
+    v = one < v ? one : v;
+    rgb[ch] = ok ? v * mf : zero;
+  }
+}
+
+// f[i] for wi[i], i in [0, 8), all with p.wo.
 __attribute__((target_clones("avx2", "default"))) void EvalGgxF82x8(const GgxF82Lobe& p,
                                                                     const Vec3f* wi, Rgb* f) {
   F8 x, y, z;
@@ -424,40 +468,33 @@ __attribute__((target_clones("avx2", "default"))) void EvalGgxF82x8(const GgxF82
     y[i] = wi[i].y();
     z[i] = wi[i].z();
   }
-  const F8 zero = Broadcast8(0.0f), one = Broadcast8(1.0f);
-  const GgxDistribution& g = p.ggx;
-  const float cr = g.cos_rotation, sr = g.sin_rotation;
-  // HalfVector: wm = (wo + wi) / |wo + wi|.
-  const F8 hx = p.wo.x() + x, hy = p.wo.y() + y, hz = p.wo.z() + z;
-  const F8 len = Sqrt8(hx * hx + (hy * hy + hz * hz));
-  const I8 ok = (z > zero) & (len > Broadcast8(1e-7f));
-  const F8 mx = hx / len, my = hy / len, mz = hz / len;
-  const F8 cos_h = p.wo.x() * mx + (p.wo.y() * my + p.wo.z() * mz);
-  // D(wm), in the anisotropy axes.
-  const F8 ax = cr * mx + sr * my, ay = -sr * mx + cr * my;
-  const F8 tx = ax / g.alpha_x, ty = ay / g.alpha_y;
-  const F8 e = (tx * tx + ty * ty) + mz * mz;
-  const float pi_axy = kPi * g.alpha_x * g.alpha_y;
-  const F8 d = mz <= zero ? zero : one / (((pi_axy * e) * e));
-  // Λ(wi), and G = 1 / (1 + Λ(wo) + Λ(wi)).
-  const F8 bx = cr * x + sr * y, by = -sr * x + cr * y;
-  const F8 z2 = z * z;
-  const F8 sx = bx * g.alpha_x, sy = by * g.alpha_y;
-  const F8 a2_tan2 = (sx * sx + sy * sy) / z2;
-  const F8 lambda_i = z2 == zero ? Broadcast8(1e30f) : 0.5f * (Sqrt8(one + a2_tan2) - one);
-  const F8 mf = d * (one / ((1.0f + p.lambda_o) + lambda_i)) / ((4.0f * p.wo.z()) * z);
-  // FresnelF82Tint(cos_h).
-  const F8 mu = cos_h < zero ? zero : (one < cos_h ? one : cos_h);
-  const F8 m = one - mu;
-  const F8 m5 = ((m * m) * (m * m)) * m;
-  const F8 t = mu * (m5 * m);
   F8 rgb[3];
-  for (int ch = 0; ch < 3; ++ch) {
-    F8 v = (p.f0[ch] + (1.0f - p.f0[ch]) * m5) - p.dip[ch] * t;
-    v = v < zero ? zero : v;
-    v = one < v ? one : v;
-    rgb[ch] = ok ? v * mf : zero;
+  GgxF82Lanes(p, Broadcast8(p.wo.x()), Broadcast8(p.wo.y()), Broadcast8(p.wo.z()),
+              Broadcast8(p.lambda_o), x, y, z, rgb);
+  for (int i = 0; i < 8; ++i) f[i] = Rgb(rgb[0][i], rgb[1][i], rgb[2][i]);
+}
+
+// f[i] for the pair (wo[i], wi[i]), i in [0, 8) (p.wo unused); lanes with
+// wo.z ≤ 0 give 0, as Eval.
+__attribute__((target_clones("avx2", "default"))) void EvalGgxF82Pairs8(const GgxF82Lobe& p,
+                                                                        const Vec3f* wo,
+                                                                        const Vec3f* wi, Rgb* f) {
+  F8 ox, oy, oz, x, y, z;
+  for (int i = 0; i < 8; ++i) {
+    ox[i] = wo[i].x();
+    oy[i] = wo[i].y();
+    oz[i] = wo[i].z();
+    x[i] = wi[i].x();
+    y[i] = wi[i].y();
+    z[i] = wi[i].z();
   }
+  const F8 zero = Broadcast8(0.0f);
+  const I8 wo_up = oz > zero;
+  // Λ(wo) of the lanes above the horizon (the others' value is discarded).
+  const F8 lambda_o = Lambda8(p.ggx, ox, oy, wo_up ? oz : Broadcast8(1.0f));
+  F8 rgb[3];
+  GgxF82Lanes(p, ox, oy, oz, lambda_o, x, y, z, rgb);
+  for (int ch = 0; ch < 3; ++ch) rgb[ch] = wo_up ? rgb[ch] : zero;
   for (int i = 0; i < 8; ++i) f[i] = Rgb(rgb[0][i], rgb[1][i], rgb[2][i]);
 }
 #else
@@ -468,6 +505,14 @@ void EvalGgxF82x8(const GgxF82Lobe& p, const Vec3f* wi, Rgb* f) {
   c.f0 = p.f0;
   c.f82 = p.f82;
   for (int i = 0; i < 8; ++i) f[i] = c.Eval(p.wo, wi[i]);
+}
+void EvalGgxF82Pairs8(const GgxF82Lobe& p, const Vec3f* wo, const Vec3f* wi, Rgb* f) {
+  ConductorBsdf c;
+  c.ggx = p.ggx;
+  c.fresnel = ConductorBsdf::FresnelModel::kF82Tint;
+  c.f0 = p.f0;
+  c.f82 = p.f82;
+  for (int i = 0; i < 8; ++i) f[i] = wo[i].z() > 0.0f ? c.Eval(wo[i], wi[i]) : Rgb::Zero();
 }
 #endif
 
@@ -528,6 +573,43 @@ void PrincipledEvalMany(const PrincipledBsdf& b, const Vec3f& wo, const Vec3f* w
 }
 
 }  // namespace
+
+void Bsdf::EvalPairs(const Vec3f* wo, const Vec3f* wi, int n, Rgb* f) const {
+  // The single F82-tint lobe of a bare metal or an f0/f82 conductor, 8 pairs at once.
+  const GgxDistribution* ggx = nullptr;
+  Rgb f0, f82;
+  if (const auto* p = std::get_if<PrincipledBsdf>(&impl_);
+      p != nullptr && p->metallic >= 1.0f && p->coat_weight <= 0.0f) {
+    ggx = &p->ggx, f0 = p->base_color, f82 = p->specular_tint;
+  } else if (const auto* c = std::get_if<ConductorBsdf>(&impl_);
+             c != nullptr && c->fresnel == ConductorBsdf::FresnelModel::kF82Tint) {
+    ggx = &c->ggx, f0 = c->f0, f82 = c->f82;
+  }
+  if (ggx == nullptr) {
+    std::visit(
+        [&](const auto& b) {
+          for (int i = 0; i < n; ++i) f[i] = b.Eval(wo[i], wi[i]);
+        },
+        impl_);
+    return;
+  }
+  const GgxF82Lobe lobe(Vec3f::UnitZ(), *ggx, f0, f82);
+  for (int i0 = 0; i0 < n; i0 += 8) {
+    const int m = std::min(8, n - i0);
+    if (m == 8) {
+      EvalGgxF82Pairs8(lobe, wo + i0, wi + i0, f + i0);
+      continue;
+    }
+    Vec3f o[8], w[8];
+    Rgb v[8];
+    for (int i = 0; i < 8; ++i) {
+      o[i] = i < m ? wo[i0 + i] : Vec3f::UnitZ();
+      w[i] = i < m ? wi[i0 + i] : Vec3f::UnitZ();
+    }
+    EvalGgxF82Pairs8(lobe, o, w, v);
+    for (int i = 0; i < m; ++i) f[i0 + i] = v[i];
+  }
+}
 
 void Bsdf::EvalMany(const Vec3f& wo, const Vec3f* wi, int n, Rgb* f) const {
   if (const auto* p = std::get_if<PrincipledBsdf>(&impl_)) {

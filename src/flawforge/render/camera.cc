@@ -152,19 +152,20 @@ Camera::Camera(const CameraOptions& o) {
     }
     camera_from_world_.matrix() = m;
     world_from_camera_ = camera_from_world_.inverse(Eigen::Isometry);
-    return;
+  } else {
+    const Eigen::Vector3d eye = ToVec3(o.position_mm);
+    const Eigen::Vector3d z = (eye - ToVec3(o.look_at_mm)).normalized();
+    const Eigen::Vector3d x = ToVec3(o.up).cross(z).normalized();
+    const Eigen::Vector3d y = z.cross(x);
+    Eigen::Matrix3d r;
+    r.col(0) = x;
+    r.col(1) = y;
+    r.col(2) = z;
+    world_from_camera_.linear() = r;
+    world_from_camera_.translation() = eye;
+    camera_from_world_ = world_from_camera_.inverse(Eigen::Isometry);
   }
-  const Eigen::Vector3d eye = ToVec3(o.position_mm);
-  const Eigen::Vector3d z = (eye - ToVec3(o.look_at_mm)).normalized();
-  const Eigen::Vector3d x = ToVec3(o.up).cross(z).normalized();
-  const Eigen::Vector3d y = z.cross(x);
-  Eigen::Matrix3d r;
-  r.col(0) = x;
-  r.col(1) = y;
-  r.col(2) = z;
-  world_from_camera_.linear() = r;
-  world_from_camera_.translation() = eye;
-  camera_from_world_ = world_from_camera_.inverse(Eigen::Isometry);
+  ortho_direction_ = (-world_from_camera_.linear().col(2)).normalized().cast<float>();
 }
 
 Eigen::Matrix3d Camera::K() const {
@@ -204,7 +205,7 @@ Ray Camera::GenerateRay(double u, double v) const {
   if (orthographic_) {
     const Eigen::Vector3d local((u - cx_) * pixel_mm_, (cy_ - v) * pixel_mm_, 0.0);
     ray.origin = (world_from_camera_ * local).cast<float>();
-    ray.direction = (-r.col(2)).normalized().cast<float>();
+    ray.direction = ortho_direction_;
     return ray;
   }
   // OpenCV frame (y down, z forward) -> ours (y up, z backward).

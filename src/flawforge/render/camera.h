@@ -134,6 +134,8 @@ class Camera {
   double pixel_mm_ = 0.0;
   Eigen::Isometry3d camera_from_world_ = Eigen::Isometry3d::Identity();
   Eigen::Isometry3d world_from_camera_ = Eigen::Isometry3d::Identity();
+  // The direction of every orthographic ray, computed once.
+  Eigen::Vector3f ortho_direction_ = -Eigen::Vector3f::UnitZ();
 };
 
 }  // namespace flawforge::render

@@ -3,7 +3,10 @@
 #include <embree3/rtcore.h>
 
 #include <cmath>
+#include <cstddef>
+#include <cstring>
 #include <string>
+#include <type_traits>
 #include <utility>
 
 #include "flawforge/util/error.h"
@@ -286,6 +289,93 @@ void Scene::OccludedBatch(const Ray* rays, size_t n, uint8_t* occluded, bool coh
   rtcOccluded1M(scene_, &context, r.data(), static_cast<unsigned int>(n), sizeof(RTCRay));
   for (size_t i = 0; i < n; ++i) occluded[i] = r[i].tfar < 0.0f && std::isinf(r[i].tfar);
 }
+
+namespace {
+
+// RayPacket<kN> is RTCRayN byte for byte, so Embree reads it in place.
+template <int kN, typename EmbreeRay>
+constexpr bool SameLayout() {
+  using P = RayPacket<kN>;
+  return sizeof(P::org_x) == sizeof(EmbreeRay::org_x) && offsetof(P, org_x) == 0 &&
+         offsetof(P, org_y) == offsetof(EmbreeRay, org_y) &&
+         offsetof(P, org_z) == offsetof(EmbreeRay, org_z) &&
+         offsetof(P, t_near) == offsetof(EmbreeRay, tnear) &&
+         offsetof(P, dir_x) == offsetof(EmbreeRay, dir_x) &&
+         offsetof(P, dir_y) == offsetof(EmbreeRay, dir_y) &&
+         offsetof(P, dir_z) == offsetof(EmbreeRay, dir_z) &&
+         offsetof(P, time) == offsetof(EmbreeRay, time) &&
+         offsetof(P, t_far) == offsetof(EmbreeRay, tfar) &&
+         offsetof(P, mask) == offsetof(EmbreeRay, mask) &&
+         offsetof(P, id) == offsetof(EmbreeRay, id) &&
+         offsetof(P, flags) == offsetof(EmbreeRay, flags) &&
+         offsetof(P, valid) >= sizeof(EmbreeRay);
+}
+static_assert(SameLayout<8, RTCRay8>() && SameLayout<16, RTCRay16>());
+
+template <int kN>
+void FillPacketConstants(RayPacket<kN>* rays) {
+  for (int i = 0; i < kN; ++i) {
+    rays->time[i] = 0.0f;
+    rays->mask[i] = 0xFFFFFFFFu;
+    rays->id[i] = 0;
+    rays->flags[i] = 0;
+  }
+}
+
+}  // namespace
+
+template <int kN>
+void Scene::IntersectPacket(RayPacket<kN>* rays, Hit* hits, bool coherent) const {
+  static_assert(kN == 8 || kN == 16);
+  FF_CHECK_MSG(committed_, "IntersectPacket before Commit");
+  FillPacketConstants(rays);
+  using EmbreeRayHit = std::conditional_t<kN == 8, RTCRayHit8, RTCRayHit16>;
+  EmbreeRayHit rh;
+  std::memcpy(&rh.ray, rays, sizeof(rh.ray));
+  for (int i = 0; i < kN; ++i) {
+    rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
+    rh.hit.primID[i] = RTC_INVALID_GEOMETRY_ID;
+    rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+  }
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  if (coherent) context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  if constexpr (kN == 8) {
+    rtcIntersect8(rays->valid, scene_, &context, &rh);
+  } else {
+    rtcIntersect16(rays->valid, scene_, &context, &rh);
+  }
+  for (int i = 0; i < kN; ++i) {
+    rays->t_far[i] = rh.ray.tfar[i];
+    hits[i] = rays->valid[i] != 0 ? MakeHit(rh.hit.geomID[i], rh.hit.primID[i], rh.hit.u[i],
+                                            rh.hit.v[i], rh.ray.tfar[i])
+                                  : Hit();
+  }
+}
+
+template <int kN>
+void Scene::OccludedPacket(RayPacket<kN>* rays, bool* occluded, bool coherent) const {
+  static_assert(kN == 8 || kN == 16);
+  FF_CHECK_MSG(committed_, "OccludedPacket before Commit");
+  FillPacketConstants(rays);
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  if (coherent) context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  if constexpr (kN == 8) {
+    rtcOccluded8(rays->valid, scene_, &context, reinterpret_cast<RTCRay8*>(rays));
+  } else {
+    rtcOccluded16(rays->valid, scene_, &context, reinterpret_cast<RTCRay16*>(rays));
+  }
+  // Embree marks an occluded ray by setting tfar to -inf.
+  for (int i = 0; i < kN; ++i) {
+    occluded[i] = rays->valid[i] != 0 && rays->t_far[i] < 0.0f && std::isinf(rays->t_far[i]);
+  }
+}
+
+template void Scene::IntersectPacket<8>(RayPacket<8>*, Hit*, bool) const;
+template void Scene::IntersectPacket<16>(RayPacket<16>*, Hit*, bool) const;
+template void Scene::OccludedPacket<8>(RayPacket<8>*, bool*, bool) const;
+template void Scene::OccludedPacket<16>(RayPacket<16>*, bool*, bool) const;
 
 bool Scene::Occluded(const Ray& ray) const {
   FF_CHECK_MSG(committed_, "Occluded before Commit");

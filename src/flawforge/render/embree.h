@@ -70,6 +70,32 @@ struct Ray {
   float t_far = std::numeric_limits<float>::infinity();
 };
 
+// kN rays in the layout of Embree's RTCRayN (structure of arrays), filled in
+// place by the caller for the packet queries of Scene; lanes whose valid[i]
+// is 0 are not traced. time, mask, id and flags are set by Scene.
+template <int kN>
+struct alignas(64) RayPacket {
+  static constexpr int kLanes = kN;
+  float org_x[kN], org_y[kN], org_z[kN], t_near[kN];
+  float dir_x[kN], dir_y[kN], dir_z[kN], time[kN];
+  float t_far[kN];
+  uint32_t mask[kN], id[kN], flags[kN];
+  // -1: trace this lane; 0: skip it.
+  alignas(64) int32_t valid[kN];
+
+  void Set(int i, const Ray& ray) {
+    org_x[i] = ray.origin.x();
+    org_y[i] = ray.origin.y();
+    org_z[i] = ray.origin.z();
+    dir_x[i] = ray.direction.x();
+    dir_y[i] = ray.direction.y();
+    dir_z[i] = ray.direction.z();
+    t_near[i] = ray.t_near;
+    t_far[i] = ray.t_far;
+    valid[i] = -1;
+  }
+};
+
 // The closest hit along a ray.
 struct Hit {
   // Whether anything was hit (the other fields are meaningful only then).
@@ -119,6 +145,14 @@ class Scene {
   // occluded[i] = Occluded(rays[i]) for i in [0, n), in one stream call;
   // `coherent` as above (e.g. the parallel shadow rays of one directional light).
   void OccludedBatch(const Ray* rays, size_t n, uint8_t* occluded, bool coherent) const;
+  // The same two queries for one packet (kN = 8 or 16: rtcIntersectN /
+  // rtcOccludedN), with no copy of the rays: hits[i] and occluded[i] for the
+  // valid lanes (others: an invalid hit, not occluded). The packet's t_far is
+  // overwritten (Embree's result).
+  template <int kN>
+  void IntersectPacket(RayPacket<kN>* rays, Hit* hits, bool coherent) const;
+  template <int kN>
+  void OccludedPacket(RayPacket<kN>* rays, bool* occluded, bool coherent) const;
 
   // The mesh `mesh_id` as added.
   const geometry::TriangleMesh& mesh(uint32_t mesh_id) const { return *meshes_[mesh_id].mesh; }

@@ -103,25 +103,26 @@ struct PathState {
   bool alive = false;  // the path continues past its first vertex
 };
 
-// One unoccluded-if-visible light contribution awaiting its shadow ray.
-struct PendingShadow {
-  int col = 0;
-  Rgb contribution = Rgb::Zero();
-};
+// The pixels of a row traced together: their camera rays in one Embree
+// packet, then for each light their shadow rays in one packet.
+constexpr int kBlock = 16;
+using Packet = RayPacket<kBlock>;
 
-// Per-thread scratch of one image row, grown on demand and reused by every row.
-struct RowScratch {
-  std::vector<Rng> rngs;
-  std::vector<Ray> camera_rays;
-  std::vector<Hit> hits;
-  std::vector<PathState> paths;
-  std::vector<Rgb> sums;  // col-major: sums[col * num_lights + k]
-  // Per light: the pending contributions and their shadow rays, at most one
-  // per pixel of the row; num_pending[k] of them are in use.
-  std::vector<std::vector<PendingShadow>> pending;
-  std::vector<std::vector<Ray>> shadow_rays;
-  std::vector<size_t> num_pending;
-  std::vector<uint8_t> occluded;
+// Per-thread scratch of one block, reused by every block.
+struct BlockScratch {
+  std::vector<Rng> rngs;  // kBlock, with bounces or area lights
+  Ray camera_rays[kBlock];
+  Hit hits[kBlock];
+  ShadingPoint sps[kBlock];
+  Vec3f wos[kBlock];
+  Vec2f u_lights[kBlock];
+  // The Bsdf of each lane (textured renders: its own, in textured_bsdfs).
+  const Bsdf* bsdfs[kBlock] = {};
+  Bsdf textured_bsdfs[kBlock];
+  // Lanes whose hit does next-event estimation.
+  int shaded[kBlock] = {};
+  PathState paths[kBlock];
+  std::vector<Rgb> sums;  // lane-major: sums[lane * num_lights + k]
 };
 
 // Everything fixed for one RenderDirect call.
@@ -265,6 +266,73 @@ void ContinuePath(const RenderContext& c, PathState& path, Rng& rng, Rgb* sum,
   }
 }
 
+// Next-event estimation of light k at the first hits of a block (lanes[0, m)):
+// the same samples, Bsdf values and contributions as SampleLights at each of
+// them, one packet of shadow rays, and the unoccluded contributions added
+// into b.sums[lane * num_lights + k]. Returns the number of shadow rays.
+int64_t ShadeBlockLight(const RenderContext& c, BlockScratch& b, int m, size_t k,
+                        size_t num_lights) {
+  const Light& light = (*c.lights)[k];
+  LightSample drawn[kBlock];
+  const LightSample* samples[kBlock];
+  Vec3f wos[kBlock], wis[kBlock];
+  Rgb fs[kBlock];
+  int lanes[kBlock];
+  int n = 0;
+  for (int j = 0; j < m; ++j) {
+    const int lane = b.shaded[j];
+    const ShadingPoint& sp = b.sps[lane];
+    const LightSample* ls = c.fixed_samples[k] ? &*c.fixed_samples[k] : nullptr;
+    if (ls == nullptr) {
+      drawn[n] = light.SampleLi(sp.position, sp.frame.z, b.u_lights[lane]);
+      ls = &drawn[n];
+    }
+    if (!(ls->pdf > 0.0f) || (ls->radiance <= 0.0f).all()) continue;
+    const Vec3f wi = sp.frame.ToLocal(ls->wi);
+    // Below the horizon: no Bsdf value and no shadow ray.
+    if (wi.z() <= 0.0f) continue;
+    samples[n] = ls;
+    wos[n] = b.wos[lane];
+    wis[n] = wi;
+    lanes[n] = lane;
+    ++n;
+  }
+  if (n == 0) return 0;
+  if (c.textured) {
+    for (int j = 0; j < n; ++j) fs[j] = b.bsdfs[lanes[j]]->Eval(wos[j], wis[j]);
+  } else {
+    c.constant_bsdf->EvalPairs(wos, wis, n, fs);
+  }
+  Packet packet;
+  std::fill(std::begin(packet.valid), std::end(packet.valid), 0);
+  Rgb contributions[kBlock];
+  int64_t traced = 0;
+  for (int j = 0; j < n; ++j) {
+    const Rgb& f = fs[j];
+    if ((f <= 0.0f).all()) continue;
+    const LightSample& ls = *samples[j];
+    const Vec3f& wi = wis[j];
+    const int lane = lanes[j];
+    // MIS with the BSDF sample (power heuristic); delta lights are found by
+    // light sampling only.
+    const float w = ls.delta ? 1.0f : PowerHeuristic(ls.pdf, b.bsdfs[lane]->Pdf(wos[j], wi));
+    contributions[lane] = f * (w * wi.z() * ls.radiance / ls.pdf);
+    Ray shadow;
+    SpawnRay(b.sps[lane], ls.wi, c.offset, ls.distance, &shadow);
+    packet.Set(lane, shadow);
+    ++traced;
+  }
+  if (traced == 0) return 0;
+  bool occluded[kBlock];
+  // Parallel rays from neighbouring points: coherent for a directional light.
+  c.scene->OccludedPacket(&packet, occluded, light.kind == LightKind::kDirectional);
+  for (int lane = 0; lane < kBlock; ++lane) {
+    if (packet.valid[lane] == 0 || occluded[lane]) continue;
+    b.sums[static_cast<size_t>(lane) * num_lights + k] += contributions[lane];
+  }
+  return traced;
+}
+
 }  // namespace
 
 RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
@@ -310,108 +378,106 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
   std::atomic<int64_t> hits{0}, shadow_rays{0};
   const float inv_spp = 1.0f / static_cast<float>(options.spp);
 
-  // A row at a time: its camera rays in one coherent Embree call, then the
-  // shadow rays of each light in one call (parallel rays for a directional
-  // light). Each pixel's sums see the same terms in the same order as a
-  // pixel-by-pixel loop, and rows never depend on the thread count.
+  // A row at a time, kBlock pixels at a time: their camera rays in one
+  // coherent Embree packet, then the shadow rays of each light in one packet
+  // (parallel rays for a directional light). Each pixel's sums see the same
+  // terms in the same order as a pixel-by-pixel loop, and rows never depend
+  // on the thread count.
   ParallelFor(pool, 0, height, [&](int64_t row) {
-    thread_local RowScratch scratch;
-    RowScratch& r = scratch;
-    const size_t w = static_cast<size_t>(width);
-    r.rngs.resize(w, Rng(0, 0, kRenderStream));
-    r.camera_rays.resize(w);
-    r.hits.resize(w);
-    if (continue_paths) r.paths.resize(w);
-    r.sums.assign(w * num_lights, Rgb::Zero());
-    r.pending.resize(num_lights);
-    r.shadow_rays.resize(num_lights);
-    r.num_pending.resize(num_lights);
-    for (size_t k = 0; k < num_lights; ++k) {
-      r.pending[k].resize(w);
-      r.shadow_rays[k].resize(w);
-    }
+    thread_local BlockScratch scratch;
+    BlockScratch& b = scratch;
+    if (continue_paths && b.rngs.empty()) b.rngs.assign(kBlock, Rng(0, 0, kRenderStream));
     int64_t row_hits = 0, row_shadow = 0;
-    for (int s = 0; s < options.spp; ++s) {
-      for (int col = 0; col < width; ++col) {
-        Rng& rng = r.rngs[col];
-        rng = Rng(options.seed, static_cast<uint64_t>(row) * width + col, kRenderStream)
-                  .Fork(static_cast<uint64_t>(s));
-        const float jx = rng.UniformF(), jy = rng.UniformF();
-        const Vec2f cell = StratifiedSample2D(s, nx, ny, Vec2f(jx, jy));
-        r.camera_rays[col] =
-            camera.GenerateRay(col - 0.5 + cell.x(), static_cast<double>(row) - 0.5 + cell.y());
-      }
-      scene.IntersectBatch(r.camera_rays.data(), w, r.hits.data(), /*coherent=*/true);
-      std::fill(r.num_pending.begin(), r.num_pending.end(), 0);
-      for (int col = 0; col < width; ++col) {
-        if (continue_paths) r.paths[col].alive = false;
-        const Hit& hit = r.hits[col];
-        if (!hit.valid) continue;
-        ++row_hits;
-        Rng& rng = r.rngs[col];
-        const Ray& ray = r.camera_rays[col];
-        ShadingPoint sp = MakeShadingPoint(scene, ray, hit);
-        Bsdf textured_bsdf;
-        const Bsdf& bsdf = ShadeBsdf(c, &sp, &textured_bsdf);
-        const Vec3f wo = sp.frame.ToLocal(-ray.direction);
-        // Drawn whether used or not by this hit, so that the stream never
-        // depends on the hit; delta lights alone (no area light, no bounce)
-        // use none of them, and leaving the stream's tail undrawn changes no
-        // value drawn before it.
-        Vec2f u_light = Vec2f::Zero(), u_bsdf = Vec2f::Zero();
-        float u_lobe = 0.0f;
-        if (continue_paths) {
-          u_light = Vec2f(rng.UniformF(), rng.UniformF());
-          u_bsdf = Vec2f(rng.UniformF(), rng.UniformF());
-          u_lobe = rng.UniformF();
+    std::array<uint32_t, 4> words[kBlock];
+    for (int b0 = 0; b0 < width; b0 += kBlock) {
+      const int n = std::min(kBlock, width - b0);
+      const uint64_t index0 =
+          static_cast<uint64_t>(row) * static_cast<uint64_t>(width) + static_cast<uint64_t>(b0);
+      b.sums.assign(static_cast<size_t>(kBlock) * num_lights, Rgb::Zero());
+      for (int s = 0; s < options.spp; ++s) {
+        // Pixel p's stream is Rng(seed, p, kRenderStream).Fork(s).
+        const Rng stream = Rng(options.seed, 0, kRenderStream).Fork(static_cast<uint64_t>(s));
+        // Delta lights alone: the jitter is all a sample draws, 8 pixels per Philox pass.
+        if (!continue_paths) stream.BlocksForIndices(index0, static_cast<size_t>(n), 0, words);
+        Packet camera_packet;
+        for (int i = 0; i < kBlock; ++i) {
+          if (i >= n) {
+            camera_packet.valid[i] = 0;
+            continue;
+          }
+          float jx, jy;
+          if (continue_paths) {
+            Rng& rng = b.rngs[i];
+            rng = stream.WithIndex(index0 + static_cast<uint64_t>(i));
+            jx = rng.UniformF();
+            jy = rng.UniformF();
+          } else {
+            jx = Rng::ToUniformF(words[i][0]);
+            jy = Rng::ToUniformF(words[i][1]);
+          }
+          const Vec2f cell = StratifiedSample2D(s, nx, ny, Vec2f(jx, jy));
+          b.camera_rays[i] = camera.GenerateRay(b0 + i - 0.5 + cell.x(),
+                                                static_cast<double>(row) - 0.5 + cell.y());
+          camera_packet.Set(i, b.camera_rays[i]);
         }
-        if (wo.z() <= 0.0f) continue;
-        if (!SpecularOnly(bsdf)) {
-          SampleLights(c, sp, bsdf, wo, u_light, Rgb::Ones(),
-                       [&](size_t k, const LightSample& ls, const Rgb& contribution) {
-                         const size_t i = r.num_pending[k]++;
-                         SpawnRay(sp, ls.wi, c.offset, ls.distance, &r.shadow_rays[k][i]);
-                         r.pending[k][i] = PendingShadow{col, contribution};
-                       });
+        scene.IntersectPacket(&camera_packet, b.hits, /*coherent=*/true);
+        int m = 0;
+        for (int i = 0; i < n; ++i) {
+          if (continue_paths) b.paths[i].alive = false;
+          const Hit& hit = b.hits[i];
+          if (!hit.valid) continue;
+          ++row_hits;
+          const Ray& ray = b.camera_rays[i];
+          ShadingPoint& sp = b.sps[i];
+          sp = MakeShadingPoint(scene, ray, hit);
+          const Bsdf& bsdf = ShadeBsdf(c, &sp, &b.textured_bsdfs[i]);
+          b.bsdfs[i] = &bsdf;
+          const Vec3f wo = sp.frame.ToLocal(-ray.direction);
+          b.wos[i] = wo;
+          // Drawn whether used or not by this hit, so that the stream never
+          // depends on the hit; delta lights alone (no area light, no bounce)
+          // use none of them, and leaving the stream's tail undrawn changes no
+          // value drawn before it.
+          Vec2f u_light = Vec2f::Zero(), u_bsdf = Vec2f::Zero();
+          float u_lobe = 0.0f;
+          if (continue_paths) {
+            Rng& rng = b.rngs[i];
+            u_light = Vec2f(rng.UniformF(), rng.UniformF());
+            u_bsdf = Vec2f(rng.UniformF(), rng.UniformF());
+            u_lobe = rng.UniformF();
+          }
+          b.u_lights[i] = u_light;
+          if (wo.z() <= 0.0f) continue;
+          if (!SpecularOnly(bsdf)) b.shaded[m++] = i;
+          if (continue_paths) {
+            PathState& path = b.paths[i];
+            path.sp = sp;
+            if (c.textured) path.bsdf = b.textured_bsdfs[i];
+            path.wo = wo;
+            path.u_bsdf = u_bsdf;
+            path.u_lobe = u_lobe;
+            path.alive = true;
+          }
+        }
+        if (m > 0) {
+          for (size_t k = 0; k < num_lights; ++k)
+            row_shadow += ShadeBlockLight(c, b, m, k, num_lights);
         }
         if (continue_paths) {
-          PathState& path = r.paths[col];
-          path.sp = sp;
-          if (c.textured) path.bsdf = textured_bsdf;
-          path.wo = wo;
-          path.u_bsdf = u_bsdf;
-          path.u_lobe = u_lobe;
-          path.alive = true;
+          for (int i = 0; i < n; ++i) {
+            if (!b.paths[i].alive) continue;
+            ContinuePath(c, b.paths[i], b.rngs[i], &b.sums[static_cast<size_t>(i) * num_lights],
+                         &row_shadow);
+          }
         }
       }
       for (size_t k = 0; k < num_lights; ++k) {
-        const size_t n = r.num_pending[k];
-        if (n == 0) continue;
-        row_shadow += static_cast<int64_t>(n);
-        r.occluded.resize(n);
-        // Parallel rays from neighbouring points: coherent for a directional light.
-        scene.OccludedBatch(r.shadow_rays[k].data(), n, r.occluded.data(),
-                            lights[k].kind == LightKind::kDirectional);
-        for (size_t i = 0; i < n; ++i) {
-          if (r.occluded[i]) continue;
-          const PendingShadow& p = r.pending[k][i];
-          r.sums[static_cast<size_t>(p.col) * num_lights + k] += p.contribution;
+        // BGR, as OpenCV and image/io.h.
+        cv::Vec3f* dst = out.images[k].ptr<cv::Vec3f>(static_cast<int>(row)) + b0;
+        for (int i = 0; i < n; ++i) {
+          const Rgb v = b.sums[static_cast<size_t>(i) * num_lights + k] * inv_spp;
+          dst[i] = cv::Vec3f(v[2], v[1], v[0]);
         }
-      }
-      if (continue_paths) {
-        for (int col = 0; col < width; ++col) {
-          if (!r.paths[col].alive) continue;
-          ContinuePath(c, r.paths[col], r.rngs[col], &r.sums[static_cast<size_t>(col) * num_lights],
-                       &row_shadow);
-        }
-      }
-    }
-    for (size_t k = 0; k < num_lights; ++k) {
-      // BGR, as OpenCV and image/io.h.
-      cv::Vec3f* dst = out.images[k].ptr<cv::Vec3f>(static_cast<int>(row));
-      for (int col = 0; col < width; ++col) {
-        const Rgb v = r.sums[static_cast<size_t>(col) * num_lights + k] * inv_spp;
-        dst[col] = cv::Vec3f(v[2], v[1], v[0]);
       }
     }
     hits += row_hits;

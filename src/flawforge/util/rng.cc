@@ -1,6 +1,9 @@
 #include "flawforge/util/rng.h"
 
 #include <cmath>
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 
 namespace flawforge {
 namespace {
@@ -65,7 +68,7 @@ uint64_t Rng::NextU64() {
 
 double Rng::Uniform() { return static_cast<double>(NextU64() >> 11) * 0x1.0p-53; }
 
-float Rng::UniformF() { return static_cast<float>(NextU32() >> 8) * (1.0f / 16777216.0f); }
+float Rng::UniformF() { return ToUniformF(NextU32()); }
 
 uint64_t Rng::UniformInt(uint64_t n) {
   // Lemire-style rejection on 64 bits.
@@ -102,6 +105,92 @@ Rng Rng::Fork(uint64_t sub) const {
   r.used_ = 4;
   r.has_spare_normal_ = false;
   return r;
+}
+
+Rng Rng::WithIndex(uint64_t index) const {
+  Rng r = *this;
+  r.index_ = index;
+  r.block_ = 0;
+  r.used_ = 4;
+  r.has_spare_normal_ = false;
+  return r;
+}
+
+namespace {
+
+#if defined(__x86_64__)
+// 32 x 32 -> 64-bit products of a's lanes with m, as high and low words per
+// lane (the even and the odd lanes multiplied apart, then recombined).
+__attribute__((target("avx2"), always_inline)) inline void MulHiLo8(const __m256i& a,
+                                                                    const __m256i& m, __m256i* hi,
+                                                                    __m256i* lo) {
+  const __m256i even = _mm256_mul_epu32(a, m);
+  const __m256i odd = _mm256_mul_epu32(_mm256_srli_epi64(a, 32), m);
+  *lo = _mm256_blend_epi32(even, _mm256_slli_epi64(odd, 32), 0xAA);
+  *hi = _mm256_blend_epi32(_mm256_srli_epi64(even, 32), odd, 0xAA);
+}
+
+// Philox4x32-10 of 8 counters at once (lane i: c[w][i]), the words of each
+// lane exactly those of Philox4x32.
+__attribute__((target("avx2"))) void Philox4x32x8(__m256i* c, std::array<uint32_t, 2> k) {
+  const __m256i m0 = _mm256_set1_epi32(static_cast<int>(kPhiloxM0));
+  const __m256i m1 = _mm256_set1_epi32(static_cast<int>(kPhiloxM1));
+  for (int round = 0; round < 10; ++round) {
+    __m256i hi0, lo0, hi1, lo1;
+    MulHiLo8(c[0], m0, &hi0, &lo0);
+    MulHiLo8(c[2], m1, &hi1, &lo1);
+    const __m256i k0 = _mm256_set1_epi32(static_cast<int>(k[0]));
+    const __m256i k1 = _mm256_set1_epi32(static_cast<int>(k[1]));
+    c[0] = _mm256_xor_si256(_mm256_xor_si256(hi1, c[1]), k0);
+    c[1] = lo1;
+    c[2] = _mm256_xor_si256(_mm256_xor_si256(hi0, c[3]), k1);
+    c[3] = lo0;
+    k[0] += kPhiloxW0;
+    k[1] += kPhiloxW1;
+  }
+}
+
+// BlocksForIndices for 8 consecutive indices.
+__attribute__((target("avx2"))) void Blocks8(uint64_t index0, uint32_t stream, uint32_t block,
+                                             std::array<uint32_t, 2> key,
+                                             std::array<uint32_t, 4>* out) {
+  alignas(32) uint32_t lo[8], hi[8];
+  for (int i = 0; i < 8; ++i) {
+    const uint64_t index = index0 + static_cast<uint64_t>(i);
+    lo[i] = static_cast<uint32_t>(index);
+    hi[i] = static_cast<uint32_t>(index >> 32);
+  }
+  __m256i c[4] = {_mm256_load_si256(reinterpret_cast<const __m256i*>(lo)),
+                  _mm256_load_si256(reinterpret_cast<const __m256i*>(hi)),
+                  _mm256_set1_epi32(static_cast<int>(stream)),
+                  _mm256_set1_epi32(static_cast<int>(block))};
+  Philox4x32x8(c, key);
+  alignas(32) uint32_t words[4][8];
+  for (int w = 0; w < 4; ++w) _mm256_store_si256(reinterpret_cast<__m256i*>(words[w]), c[w]);
+  for (int i = 0; i < 8; ++i) out[i] = {words[0][i], words[1][i], words[2][i], words[3][i]};
+}
+
+bool HasAvx2() {
+  static const bool has = __builtin_cpu_supports("avx2");
+  return has;
+}
+#endif
+
+}  // namespace
+
+void Rng::BlocksForIndices(uint64_t index0, size_t n, uint32_t block,
+                           std::array<uint32_t, 4>* out) const {
+  size_t i = 0;
+#if defined(__x86_64__)
+  if (HasAvx2()) {
+    for (; i + 8 <= n; i += 8) Blocks8(index0 + i, stream_, block, key_, out + i);
+  }
+#endif
+  for (; i < n; ++i) {
+    const uint64_t index = index0 + i;
+    out[i] = Philox4x32(
+        {static_cast<uint32_t>(index), static_cast<uint32_t>(index >> 32), stream_, block}, key_);
+  }
 }
 
 std::array<uint32_t, 4> Rng::At4(uint32_t x, uint32_t y, uint32_t z) const {

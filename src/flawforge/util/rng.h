@@ -6,6 +6,7 @@
 #pragma once
 
 #include <array>
+#include <cstddef>
 #include <cstdint>
 
 namespace flawforge {
@@ -57,6 +58,19 @@ class Rng {
 
   // An independent stream derived from this one's key and `sub` (e.g. a defect instance).
   Rng Fork(uint64_t sub) const;
+  // This stream as it would be for another index, from its start: equal to
+  // Rng(seed, index, stream) forked as this one was, without redoing the key
+  // setup (Fork's key does not depend on the index), e.g. one per pixel.
+  Rng WithIndex(uint64_t index) const;
+  // out[i] = the 4 words of sequential block `block` of WithIndex(index0 + i),
+  // i in [0, n): its draws 4·block .. 4·block + 3 (NextU32 order). Eight
+  // indices per Philox pass where the CPU has AVX2; the same words either way.
+  void BlocksForIndices(uint64_t index0, size_t n, uint32_t block,
+                        std::array<uint32_t, 4>* out) const;
+  // The uniform float UniformF makes from the random word `bits`.
+  static float ToUniformF(uint32_t bits) {
+    return static_cast<float>(bits >> 8) * (1.0f / 16777216.0f);
+  }
 
   // Random 32 bits at an absolute position (x, y, z) of this stream, without
   // advancing it: for per-cell random fields that must not depend on visit order.

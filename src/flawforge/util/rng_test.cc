@@ -102,5 +102,37 @@ TEST(Rng, SuccessiveOutputsUncorrelated) {
   EXPECT_LT(std::abs(cov / var), 0.015);
 }
 
+TEST(Rng, WithIndexEqualsAStreamKeyedByThatIndex) {
+  const Rng base = Rng(11, 0, 1001).Fork(3);
+  for (const uint64_t index : {uint64_t{0}, uint64_t{7}, uint64_t{1} << 40}) {
+    Rng a = base.WithIndex(index), b = Rng(11, index, 1001).Fork(3);
+    for (int i = 0; i < 9; ++i) EXPECT_EQ(a.NextU32(), b.NextU32()) << index << " " << i;
+  }
+  // A used stream starts over.
+  Rng used = base;
+  used.NextU32();
+  Rng again = used.WithIndex(0), fresh = base.WithIndex(0);
+  EXPECT_EQ(again.NextU32(), fresh.NextU32());
+}
+
+TEST(Rng, BlocksForIndicesEqualSequentialDraws) {
+  const Rng base = Rng(5, 0, 1001).Fork(2);
+  // 21: two 8-wide passes and a scalar tail; the index's high word changes inside.
+  const uint64_t index0 = (uint64_t{1} << 32) - 10;
+  for (const uint32_t block : {0u, 1u, 6u}) {
+    std::vector<std::array<uint32_t, 4>> blocks(21);
+    base.BlocksForIndices(index0, blocks.size(), block, blocks.data());
+    for (size_t i = 0; i < blocks.size(); ++i) {
+      Rng r = base.WithIndex(index0 + i);
+      for (uint32_t skip = 0; skip < 4 * block; ++skip) r.NextU32();
+      for (int w = 0; w < 4; ++w) EXPECT_EQ(blocks[i][w], r.NextU32()) << block << " " << i;
+    }
+  }
+  Rng r = base.WithIndex(3);
+  std::array<uint32_t, 4> one;
+  base.BlocksForIndices(3, 1, 0, &one);
+  EXPECT_EQ(Rng::ToUniformF(one[0]), r.UniformF());
+}
+
 }  // namespace
 }  // namespace flawforge
