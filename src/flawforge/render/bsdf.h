@@ -229,6 +229,10 @@ class Bsdf {
   // at the hits of neighbouring pixels. 8 pairs per SIMD pass for the F82
   // lobe of a bare metal or an f0/f82 conductor.
   void EvalPairs(const Vec3f* wo, const Vec3f* wi, int n, Rgb* f) const;
+  // Whether this is a single F82-tint GGX lobe (a bare-metal Principled or
+  // an f0/f82 conductor), and then its distribution and Fresnel colours (any
+  // pointer may be null): the case the SIMD paths evaluate lane-wise.
+  bool F82Lobe(GgxDistribution* ggx, Rgb* f0, Rgb* f82) const;
   // Draws wi from (approximately) f·cosθi, using `u2` for the direction and
   // `uc` for the choice of lobe. Returns pdf 0 when no direction results.
   BsdfSample Sample(const Vec3f& wo, const Vec2f& u2, float uc) const;

@@ -11,12 +11,9 @@
 #include "flawforge/recipe/dict.h"
 #include "flawforge/render/analytic_bsdfs.h"
 #include "flawforge/render/bsdf.h"
+#include "flawforge/render/bsdf_lanes.h"
 #include "flawforge/render/measured_brdf.h"
 #include "flawforge/util/error.h"
-
-// The 8-lane vectors of EvalGgxF82x8 never cross a non-inlined call by value
-// (GCC reports this ABI note at the end of the file, so it is off file-wide).
-#pragma GCC diagnostic ignored "-Wpsabi"
 
 namespace flawforge::render {
 
@@ -53,8 +50,6 @@ Rgb FresnelConductor(float cos_i, const Rgb& eta, const Rgb& k) {
   return out;
 }
 
-namespace {
-
 // The dip b of F82-tint: F = Schlick(f0) − b · μ(1 − μ)^6, clamped to [0, 1].
 Rgb F82TintDip(const Rgb& f0, const Rgb& f82) {
   // Schlick at μ̄ = 1/7 (θ ≈ 82°), where the tint is pinned.
@@ -66,7 +61,7 @@ Rgb F82TintDip(const Rgb& f0, const Rgb& f82) {
   return schlick_bar * (Rgb::Constant(1.0f) - f82) * kInvBasis;
 }
 
-}  // namespace
+namespace {}  // namespace
 
 Rgb FresnelF82Tint(float cos_i, const Rgb& f0, const Rgb& f82) {
   const float mu = std::clamp(cos_i, 0.0f, 1.0f);
@@ -375,89 +370,14 @@ Rgb Bsdf::Eval(const Vec3f& wo, const Vec3f& wi) const {
 
 namespace {
 
-// A GGX reflection lobe with F82-tint Fresnel, f = F82(wo·wm) · D·G/(4 cosθo
-// cosθi) — the bare-metal Principled and the f0/f82 conductor — for 8 wi at
-// once, one lane per light: the operations of ConductorBsdf::Eval in the same
-// order, so the same bits (IEEE lanes, fp-contract off; bsdf_test checks
-// EvalMany == Eval). Built for AVX2 and for baseline x86-64 (two SSE halves).
-struct GgxF82Lobe {
-  Vec3f wo = Vec3f::UnitZ();  // wo.z > 0
-  GgxDistribution ggx;
-  float lambda_o = 0.0f;  // Λ(wo)
-  Rgb f0 = Rgb::Zero();
-  Rgb f82 = Rgb::Ones();
-  Rgb dip = Rgb::Zero();  // F82TintDip(f0, f82)
-
-  GgxF82Lobe(const Vec3f& wo_in, const GgxDistribution& g, const Rgb& f0_in, const Rgb& f82_in)
-      : wo(wo_in),
-        ggx(g),
-        lambda_o(g.Lambda(wo_in)),
-        f0(f0_in),
-        f82(f82_in),
-        dip(F82TintDip(f0_in, f82_in)) {}
-};
+using lanes::GgxF82Lobe;
 
 #if defined(__x86_64__)
-typedef float F8 __attribute__((vector_size(32)));
-typedef int I8 __attribute__((vector_size(32)));
-
-inline __attribute__((always_inline)) F8 Broadcast8(float v) { return F8{} + v; }
-
-// Lane-wise sqrt (GCC does not vectorise std::sqrt at -O2): two SSE halves,
-// which the AVX2 build fuses.
-inline __attribute__((always_inline)) F8 Sqrt8(F8 v) {
-  __m128 half[2];
-  std::memcpy(half, &v, sizeof v);
-  half[0] = _mm_sqrt_ps(half[0]);
-  half[1] = _mm_sqrt_ps(half[1]);
-  std::memcpy(&v, half, sizeof v);
-  return v;
-}
-
-// Smith's Λ(w) of GgxDistribution::Lambda, lane-wise (the same operations).
-inline __attribute__((always_inline)) F8 Lambda8(const GgxDistribution& g, F8 x, F8 y, F8 z) {
-  const float cr = g.cos_rotation, sr = g.sin_rotation;
-  const F8 bx = cr * x + sr * y, by = -sr * x + cr * y;
-  const F8 z2 = z * z;
-  const F8 sx = bx * g.alpha_x, sy = by * g.alpha_y;
-  const F8 a2_tan2 = (sx * sx + sy * sy) / z2;
-  return z2 == Broadcast8(0.0f) ? Broadcast8(1e30f) : 0.5f * (Sqrt8(1.0f + a2_tan2) - 1.0f);
-}
-
-// The lobe's value for 8 (wo, wi) pairs, lane-wise; lanes with wi.z ≤ 0 or a
-// degenerate half vector give 0 (the caller handles wo.z ≤ 0).
-inline __attribute__((always_inline)) void GgxF82Lanes(const GgxF82Lobe& p, F8 wox, F8 woy, F8 woz,
-                                                       F8 lambda_o, F8 x, F8 y, F8 z, F8 rgb[3]) {
-  const F8 zero = Broadcast8(0.0f), one = Broadcast8(1.0f);
-  const GgxDistribution& g = p.ggx;
-  const float cr = g.cos_rotation, sr = g.sin_rotation;
-  // HalfVector: wm = (wo + wi) / |wo + wi|.
-  const F8 hx = wox + x, hy = woy + y, hz = woz + z;
-  const F8 len = Sqrt8(hx * hx + (hy * hy + hz * hz));
-  const I8 ok = (z > zero) & (len > Broadcast8(1e-7f));
-  const F8 mx = hx / len, my = hy / len, mz = hz / len;
-  const F8 cos_h = wox * mx + (woy * my + woz * mz);
-  // D(wm), in the anisotropy axes.
-  const F8 ax = cr * mx + sr * my, ay = -sr * mx + cr * my;
-  const F8 tx = ax / g.alpha_x, ty = ay / g.alpha_y;
-  const F8 e = (tx * tx + ty * ty) + mz * mz;
-  const float pi_axy = kPi * g.alpha_x * g.alpha_y;
-  const F8 d = mz <= zero ? zero : one / (((pi_axy * e) * e));
-  // G = 1 / (1 + Λ(wo) + Λ(wi)).
-  const F8 lambda_i = Lambda8(g, x, y, z);
-  const F8 mf = d * (one / ((1.0f + lambda_o) + lambda_i)) / ((4.0f * woz) * z);
-  // FresnelF82Tint(cos_h).
-  const F8 mu = cos_h < zero ? zero : (one < cos_h ? one : cos_h);
-  const F8 m = one - mu;
-  const F8 m5 = ((m * m) * (m * m)) * m;
-  const F8 t = mu * (m5 * m);
-  for (int ch = 0; ch < 3; ++ch) {
-    F8 v = (p.f0[ch] + (1.0f - p.f0[ch]) * m5) - p.dip[ch] * t;
-    v = v < zero ? zero : v;
-    v = one < v ? one : v;
-    rgb[ch] = ok ? v * mf : zero;
-  }
-}
+using lanes::Broadcast8;
+using lanes::F8;
+using lanes::GgxF82Lanes;
+using lanes::I8;
+using lanes::Lambda8;
 
 // f[i] for wi[i], i in [0, 8), all with p.wo.
 __attribute__((target_clones("avx2", "default"))) void EvalGgxF82x8(const GgxF82Lobe& p,
@@ -574,18 +494,29 @@ void PrincipledEvalMany(const PrincipledBsdf& b, const Vec3f& wo, const Vec3f* w
 
 }  // namespace
 
-void Bsdf::EvalPairs(const Vec3f* wo, const Vec3f* wi, int n, Rgb* f) const {
-  // The single F82-tint lobe of a bare metal or an f0/f82 conductor, 8 pairs at once.
-  const GgxDistribution* ggx = nullptr;
-  Rgb f0, f82;
+bool Bsdf::F82Lobe(GgxDistribution* ggx, Rgb* f0, Rgb* f82) const {
+  const auto set = [&](const GgxDistribution& g, const Rgb& a, const Rgb& b) {
+    if (ggx != nullptr) *ggx = g;
+    if (f0 != nullptr) *f0 = a;
+    if (f82 != nullptr) *f82 = b;
+    return true;
+  };
   if (const auto* p = std::get_if<PrincipledBsdf>(&impl_);
       p != nullptr && p->metallic >= 1.0f && p->coat_weight <= 0.0f) {
-    ggx = &p->ggx, f0 = p->base_color, f82 = p->specular_tint;
-  } else if (const auto* c = std::get_if<ConductorBsdf>(&impl_);
-             c != nullptr && c->fresnel == ConductorBsdf::FresnelModel::kF82Tint) {
-    ggx = &c->ggx, f0 = c->f0, f82 = c->f82;
+    return set(p->ggx, p->base_color, p->specular_tint);
   }
-  if (ggx == nullptr) {
+  if (const auto* c = std::get_if<ConductorBsdf>(&impl_);
+      c != nullptr && c->fresnel == ConductorBsdf::FresnelModel::kF82Tint) {
+    return set(c->ggx, c->f0, c->f82);
+  }
+  return false;
+}
+
+void Bsdf::EvalPairs(const Vec3f* wo, const Vec3f* wi, int n, Rgb* f) const {
+  // The single F82-tint lobe of a bare metal or an f0/f82 conductor, 8 pairs at once.
+  GgxDistribution ggx;
+  Rgb f0, f82;
+  if (!F82Lobe(&ggx, &f0, &f82)) {
     std::visit(
         [&](const auto& b) {
           for (int i = 0; i < n; ++i) f[i] = b.Eval(wo[i], wi[i]);
@@ -593,7 +524,7 @@ void Bsdf::EvalPairs(const Vec3f* wo, const Vec3f* wi, int n, Rgb* f) const {
         impl_);
     return;
   }
-  const GgxF82Lobe lobe(Vec3f::UnitZ(), *ggx, f0, f82);
+  const GgxF82Lobe lobe(Vec3f::UnitZ(), ggx, f0, f82);
   for (int i0 = 0; i0 < n; i0 += 8) {
     const int m = std::min(8, n - i0);
     if (m == 8) {

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <optional>
 
+#include "flawforge/render/bsdf_lanes.h"
 #include "flawforge/render/texture.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/huge_pages.h"
@@ -108,6 +109,18 @@ struct PathState {
 constexpr int kBlock = 16;
 using Packet = RayPacket<kBlock>;
 
+// The shaded first hits of a block as lanes (structure of arrays) for the
+// SIMD path of DirectionalF82x8; a lane that does no next-event estimation
+// has shaded 0 (its other values are stale).
+struct alignas(64) HitLanes {
+  float frame[9][kBlock];  // x, y, z axes of the shading frame, xyz each
+  float wo[3][kBlock];
+  float lambda_o[kBlock];  // Smith's Λ(wo) of the F82 lobe
+  float position[3][kBlock];
+  float normal[3][kBlock];  // ShadingPoint::geometric_normal
+  int32_t shaded[kBlock];   // -1: shaded
+};
+
 // Per-thread scratch of one block, reused by every block.
 struct BlockScratch {
   std::vector<Rng> rngs;  // kBlock, with bounces or area lights
@@ -122,8 +135,23 @@ struct BlockScratch {
   // Lanes whose hit does next-event estimation.
   int shaded[kBlock] = {};
   PathState paths[kBlock];
+  HitLanes lanes{};
   std::vector<Rgb> sums;  // lane-major: sums[lane * num_lights + k]
 };
+
+// Lane i of `lanes` from a shaded hit (Λ(wo) of `ggx`, as GgxDistribution::Lambda).
+void SetLane(const ShadingPoint& sp, const Vec3f& wo, const GgxDistribution& ggx, int i,
+             HitLanes* lanes) {
+  const Vec3f* axes[3] = {&sp.frame.x, &sp.frame.y, &sp.frame.z};
+  for (int a = 0; a < 3; ++a) {
+    for (int d = 0; d < 3; ++d) lanes->frame[3 * a + d][i] = (*axes[a])[d];
+    lanes->wo[a][i] = wo[a];
+    lanes->position[a][i] = sp.position[a];
+    lanes->normal[a][i] = sp.geometric_normal[a];
+  }
+  lanes->lambda_o[i] = ggx.Lambda(wo);
+  lanes->shaded[i] = -1;
+}
 
 // Everything fixed for one RenderDirect call.
 struct RenderContext {
@@ -137,6 +165,8 @@ struct RenderContext {
   // directional light's: light.h), so that it is drawn once, not per hit.
   std::vector<std::optional<LightSample>> fixed_samples;
   bool textured = false;
+  // The untextured Bsdf is a single F82-tint lobe (Bsdf::F82Lobe): this one.
+  std::optional<lanes::GgxF82Lobe> f82;
   float offset = 0.0f;
   int bounces = 0;
 };
@@ -266,6 +296,86 @@ void ContinuePath(const RenderContext& c, PathState& path, Rng& rng, Rgb* sum,
   }
 }
 
+#if defined(__x86_64__)
+// Next-event estimation of a directional light (its fixed sample `ls`) at
+// the lanes [8·half, 8·half + 8) of a block with an untextured F82 lobe,
+// lane-wise: the operations of ShadeBlockLight in the same order (the same
+// bits), the shadow rays written into `packet` and the contributions into
+// contrib[channel][lane] (0 where no shadow ray is traced).
+__attribute__((target_clones("avx2", "default"))) void DirectionalF82x8(
+    const lanes::GgxF82Lobe& lobe, const HitLanes& h, int half, const LightSample& ls, float offset,
+    Packet* packet, float (*contrib)[kBlock]) {
+  using lanes::Broadcast8;
+  using lanes::F8;
+  using lanes::I8;
+  using lanes::Load8;
+  using lanes::Store8;
+  const int o = 8 * half;
+  const float lx = ls.wi.x(), ly = ls.wi.y(), lz = ls.wi.z();
+  // Frame::ToLocal(ls.wi): each dot product as Eigen sums it, a0 + (a1 + a2).
+  F8 axis[9];
+  for (int a = 0; a < 9; ++a) axis[a] = Load8(h.frame[a] + o);
+  const F8 wix = lx * axis[0] + (ly * axis[1] + lz * axis[2]);
+  const F8 wiy = lx * axis[3] + (ly * axis[4] + lz * axis[5]);
+  const F8 wiz = lx * axis[6] + (ly * axis[7] + lz * axis[8]);
+  const F8 zero = Broadcast8(0.0f);
+  // Below the horizon: no Bsdf value and no shadow ray.
+  const I8 up = Load8(h.shaded + o) & (wiz > zero);
+  F8 f[3];
+  lanes::GgxF82Lanes(lobe, Load8(h.wo[0] + o), Load8(h.wo[1] + o), Load8(h.wo[2] + o),
+                     Load8(h.lambda_o + o), wix, wiy, wiz, f);
+  const I8 valid = up & ~((f[0] <= zero) & (f[1] <= zero) & (f[2] <= zero));
+  // f · (w · cosθi · Li / pdf), w = 1 for a delta light.
+  const F8 w_cos = 1.0f * wiz;
+  for (int ch = 0; ch < 3; ++ch) {
+    const F8 v = f[ch] * ((w_cos * ls.radiance[ch]) / ls.pdf);
+    Store8(contrib[ch] + o, valid ? v : zero);
+  }
+  // SpawnRay: off the surface along the geometric normal, to the side of wi.
+  const F8 nx = Load8(h.normal[0] + o), ny = Load8(h.normal[1] + o), nz = Load8(h.normal[2] + o);
+  const F8 n_dot_l = nx * lx + (ny * ly + nz * lz);
+  const F8 shift = (n_dot_l >= zero ? Broadcast8(1.0f) : Broadcast8(-1.0f)) * offset;
+  Store8(packet->org_x + o, Load8(h.position[0] + o) + shift * nx);
+  Store8(packet->org_y + o, Load8(h.position[1] + o) + shift * ny);
+  Store8(packet->org_z + o, Load8(h.position[2] + o) + shift * nz);
+  Store8(packet->dir_x + o, Broadcast8(lx));
+  Store8(packet->dir_y + o, Broadcast8(ly));
+  Store8(packet->dir_z + o, Broadcast8(lz));
+  Store8(packet->t_near + o, zero);
+  const float t_far = std::isfinite(ls.distance) ? std::max(0.0f, ls.distance - 2.0f * offset)
+                                                 : std::numeric_limits<float>::infinity();
+  Store8(packet->t_far + o, Broadcast8(t_far));
+  Store8(packet->valid + o, valid);
+}
+
+// ShadeBlockLight for a directional light and an untextured F82 lobe, 8
+// lanes per SIMD pass (DirectionalF82x8).
+int64_t ShadeBlockDirectionalF82(const RenderContext& c, BlockScratch& b, int n, size_t k,
+                                 size_t num_lights) {
+  const LightSample& ls = *c.fixed_samples[k];
+  Packet packet;
+  alignas(32) float contrib[3][kBlock];
+  for (int half = 0; half < kBlock / 8; ++half) {
+    if (8 * half < n) {
+      DirectionalF82x8(*c.f82, b.lanes, half, ls, c.offset, &packet, contrib);
+    } else {
+      std::fill(packet.valid + 8 * half, packet.valid + 8 * half + 8, 0);
+    }
+  }
+  int64_t traced = 0;
+  for (int lane = 0; lane < kBlock; ++lane) traced += packet.valid[lane] != 0;
+  if (traced == 0) return 0;
+  bool occluded[kBlock];
+  c.scene->OccludedPacket(&packet, occluded, /*coherent=*/true);
+  for (int lane = 0; lane < kBlock; ++lane) {
+    if (packet.valid[lane] == 0 || occluded[lane]) continue;
+    b.sums[static_cast<size_t>(lane) * num_lights + k] +=
+        Rgb(contrib[0][lane], contrib[1][lane], contrib[2][lane]);
+  }
+  return traced;
+}
+#endif
+
 // Next-event estimation of light k at the first hits of a block (lanes[0, m)):
 // the same samples, Bsdf values and contributions as SampleLights at each of
 // them, one packet of shadow rays, and the unoccluded contributions added
@@ -355,6 +465,11 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
   c.textures = textures;
   c.constant_bsdf = &constant_bsdf;
   c.textured = textures != nullptr && !textures->empty();
+  if (GgxDistribution ggx; !c.textured && constant_bsdf.F82Lobe(&ggx, nullptr, nullptr)) {
+    Rgb f0, f82;
+    constant_bsdf.F82Lobe(nullptr, &f0, &f82);
+    c.f82.emplace(Vec3f::UnitZ(), ggx, f0, f82);
+  }
   c.offset = options.ray_offset_mm > 0.0 ? static_cast<float>(options.ray_offset_mm)
                                          : std::max(1e-6f, 1e-5f * scene.bounds().diagonal());
   c.bounces = options.bounces;
@@ -422,6 +537,7 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
         }
         scene.IntersectPacket(&camera_packet, b.hits, /*coherent=*/true);
         int m = 0;
+        std::fill(std::begin(b.lanes.shaded), std::end(b.lanes.shaded), 0);
         for (int i = 0; i < n; ++i) {
           if (continue_paths) b.paths[i].alive = false;
           const Hit& hit = b.hits[i];
@@ -448,7 +564,10 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
           }
           b.u_lights[i] = u_light;
           if (wo.z() <= 0.0f) continue;
-          if (!SpecularOnly(bsdf)) b.shaded[m++] = i;
+          if (!SpecularOnly(bsdf)) {
+            b.shaded[m++] = i;
+            if (c.f82) SetLane(sp, wo, c.f82->ggx, i, &b.lanes);
+          }
           if (continue_paths) {
             PathState& path = b.paths[i];
             path.sp = sp;
@@ -460,8 +579,15 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
           }
         }
         if (m > 0) {
-          for (size_t k = 0; k < num_lights; ++k)
+          for (size_t k = 0; k < num_lights; ++k) {
+#if defined(__x86_64__)
+            if (c.f82 && c.fixed_samples[k]) {
+              row_shadow += ShadeBlockDirectionalF82(c, b, n, k, num_lights);
+              continue;
+            }
+#endif
             row_shadow += ShadeBlockLight(c, b, m, k, num_lights);
+          }
         }
         if (continue_paths) {
           for (int i = 0; i < n; ++i) {
