@@ -123,6 +123,43 @@ inline __attribute__((always_inline)) void GgxF82Lanes(const GgxF82Lobe& p, F8 w
   }
 }
 
+// GgxF82Lanes with 3 divisions instead of 9: wm scaled by one reciprocal of
+// |wo + wi|, the anisotropy axes by precomputed 1/α, and D·G/(4 cosθo cosθi)
+// as one reciprocal of the product of their denominators. Within a few ulps
+// of Eval (bsdf_test bounds it), not bit-identical: for the integrator's
+// directional-light blocks only, where each image depends only on its own
+// light and the pixel, whichever the other lights or the thread count.
+inline __attribute__((always_inline)) void GgxF82LanesFast(const GgxF82Lobe& p, F8 wox, F8 woy,
+                                                           F8 woz, F8 lambda_o, F8 x, F8 y, F8 z,
+                                                           F8 rgb[3]) {
+  const F8 zero = Broadcast8(0.0f), one = Broadcast8(1.0f);
+  const GgxDistribution& g = p.ggx;
+  const float cr = g.cos_rotation, sr = g.sin_rotation;
+  const F8 hx = wox + x, hy = woy + y, hz = woz + z;
+  const F8 len2 = hx * hx + (hy * hy + hz * hz);
+  const I8 ok = (z > zero) & (len2 > Broadcast8(1e-14f));
+  const F8 inv_len = one / Sqrt8(len2);
+  const F8 mx = hx * inv_len, my = hy * inv_len, mz = hz * inv_len;
+  const F8 cos_h = wox * mx + (woy * my + woz * mz);
+  const F8 ax = cr * mx + sr * my, ay = -sr * mx + cr * my;
+  const F8 tx = ax * (1.0f / g.alpha_x), ty = ay * (1.0f / g.alpha_y);
+  const F8 e = (tx * tx + ty * ty) + mz * mz;
+  const float pi_axy = kPi * g.alpha_x * g.alpha_y;
+  const F8 lambda_i = Lambda8(g, x, y, z);
+  const F8 denominator = (((pi_axy * e) * e) * ((1.0f + lambda_o) + lambda_i)) * ((4.0f * woz) * z);
+  const F8 mf = mz <= zero ? zero : one / denominator;
+  const F8 mu = cos_h < zero ? zero : (one < cos_h ? one : cos_h);
+  const F8 m = one - mu;
+  const F8 m5 = ((m * m) * (m * m)) * m;
+  const F8 t = mu * (m5 * m);
+  for (int ch = 0; ch < 3; ++ch) {
+    F8 v = (p.f0[ch] + (1.0f - p.f0[ch]) * m5) - p.dip[ch] * t;
+    v = v < zero ? zero : v;
+    v = one < v ? one : v;
+    rgb[ch] = ok ? v * mf : zero;
+  }
+}
+
 #endif  // __x86_64__
 
 }  // namespace lanes

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "flawforge/recipe/dict.h"
+#include "flawforge/render/bsdf_lanes.h"
 #include "flawforge/render/bsdf_testing.h"
 #include "flawforge/render/chi2_test_util.h"
 #include "flawforge/util/error.h"
@@ -204,6 +205,52 @@ TEST(BsdfTest, EvalManyAndEvalPairsEqualEval) {
     }
   }
 }
+
+#if defined(__x86_64__)
+// The integrator's directional-light blocks use the 3-division form of the
+// F82 lobe: within a few ulps of Eval, for isotropic and anisotropic,
+// rough and near-mirror metals, and 0 wherever Eval is 0.
+TEST(BsdfTest, FastF82LanesStayWithinUlpsOfEval) {
+  Rng rng(8, 0, Stream::kUser);
+  for (const float roughness : {0.05f, 0.35f, 0.9f}) {
+    for (const float anisotropic : {0.0f, 0.6f}) {
+      Material metal = Principled(roughness, 1.0f, 0.0f, 0.0f);
+      metal.base_color = Rgb(0.91f, 0.5f, 0.2f);
+      metal.specular_tint = Rgb(0.8f, 0.9f, 0.6f);
+      metal.anisotropic = anisotropic;
+      const Bsdf bsdf = MakeBsdf(metal);
+      GgxDistribution ggx;
+      Rgb f0, f82;
+      ASSERT_TRUE(bsdf.F82Lobe(&ggx, &f0, &f82));
+      const lanes::GgxF82Lobe lobe(Vec3f::UnitZ(), ggx, f0, f82);
+      for (int pass = 0; pass < 200; ++pass) {
+        Vec3f wo[8], wi[8];
+        lanes::F8 ox, oy, oz, lo, x, y, z;
+        for (int i = 0; i < 8; ++i) {
+          wo[i] = SampleUniformHemisphere(Vec2f(rng.UniformF(), rng.UniformF()));
+          wi[i] = SampleUniformSphere(Vec2f(rng.UniformF(), rng.UniformF()));
+          ox[i] = wo[i].x(), oy[i] = wo[i].y(), oz[i] = wo[i].z();
+          x[i] = wi[i].x(), y[i] = wi[i].y(), z[i] = wi[i].z();
+          lo[i] = ggx.Lambda(wo[i]);
+        }
+        lanes::F8 rgb[3];
+        lanes::GgxF82LanesFast(lobe, ox, oy, oz, lo, x, y, z, rgb);
+        for (int i = 0; i < 8; ++i) {
+          const Rgb want = bsdf.Eval(wo[i], wi[i]);
+          for (int ch = 0; ch < 3; ++ch) {
+            if (want[ch] == 0.0f) {
+              EXPECT_EQ(rgb[ch][i], 0.0f);
+            } else {
+              EXPECT_NEAR(rgb[ch][i], want[ch], 2e-6f * want[ch])
+                  << "roughness " << roughness << " anisotropic " << anisotropic;
+            }
+          }
+        }
+      }
+    }
+  }
+}
+#endif
 
 TEST(BsdfTest, SampleMatchesPdfChi2) {
   std::vector<NamedBsdf> cases;

@@ -299,9 +299,10 @@ void ContinuePath(const RenderContext& c, PathState& path, Rng& rng, Rgb* sum,
 #if defined(__x86_64__)
 // Next-event estimation of a directional light (its fixed sample `ls`) at
 // the lanes [8·half, 8·half + 8) of a block with an untextured F82 lobe,
-// lane-wise: the operations of ShadeBlockLight in the same order (the same
-// bits), the shadow rays written into `packet` and the contributions into
-// contrib[channel][lane] (0 where no shadow ray is traced).
+// lane-wise: the operations of ShadeBlockLight, with the lobe's value from
+// GgxF82LanesFast (within a few ulps of Bsdf::Eval), the shadow rays written
+// into `packet` and the contributions into contrib[channel][lane] (0 where
+// no shadow ray is traced).
 __attribute__((target_clones("avx2", "default"))) void DirectionalF82x8(
     const lanes::GgxF82Lobe& lobe, const HitLanes& h, int half, const LightSample& ls, float offset,
     Packet* packet, float (*contrib)[kBlock]) {
@@ -322,8 +323,8 @@ __attribute__((target_clones("avx2", "default"))) void DirectionalF82x8(
   // Below the horizon: no Bsdf value and no shadow ray.
   const I8 up = Load8(h.shaded + o) & (wiz > zero);
   F8 f[3];
-  lanes::GgxF82Lanes(lobe, Load8(h.wo[0] + o), Load8(h.wo[1] + o), Load8(h.wo[2] + o),
-                     Load8(h.lambda_o + o), wix, wiy, wiz, f);
+  lanes::GgxF82LanesFast(lobe, Load8(h.wo[0] + o), Load8(h.wo[1] + o), Load8(h.wo[2] + o),
+                         Load8(h.lambda_o + o), wix, wiy, wiz, f);
   const I8 valid = up & ~((f[0] <= zero) & (f[1] <= zero) & (f[2] <= zero));
   // f · (w · cosθi · Li / pdf), w = 1 for a delta light.
   const F8 w_cos = 1.0f * wiz;
@@ -449,6 +450,14 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
                             const std::vector<Light>& lights, const Material& material,
                             const IntegratorOptions& options, ThreadPool& pool,
                             const TextureSet* textures) {
+  RenderedImages out;
+  RenderDirect(scene, camera, lights, material, options, pool, textures, &out);
+  return out;
+}
+
+void RenderDirect(const Scene& scene, const Camera& camera, const std::vector<Light>& lights,
+                  const Material& material, const IntegratorOptions& options, ThreadPool& pool,
+                  const TextureSet* textures, RenderedImages* out_images) {
   options.Check();
   if (lights.empty()) {
     throw Error("the scene has no lights", {}, "add at least one item to 'lights:'");
@@ -484,12 +493,17 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
   // Whether paths go on past their first vertex's light samples.
   const bool continue_paths = options.bounces > 0 || !c.area_lights.empty();
 
-  RenderedImages out;
+  RenderedImages& out = *out_images;
   out.images.resize(num_lights);
   // Every pixel is written below, so no zero fill (it cost ~4% of a 1-spp
   // capture); huge pages, because first-touch page faults on 4 KiB pages cost
-  // ~13% of a 1-spp capture (util/huge_pages.h).
-  for (auto& img : out.images) img = MakeHugePageMat(height, width, CV_32FC3);
+  // ~13% of a 1-spp capture (util/huge_pages.h); images of the right shape
+  // are reused as they are.
+  for (auto& img : out.images) {
+    if (img.rows != height || img.cols != width || img.type() != CV_32FC3 || !img.isContinuous()) {
+      img = MakeHugePageMat(height, width, CV_32FC3);
+    }
+  }
   std::atomic<int64_t> hits{0}, shadow_rays{0};
   const float inv_spp = 1.0f / static_cast<float>(options.spp);
 
@@ -611,7 +625,6 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
   });
   out.camera_hits = hits.load();
   out.shadow_rays = shadow_rays.load();
-  return out;
 }
 
 }  // namespace flawforge::render
