@@ -121,6 +121,17 @@ struct alignas(64) HitLanes {
   int32_t shaded[kBlock];   // -1: shaded
 };
 
+// What ShadeHits8 reads of a block's camera hits, gathered lane by lane.
+struct alignas(64) HitGather {
+  float normals[9][kBlock];  // the triangle's vertex normals, xyz each (unused without)
+  float tangent[3][kBlock];  // Scene::tangent
+  float geometric_normal[3][kBlock];
+  float origin[3][kBlock], direction[3][kBlock];  // the camera ray
+  float t[kBlock], u[kBlock], v[kBlock];
+  int32_t valid[kBlock];        // -1: a hit
+  int32_t has_normals[kBlock];  // -1: the mesh has vertex normals
+};
+
 // Per-thread scratch of one block, reused by every block.
 struct BlockScratch {
   std::vector<Rng> rngs;  // kBlock, with bounces or area lights
@@ -136,6 +147,7 @@ struct BlockScratch {
   int shaded[kBlock] = {};
   PathState paths[kBlock];
   HitLanes lanes{};
+  HitGather gather{};
   std::vector<Rgb> sums;  // lane-major: sums[lane * num_lights + k]
 };
 
@@ -297,6 +309,73 @@ void ContinuePath(const RenderContext& c, PathState& path, Rng& rng, Rgb* sum,
 }
 
 #if defined(__x86_64__)
+// MakeShadingPoint, the view direction and Λ(wo) of `ggx` at the camera hits
+// of lanes [8·half, 8·half + 8), lane-wise with the same operations in the
+// same order (the same bits), into h (shaded: a hit with wo.z > 0). Lanes
+// whose tangent is (nearly) parallel to the normal get fallback[i] = -1 and
+// are left to the scalar code (Frame::FromXZ falls back to FromZ there).
+__attribute__((target_clones("avx2", "default"))) void ShadeHits8(const HitGather& g, int half,
+                                                                  const GgxDistribution& ggx,
+                                                                  HitLanes* h, int32_t* fallback) {
+  using lanes::Broadcast8;
+  using lanes::F8;
+  using lanes::I8;
+  using lanes::Load8;
+  using lanes::Sqrt8;
+  using lanes::Store8;
+  const int o = 8 * half;
+  const F8 zero = Broadcast8(0.0f);
+  const F8 t = Load8(g.t + o), u = Load8(g.u + o), v = Load8(g.v + o);
+  const F8 w0 = (1.0f - u) - v;
+  F8 d[3], ng[3], ns[3], n[3];
+  for (int a = 0; a < 3; ++a) {
+    d[a] = Load8(g.direction[a] + o);
+    Store8(h->position[a] + o, Load8(g.origin[a] + o) + t * d[a]);
+    ng[a] = Load8(g.geometric_normal[a] + o);
+    n[a] = (w0 * Load8(g.normals[a] + o) + u * Load8(g.normals[3 + a] + o)) +
+           v * Load8(g.normals[6 + a] + o);
+  }
+  // ns: the interpolated normal, normalised, where there is one of some length.
+  const F8 n2 = n[0] * n[0] + (n[1] * n[1] + n[2] * n[2]);
+  const I8 use_n = Load8(g.has_normals + o) & (n2 > Broadcast8(1e-12f));
+  const F8 n_len = Sqrt8(use_n ? n2 : Broadcast8(1.0f));
+  for (int a = 0; a < 3; ++a) ns[a] = use_n ? n[a] / n_len : ng[a];
+  // Parts are opaque: a back-face hit flips the frame.
+  const I8 back = (ng[0] * d[0] + (ng[1] * d[1] + ng[2] * d[2])) > zero;
+  for (int a = 0; a < 3; ++a) {
+    ng[a] = back ? -ng[a] : ng[a];
+    ns[a] = back ? -ns[a] : ns[a];
+    Store8(h->normal[a] + o, ng[a]);
+  }
+  // Frame::FromXZ(tangent, ns).
+  F8 tan[3];
+  for (int a = 0; a < 3; ++a) tan[a] = Load8(g.tangent[a] + o);
+  const F8 n_dot_t = ns[0] * tan[0] + (ns[1] * tan[1] + ns[2] * tan[2]);
+  F8 x[3];
+  for (int a = 0; a < 3; ++a) x[a] = tan[a] - ns[a] * n_dot_t;
+  const F8 x_len = Sqrt8(x[0] * x[0] + (x[1] * x[1] + x[2] * x[2]));
+  const I8 valid = Load8(g.valid + o);
+  const I8 degenerate = valid & ~(x_len > Broadcast8(1e-6f));
+  const F8 safe_len = degenerate ? Broadcast8(1.0f) : x_len;
+  for (int a = 0; a < 3; ++a) x[a] = x[a] / safe_len;
+  const F8 y[3] = {ns[1] * x[2] - ns[2] * x[1], ns[2] * x[0] - ns[0] * x[2],
+                   ns[0] * x[1] - ns[1] * x[0]};
+  for (int a = 0; a < 3; ++a) {
+    Store8(h->frame[a] + o, x[a]);
+    Store8(h->frame[3 + a] + o, y[a]);
+    Store8(h->frame[6 + a] + o, ns[a]);
+  }
+  // wo = frame.ToLocal(-direction).
+  const F8 e[3] = {-d[0], -d[1], -d[2]};
+  const F8 wo[3] = {e[0] * x[0] + (e[1] * x[1] + e[2] * x[2]),
+                    e[0] * y[0] + (e[1] * y[1] + e[2] * y[2]),
+                    e[0] * ns[0] + (e[1] * ns[1] + e[2] * ns[2])};
+  for (int a = 0; a < 3; ++a) Store8(h->wo[a] + o, wo[a]);
+  Store8(h->lambda_o + o, lanes::Lambda8(ggx, wo[0], wo[1], wo[2]));
+  Store8(h->shaded + o, valid & ~degenerate & (wo[2] > zero));
+  Store8(fallback + o, degenerate);
+}
+
 // Next-event estimation of a directional light (its fixed sample `ls`) at
 // the lanes [8·half, 8·half + 8) of a block with an untextured F82 lobe,
 // lane-wise: the operations of ShadeBlockLight, with the lobe's value from
@@ -374,6 +453,62 @@ int64_t ShadeBlockDirectionalF82(const RenderContext& c, BlockScratch& b, int n,
         Rgb(contrib[0][lane], contrib[1][lane], contrib[2][lane]);
   }
   return traced;
+}
+
+// One sample of a block with directional lights alone on an untextured F82
+// lobe: the camera hits (b.hits) shaded by ShadeHits8, then every light by
+// ShadeBlockDirectionalF82; the same values as the general loop.
+void ShadeBlockF82Directional(const RenderContext& c, BlockScratch& b, int n, size_t num_lights,
+                              int64_t* hits, int64_t* shadow_rays) {
+  HitGather& g = b.gather;
+  for (int i = 0; i < kBlock; ++i) {
+    const Hit& hit = b.hits[i];
+    if (i >= n || !hit.valid) {
+      g.valid[i] = 0;
+      continue;
+    }
+    ++*hits;
+    g.valid[i] = -1;
+    const geometry::TriangleMesh& mesh = c.scene->mesh(hit.mesh_id);
+    const geometry::Triangle& tri = mesh.triangles[hit.triangle];
+    g.has_normals[i] = mesh.normals.empty() ? 0 : -1;
+    if (!mesh.normals.empty()) {
+      for (int k = 0; k < 3; ++k) {
+        const Vec3f& nk = mesh.normals[tri[k]];
+        for (int a = 0; a < 3; ++a) g.normals[3 * k + a][i] = nk[a];
+      }
+    }
+    const Vec3f& tangent = c.scene->tangent(hit.mesh_id, hit.triangle);
+    const Ray& ray = b.camera_rays[i];
+    for (int a = 0; a < 3; ++a) {
+      g.tangent[a][i] = tangent[a];
+      g.geometric_normal[a][i] = hit.geometric_normal[a];
+      g.origin[a][i] = ray.origin[a];
+      g.direction[a][i] = ray.direction[a];
+    }
+    g.t[i] = hit.t;
+    g.u[i] = hit.u;
+    g.v[i] = hit.v;
+  }
+  alignas(32) int32_t fallback[kBlock] = {};
+  for (int half = 0; half < kBlock / 8; ++half) {
+    if (8 * half < n) {
+      ShadeHits8(g, half, c.f82->ggx, &b.lanes, fallback);
+    } else {
+      std::fill(b.lanes.shaded + 8 * half, b.lanes.shaded + 8 * half + 8, 0);
+    }
+  }
+  for (int i = 0; i < n; ++i) {
+    if (fallback[i] == 0) continue;
+    const Ray& ray = b.camera_rays[i];
+    const ShadingPoint sp = MakeShadingPoint(*c.scene, ray, b.hits[i]);
+    const Vec3f wo = sp.frame.ToLocal(-ray.direction);
+    b.lanes.shaded[i] = 0;
+    if (wo.z() > 0.0f) SetLane(sp, wo, c.f82->ggx, i, &b.lanes);
+  }
+  for (size_t k = 0; k < num_lights; ++k) {
+    *shadow_rays += ShadeBlockDirectionalF82(c, b, n, k, num_lights);
+  }
 }
 #endif
 
@@ -492,6 +627,12 @@ void RenderDirect(const Scene& scene, const Camera& camera, const std::vector<Li
   }
   // Whether paths go on past their first vertex's light samples.
   const bool continue_paths = options.bounces > 0 || !c.area_lights.empty();
+  // Directional lights alone on an untextured F82 lobe: the first hits too
+  // are shaded 8 lanes per SIMD pass (ShadeBlockF82Directional).
+  bool all_f82_directional = c.f82.has_value() && !continue_paths && !SpecularOnly(constant_bsdf);
+  for (const std::optional<LightSample>& fixed : c.fixed_samples) {
+    all_f82_directional = all_f82_directional && fixed.has_value();
+  }
 
   RenderedImages& out = *out_images;
   out.images.resize(num_lights);
@@ -550,6 +691,12 @@ void RenderDirect(const Scene& scene, const Camera& camera, const std::vector<Li
           camera_packet.Set(i, b.camera_rays[i]);
         }
         scene.IntersectPacket(&camera_packet, b.hits, /*coherent=*/true);
+#if defined(__x86_64__)
+        if (all_f82_directional) {
+          ShadeBlockF82Directional(c, b, n, num_lights, &row_hits, &row_shadow);
+          continue;
+        }
+#endif
         int m = 0;
         std::fill(std::begin(b.lanes.shaded), std::end(b.lanes.shaded), 0);
         for (int i = 0; i < n; ++i) {
