@@ -3,8 +3,7 @@
 // telecentric camera, a ring of 8 directional lights at 45°, shadows) at
 // 512² and 1024², on 2 threads, and rays per second (camera samples + shadow
 // rays). Medians of `reps` renders of the integrator alone (scene built once;
-// its build time is printed too; output images reused between renders, as
-// flawforge generate does), wall and CPU seconds (the CPU time of both
+// its build time is printed too), wall and CPU seconds (the CPU time of both
 // threads: steadier than wall time on a loaded machine). bench/render_vs_cycles.sh runs this beside
 // Blender Cycles.
 //
@@ -44,14 +43,12 @@ int main(int argc, char** argv) {
     ThreadPool pool(2);
     std::vector<double> seconds, cpu_seconds;
     int64_t rays = 0;
-    // Reused from one capture to the next, as the generator does (the first
-    // capture allocates them; the median is over the reps).
-    render::RenderedImages images;
     for (int r = 0; r < reps; ++r) {
       const std::clock_t c0 = std::clock();
       const auto t0 = std::chrono::steady_clock::now();
-      render::RenderDirect(*built.scene, *built.camera, built.lights, options.material,
-                           render::MakeIntegratorOptions(options), pool, &built.textures, &images);
+      const render::RenderedImages images =
+          render::RenderDirect(*built.scene, *built.camera, built.lights, options.material,
+                               render::MakeIntegratorOptions(options), pool, &built.textures);
       seconds.push_back(
           std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       cpu_seconds.push_back(static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC);

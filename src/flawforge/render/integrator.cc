@@ -585,14 +585,6 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
                             const std::vector<Light>& lights, const Material& material,
                             const IntegratorOptions& options, ThreadPool& pool,
                             const TextureSet* textures) {
-  RenderedImages out;
-  RenderDirect(scene, camera, lights, material, options, pool, textures, &out);
-  return out;
-}
-
-void RenderDirect(const Scene& scene, const Camera& camera, const std::vector<Light>& lights,
-                  const Material& material, const IntegratorOptions& options, ThreadPool& pool,
-                  const TextureSet* textures, RenderedImages* out_images) {
   options.Check();
   if (lights.empty()) {
     throw Error("the scene has no lights", {}, "add at least one item to 'lights:'");
@@ -634,17 +626,13 @@ void RenderDirect(const Scene& scene, const Camera& camera, const std::vector<Li
     all_f82_directional = all_f82_directional && fixed.has_value();
   }
 
-  RenderedImages& out = *out_images;
+  RenderedImages out;
   out.images.resize(num_lights);
   // Every pixel is written below, so no zero fill (it cost ~4% of a 1-spp
   // capture); huge pages, because first-touch page faults on 4 KiB pages cost
-  // ~13% of a 1-spp capture (util/huge_pages.h); images of the right shape
-  // are reused as they are.
-  for (auto& img : out.images) {
-    if (img.rows != height || img.cols != width || img.type() != CV_32FC3 || !img.isContinuous()) {
-      img = MakeHugePageMat(height, width, CV_32FC3);
-    }
-  }
+  // ~13% of a 1-spp capture, and the allocator hands the same buffers to the
+  // next capture (util/huge_pages.h).
+  for (auto& img : out.images) img = MakeHugePageMat(height, width, CV_32FC3);
   std::atomic<int64_t> hits{0}, shadow_rays{0};
   const float inv_spp = 1.0f / static_cast<float>(options.spp);
 
@@ -772,6 +760,7 @@ void RenderDirect(const Scene& scene, const Camera& camera, const std::vector<Li
   });
   out.camera_hits = hits.load();
   out.shadow_rays = shadow_rays.load();
+  return out;
 }
 
 }  // namespace flawforge::render

@@ -77,12 +77,5 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
                             const std::vector<Light>& lights, const Material& material,
                             const IntegratorOptions& options, ThreadPool& pool,
                             const TextureSet* textures = nullptr);
-// The same into `out`, reusing its images where they already have the size
-// and type (a generator's loop over samples: no page faults on fresh memory
-// each capture); the counters are overwritten. Their memory is written in
-// place: Mats sharing it see the new values.
-void RenderDirect(const Scene& scene, const Camera& camera, const std::vector<Light>& lights,
-                  const Material& material, const IntegratorOptions& options, ThreadPool& pool,
-                  const TextureSet* textures, RenderedImages* out);
 
 }  // namespace flawforge::render

@@ -130,9 +130,8 @@ class OpticalGenerator : public dataset::Generator {
     const AovImages aov = RenderAov(scene, camera, pool);
     IntegratorOptions integrator = MakeIntegratorOptions(so);
     integrator.seed = MixSeed(seed_, idx);
-    // Reused by this worker's next sample (ApplySensor copies what it keeps).
-    thread_local RenderedImages rendered;
-    RenderDirect(scene, camera, lights, so.material, integrator, pool, &built.textures, &rendered);
+    const RenderedImages rendered =
+        RenderDirect(scene, camera, lights, so.material, integrator, pool, &built.textures);
     SensorOptions sensor = so.sensor;
     sensor.seed = MixSeed(seed_ + 1, idx);
 
