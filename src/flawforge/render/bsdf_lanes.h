@@ -123,12 +123,14 @@ inline __attribute__((always_inline)) void GgxF82Lanes(const GgxF82Lobe& p, F8 w
   }
 }
 
-// GgxF82Lanes with 3 divisions instead of 9: wm scaled by one reciprocal of
-// |wo + wi|, the anisotropy axes by precomputed 1/α, and D·G/(4 cosθo cosθi)
-// as one reciprocal of the product of their denominators. Within a few ulps
-// of Eval (bsdf_test bounds it), not bit-identical: for the integrator's
-// directional-light blocks only, where each image depends only on its own
-// light and the pixel, whichever the other lights or the thread count.
+// GgxF82Lanes with 2 divisions instead of 9, from the unnormalised half
+// vector h = wo + wi: with E = |h|²·e (e of D in the anisotropy axes) and
+// S = cosθi·sqrt(1 + α²tan²θi) (so that Λ(wi) = (S/cosθi − 1)/2),
+//   D·G/(4 cosθo cosθi) = |h|⁴ / (π αx αy E² · 4 cosθo ((1/2 + Λ(wo)) cosθi + S/2)),
+// and cos θh = (wo·h)/|h| for the Fresnel term. Within 1e-6 (relative) of
+// Eval (bsdf_test bounds it), not bit-identical: for the integrator's
+// directional-light blocks only, where each image still depends only on its
+// own light and the pixel, whatever the other lights or the thread count.
 inline __attribute__((always_inline)) void GgxF82LanesFast(const GgxF82Lobe& p, F8 wox, F8 woy,
                                                            F8 woz, F8 lambda_o, F8 x, F8 y, F8 z,
                                                            F8 rgb[3]) {
@@ -137,17 +139,18 @@ inline __attribute__((always_inline)) void GgxF82LanesFast(const GgxF82Lobe& p, 
   const float cr = g.cos_rotation, sr = g.sin_rotation;
   const F8 hx = wox + x, hy = woy + y, hz = woz + z;
   const F8 len2 = hx * hx + (hy * hy + hz * hz);
-  const I8 ok = (z > zero) & (len2 > Broadcast8(1e-14f));
-  const F8 inv_len = one / Sqrt8(len2);
-  const F8 mx = hx * inv_len, my = hy * inv_len, mz = hz * inv_len;
-  const F8 cos_h = wox * mx + (woy * my + woz * mz);
-  const F8 ax = cr * mx + sr * my, ay = -sr * mx + cr * my;
-  const F8 tx = ax * (1.0f / g.alpha_x), ty = ay * (1.0f / g.alpha_y);
-  const F8 e = (tx * tx + ty * ty) + mz * mz;
+  const I8 ok = (z > zero) & (len2 > Broadcast8(1e-14f)) & (hz > zero);
+  const F8 cos_h = (wox * hx + (woy * hy + woz * hz)) / Sqrt8(len2);
+  // E = |h|²·e, in the anisotropy axes.
+  const F8 ax = (cr * hx + sr * hy) * (1.0f / g.alpha_x);
+  const F8 ay = (-sr * hx + cr * hy) * (1.0f / g.alpha_y);
+  const F8 e = (ax * ax + ay * ay) + hz * hz;
+  // S = sqrt(cos²θi + (α-scaled sinθi)²).
+  const F8 bx = (cr * x + sr * y) * g.alpha_x, by = (-sr * x + cr * y) * g.alpha_y;
+  const F8 s = Sqrt8(z * z + (bx * bx + by * by));
   const float pi_axy = kPi * g.alpha_x * g.alpha_y;
-  const F8 lambda_i = Lambda8(g, x, y, z);
-  const F8 denominator = (((pi_axy * e) * e) * ((1.0f + lambda_o) + lambda_i)) * ((4.0f * woz) * z);
-  const F8 mf = mz <= zero ? zero : one / denominator;
+  const F8 denominator = ((pi_axy * e) * e) * ((4.0f * woz) * ((0.5f + lambda_o) * z + 0.5f * s));
+  const F8 mf = ok ? (len2 * len2) / denominator : zero;
   const F8 mu = cos_h < zero ? zero : (one < cos_h ? one : cos_h);
   const F8 m = one - mu;
   const F8 m5 = ((m * m) * (m * m)) * m;
