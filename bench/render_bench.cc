@@ -58,8 +58,8 @@ int main(int argc, char** argv) {
     std::sort(cpu_seconds.begin(), cpu_seconds.end());
     const double median = seconds[seconds.size() / 2];
     std::printf(
-        "render size=%d lights=%zu spp=%d threads=2 median_s_per_capture=%.3f "
-        "cpu_s_per_capture=%.3f rays_per_s=%.3g build_scene_s=%.3f (reps=%d)\n",
+        "render size=%d lights=%zu spp=%d threads=2 median_s_per_capture=%.4f "
+        "cpu_s_per_capture=%.4f rays_per_s=%.3g build_scene_s=%.3f (reps=%d)\n",
         size, built.lights.size(), spp, median, cpu_seconds[cpu_seconds.size() / 2],
         static_cast<double>(rays) / median, build_s, reps);
   }

@@ -148,7 +148,8 @@ struct BlockScratch {
   PathState paths[kBlock];
   HitLanes lanes{};
   HitGather gather{};
-  std::vector<Rgb> sums;  // lane-major: sums[lane * num_lights + k]
+  std::vector<cv::Vec3f*> direct_rows;  // per light: the block's first pixel
+  std::vector<Rgb> sums;                // lane-major: sums[lane * num_lights + k]
 };
 
 // Lane i of `lanes` from a shaded hit (Λ(wo) of `ggx`, as GgxDistribution::Lambda).
@@ -431,7 +432,7 @@ __attribute__((target_clones("avx2", "default"))) void DirectionalF82x8(
 // ShadeBlockLight for a directional light and an untextured F82 lobe, 8
 // lanes per SIMD pass (DirectionalF82x8).
 int64_t ShadeBlockDirectionalF82(const RenderContext& c, BlockScratch& b, int n, size_t k,
-                                 size_t num_lights) {
+                                 size_t num_lights, cv::Vec3f* direct) {
   const LightSample& ls = *c.fixed_samples[k];
   Packet packet;
   alignas(32) float contrib[3][kBlock];
@@ -444,9 +445,17 @@ int64_t ShadeBlockDirectionalF82(const RenderContext& c, BlockScratch& b, int n,
   }
   int64_t traced = 0;
   for (int lane = 0; lane < kBlock; ++lane) traced += packet.valid[lane] != 0;
-  if (traced == 0) return 0;
-  bool occluded[kBlock];
-  c.scene->OccludedPacket(&packet, occluded, /*coherent=*/true);
+  bool occluded[kBlock] = {};
+  if (traced > 0) c.scene->OccludedPacket(&packet, occluded, /*coherent=*/true);
+  if (direct != nullptr) {
+    // One sample per pixel: its value is 0 + the contribution (BGR).
+    for (int lane = 0; lane < n; ++lane) {
+      const bool lit = packet.valid[lane] != 0 && !occluded[lane];
+      direct[lane] = lit ? cv::Vec3f(contrib[2][lane], contrib[1][lane], contrib[0][lane])
+                         : cv::Vec3f(0.0f, 0.0f, 0.0f);
+    }
+    return traced;
+  }
   for (int lane = 0; lane < kBlock; ++lane) {
     if (packet.valid[lane] == 0 || occluded[lane]) continue;
     b.sums[static_cast<size_t>(lane) * num_lights + k] +=
@@ -457,9 +466,10 @@ int64_t ShadeBlockDirectionalF82(const RenderContext& c, BlockScratch& b, int n,
 
 // One sample of a block with directional lights alone on an untextured F82
 // lobe: the camera hits (b.hits) shaded by ShadeHits8, then every light by
-// ShadeBlockDirectionalF82; the same values as the general loop.
+// ShadeBlockDirectionalF82; the same values as the general loop. With
+// `direct` (one sample per pixel), light k's values go straight to direct[k].
 void ShadeBlockF82Directional(const RenderContext& c, BlockScratch& b, int n, size_t num_lights,
-                              int64_t* hits, int64_t* shadow_rays) {
+                              cv::Vec3f* const* direct, int64_t* hits, int64_t* shadow_rays) {
   HitGather& g = b.gather;
   for (int i = 0; i < kBlock; ++i) {
     const Hit& hit = b.hits[i];
@@ -507,7 +517,8 @@ void ShadeBlockF82Directional(const RenderContext& c, BlockScratch& b, int n, si
     if (wo.z() > 0.0f) SetLane(sp, wo, c.f82->ggx, i, &b.lanes);
   }
   for (size_t k = 0; k < num_lights; ++k) {
-    *shadow_rays += ShadeBlockDirectionalF82(c, b, n, k, num_lights);
+    *shadow_rays +=
+        ShadeBlockDirectionalF82(c, b, n, k, num_lights, direct != nullptr ? direct[k] : nullptr);
   }
 }
 #endif
@@ -651,7 +662,16 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
       const int n = std::min(kBlock, width - b0);
       const uint64_t index0 =
           static_cast<uint64_t>(row) * static_cast<uint64_t>(width) + static_cast<uint64_t>(b0);
-      b.sums.assign(static_cast<size_t>(kBlock) * num_lights, Rgb::Zero());
+      // One sample per pixel on the SIMD path: values go straight to the images.
+      const bool direct = all_f82_directional && options.spp == 1;
+      if (direct) {
+        b.direct_rows.resize(num_lights);
+        for (size_t k = 0; k < num_lights; ++k) {
+          b.direct_rows[k] = out.images[k].ptr<cv::Vec3f>(static_cast<int>(row)) + b0;
+        }
+      } else {
+        b.sums.assign(static_cast<size_t>(kBlock) * num_lights, Rgb::Zero());
+      }
       for (int s = 0; s < options.spp; ++s) {
         // Pixel p's stream is Rng(seed, p, kRenderStream).Fork(s).
         const Rng stream = Rng(options.seed, 0, kRenderStream).Fork(static_cast<uint64_t>(s));
@@ -681,7 +701,8 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
         scene.IntersectPacket(&camera_packet, b.hits, /*coherent=*/true);
 #if defined(__x86_64__)
         if (all_f82_directional) {
-          ShadeBlockF82Directional(c, b, n, num_lights, &row_hits, &row_shadow);
+          ShadeBlockF82Directional(c, b, n, num_lights, direct ? b.direct_rows.data() : nullptr,
+                                   &row_hits, &row_shadow);
           continue;
         }
 #endif
@@ -731,7 +752,7 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
           for (size_t k = 0; k < num_lights; ++k) {
 #if defined(__x86_64__)
             if (c.f82 && c.fixed_samples[k]) {
-              row_shadow += ShadeBlockDirectionalF82(c, b, n, k, num_lights);
+              row_shadow += ShadeBlockDirectionalF82(c, b, n, k, num_lights, nullptr);
               continue;
             }
 #endif
@@ -746,7 +767,7 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
           }
         }
       }
-      for (size_t k = 0; k < num_lights; ++k) {
+      for (size_t k = 0; k < num_lights && !direct; ++k) {
         // BGR, as OpenCV and image/io.h.
         cv::Vec3f* dst = out.images[k].ptr<cv::Vec3f>(static_cast<int>(row)) + b0;
         for (int i = 0; i < n; ++i) {
