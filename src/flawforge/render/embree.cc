@@ -312,23 +312,12 @@ constexpr bool SameLayout() {
 }
 static_assert(SameLayout<8, RTCRay8>() && SameLayout<16, RTCRay16>());
 
-template <int kN>
-void FillPacketConstants(RayPacket<kN>* rays) {
-  for (int i = 0; i < kN; ++i) {
-    rays->time[i] = 0.0f;
-    rays->mask[i] = 0xFFFFFFFFu;
-    rays->id[i] = 0;
-    rays->flags[i] = 0;
-  }
-}
-
 }  // namespace
 
 template <int kN>
 void Scene::IntersectPacket(RayPacket<kN>* rays, Hit* hits, bool coherent) const {
   static_assert(kN == 8 || kN == 16);
   FF_CHECK_MSG(committed_, "IntersectPacket before Commit");
-  FillPacketConstants(rays);
   using EmbreeRayHit = std::conditional_t<kN == 8, RTCRayHit8, RTCRayHit16>;
   EmbreeRayHit rh;
   std::memcpy(&rh.ray, rays, sizeof(rh.ray));
@@ -357,7 +346,6 @@ template <int kN>
 void Scene::OccludedPacket(RayPacket<kN>* rays, bool* occluded, bool coherent) const {
   static_assert(kN == 8 || kN == 16);
   FF_CHECK_MSG(committed_, "OccludedPacket before Commit");
-  FillPacketConstants(rays);
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
   if (coherent) context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;

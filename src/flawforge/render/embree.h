@@ -72,10 +72,21 @@ struct Ray {
 
 // kN rays in the layout of Embree's RTCRayN (structure of arrays), filled in
 // place by the caller for the packet queries of Scene; lanes whose valid[i]
-// is 0 are not traced. time, mask, id and flags are set by Scene.
+// is 0 are not traced. time, mask, id and flags keep the values set here
+// (Embree does not change them), so a packet reused for many queries sets
+// them once.
 template <int kN>
 struct alignas(64) RayPacket {
   static constexpr int kLanes = kN;
+  RayPacket() {
+    for (int i = 0; i < kN; ++i) {
+      time[i] = 0.0f;
+      mask[i] = 0xFFFFFFFFu;
+      id[i] = 0;
+      flags[i] = 0;
+      valid[i] = 0;
+    }
+  }
   float org_x[kN], org_y[kN], org_z[kN], t_near[kN];
   float dir_x[kN], dir_y[kN], dir_z[kN], time[kN];
   float t_far[kN];

@@ -148,6 +148,8 @@ struct BlockScratch {
   PathState paths[kBlock];
   HitLanes lanes{};
   HitGather gather{};
+  // Ray packets reused by every query of the thread (RayPacket's constants set once).
+  Packet camera_packet, shadow_packet;
   std::vector<cv::Vec3f*> direct_rows;  // per light: the block's first pixel
   std::vector<Rgb> sums;                // lane-major: sums[lane * num_lights + k]
 };
@@ -434,7 +436,7 @@ __attribute__((target_clones("avx2", "default"))) void DirectionalF82x8(
 int64_t ShadeBlockDirectionalF82(const RenderContext& c, BlockScratch& b, int n, size_t k,
                                  size_t num_lights, cv::Vec3f* direct) {
   const LightSample& ls = *c.fixed_samples[k];
-  Packet packet;
+  Packet& packet = b.shadow_packet;
   alignas(32) float contrib[3][kBlock];
   for (int half = 0; half < kBlock / 8; ++half) {
     if (8 * half < n) {
@@ -560,7 +562,7 @@ int64_t ShadeBlockLight(const RenderContext& c, BlockScratch& b, int m, size_t k
   } else {
     c.constant_bsdf->EvalPairs(wos, wis, n, fs);
   }
-  Packet packet;
+  Packet& packet = b.shadow_packet;
   std::fill(std::begin(packet.valid), std::end(packet.valid), 0);
   Rgb contributions[kBlock];
   int64_t traced = 0;
@@ -677,7 +679,7 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
         const Rng stream = Rng(options.seed, 0, kRenderStream).Fork(static_cast<uint64_t>(s));
         // Delta lights alone: the jitter is all a sample draws, 8 pixels per Philox pass.
         if (!continue_paths) stream.BlocksForIndices(index0, static_cast<size_t>(n), 0, words);
-        Packet camera_packet;
+        Packet& camera_packet = b.camera_packet;
         for (int i = 0; i < kBlock; ++i) {
           if (i >= n) {
             camera_packet.valid[i] = 0;
