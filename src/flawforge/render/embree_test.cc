@@ -156,5 +156,58 @@ TEST(EmbreeTest, BadMeshesAreErrors) {
   EXPECT_THROW(Device(DeviceOptions{.threads = -1}), Error);
 }
 
+// The packet queries answer as the single-ray ones, lane by lane, for 8 and
+// 16 lanes, with inactive lanes neither traced nor reported.
+template <int kN>
+void CheckPacketsMatchSingleRays() {
+  Device device(DeviceOptions{.threads = 1});
+  Scene scene(device);
+  scene.AddMesh(OneTriangle());
+  scene.AddMesh(OneTriangle(0.5f));
+  scene.Commit();
+  Rng rng(3, 0, Stream::kUser);
+  for (int pass = 0; pass < 50; ++pass) {
+    RayPacket<kN> packet, shadows;
+    Ray rays[kN];
+    for (int i = 0; i < kN; ++i) {
+      const Vector3f o(static_cast<float>(rng.Uniform(-0.2, 1.0)),
+                       static_cast<float>(rng.Uniform(-0.2, 1.0)), 2.0f);
+      const Vector3f d(static_cast<float>(rng.Uniform(-0.3, 0.3)),
+                       static_cast<float>(rng.Uniform(-0.3, 0.3)), -1.0f);
+      // Some shadow rays end before the lower triangle.
+      rays[i] = MakeRay(o, d, rng.Bernoulli(0.3) ? 1.7f : std::numeric_limits<float>::infinity());
+      packet.Set(i, rays[i]);
+      shadows.Set(i, rays[i]);
+      if (i % 5 == 3) packet.valid[i] = shadows.valid[i] = 0;
+    }
+    Hit hits[kN];
+    bool occluded[kN];
+    scene.IntersectPacket(&packet, hits, /*coherent=*/true);
+    scene.OccludedPacket(&shadows, occluded, /*coherent=*/false);
+    for (int i = 0; i < kN; ++i) {
+      if (i % 5 == 3) {
+        EXPECT_FALSE(hits[i].valid);
+        EXPECT_FALSE(occluded[i]);
+        continue;
+      }
+      const Hit want = scene.Intersect(rays[i]);
+      ASSERT_EQ(hits[i].valid, want.valid) << "lane " << i;
+      if (want.valid) {
+        EXPECT_EQ(hits[i].mesh_id, want.mesh_id);
+        EXPECT_EQ(hits[i].triangle, want.triangle);
+        EXPECT_NEAR(hits[i].t, want.t, 1e-5f);
+        EXPECT_NEAR(hits[i].u, want.u, 1e-5f);
+        EXPECT_NEAR(hits[i].v, want.v, 1e-5f);
+      }
+      EXPECT_EQ(occluded[i], scene.Occluded(rays[i])) << "lane " << i;
+    }
+  }
+}
+
+TEST(EmbreeTest, PacketsMatchSingleRays) {
+  CheckPacketsMatchSingleRays<8>();
+  CheckPacketsMatchSingleRays<16>();
+}
+
 }  // namespace
 }  // namespace flawforge::render
