@@ -3,7 +3,9 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <chrono>
 #include <stdexcept>
+#include <thread>
 #include <vector>
 
 namespace flawforge {
@@ -19,10 +21,15 @@ TEST(ThreadPool, ParallelForVisitsEveryIndexOnce) {
 TEST(ThreadPool, FirstExceptionIsRethrownAndStopsHandout) {
   ThreadPool pool(2);
   std::atomic<int> ran{0};
+  // Indices after the failing one take 200 µs each, so that the other worker
+  // cannot finish the whole range (20 s) while the first throw unwinds, even
+  // on a loaded machine; without the pause it sometimes did.
   EXPECT_THROW(ParallelFor(pool, 0, 100000,
                            [&](int64_t i) {
                              ran++;
                              if (i == 10) throw std::runtime_error("boom");
+                             if (i > 10)
+                               std::this_thread::sleep_for(std::chrono::microseconds(200));
                            }),
                std::runtime_error);
   EXPECT_LT(ran.load(), 100000);
