@@ -23,6 +23,13 @@
 // therefore bit-identical to rendering that light alone, and the output is
 // independent of the thread count. Camera rays that miss give 0 (black
 // background). Images are CV_32FC3 in OpenCV's BGR channel order (image/io.h).
+//
+// Speed. Pixels are traced 16 at a time: their camera rays as one Embree
+// packet, then each light's shadow rays as one packet. A directional light
+// on an untextured single F82-tint lobe (a bare-metal Principled, an f0/f82
+// conductor) is shaded 8 pixels per SIMD pass, with the lobe in a 2-division
+// form within 2e-6 (relative) of Bsdf::Eval; with such lights alone the
+// hits' shading frames are SIMD too. Everything else is the scalar code.
 #pragma once
 
 #include <cstdint>
