@@ -146,7 +146,7 @@ class DielectricAlbedoTable {
 
  private:
   static int Index(int im, int ir, int it) { return (it * kRough + ir) * kMu + im; }
-  std::array<float, kMu * kRough * kT> values_{};
+  std::array<float, static_cast<size_t>(kMu) * kRough * kT> values_{};
 };
 
 }  // namespace

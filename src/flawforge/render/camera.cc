@@ -77,7 +77,8 @@ void CameraOptions::Check() const {
     }
     Eigen::Matrix3d r;
     for (int i = 0; i < 3; ++i) {
-      for (int j = 0; j < 3; ++j) r(i, j) = camera_from_world[static_cast<size_t>(4 * i + j)];
+      for (int j = 0; j < 3; ++j)
+        r(i, j) = camera_from_world[4 * static_cast<size_t>(i) + static_cast<size_t>(j)];
     }
     FF_CHECK_OPTION(
         (r * r.transpose() - Eigen::Matrix3d::Identity()).norm() < 1e-4 && r.determinant() > 0.0,
@@ -148,7 +149,8 @@ Camera::Camera(const CameraOptions& o) {
   if (!o.camera_from_world.empty()) {
     Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
     for (int i = 0; i < 3; ++i) {
-      for (int j = 0; j < 4; ++j) m(i, j) = o.camera_from_world[static_cast<size_t>(4 * i + j)];
+      for (int j = 0; j < 4; ++j)
+        m(i, j) = o.camera_from_world[4 * static_cast<size_t>(i) + static_cast<size_t>(j)];
     }
     camera_from_world_.matrix() = m;
     world_from_camera_ = camera_from_world_.inverse(Eigen::Isometry);

@@ -442,7 +442,7 @@ int64_t ShadeBlockDirectionalF82(const RenderContext& c, BlockScratch& b, int n,
     if (8 * half < n) {
       DirectionalF82x8(*c.f82, b.lanes, half, ls, c.offset, &packet, contrib);
     } else {
-      std::fill(packet.valid + 8 * half, packet.valid + 8 * half + 8, 0);
+      std::fill_n(packet.valid + static_cast<ptrdiff_t>(half) * 8, 8, 0);
     }
   }
   int64_t traced = 0;
@@ -507,7 +507,7 @@ void ShadeBlockF82Directional(const RenderContext& c, BlockScratch& b, int n, si
     if (8 * half < n) {
       ShadeHits8(g, half, c.f82->ggx, &b.lanes, fallback);
     } else {
-      std::fill(b.lanes.shaded + 8 * half, b.lanes.shaded + 8 * half + 8, 0);
+      std::fill_n(b.lanes.shaded + static_cast<ptrdiff_t>(half) * 8, 8, 0);
     }
   }
   for (int i = 0; i < n; ++i) {

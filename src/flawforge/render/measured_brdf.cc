@@ -216,7 +216,7 @@ void MeasuredBrdf::BuildSampler() {
           }
         }
         const double m = sum / (kSub * kSub) * solid_angle[static_cast<size_t>(it)];
-        mass[static_cast<size_t>(it * kSamplePhi + ip)] = m;
+        mass[static_cast<size_t>(it) * kSamplePhi + static_cast<size_t>(ip)] = m;
         total += m;
       }
     }
@@ -226,7 +226,7 @@ void MeasuredBrdf::BuildSampler() {
     double node_total = 0.0;
     for (int it = 0; it < kSampleThetaI; ++it) {
       for (int ip = 0; ip < kSamplePhi; ++ip) {
-        double& m = mass[static_cast<size_t>(it * kSamplePhi + ip)];
+        double& m = mass[static_cast<size_t>(it) * kSamplePhi + static_cast<size_t>(ip)];
         m += floor_density * solid_angle[static_cast<size_t>(it)];
         node_total += m;
       }
@@ -238,12 +238,12 @@ void MeasuredBrdf::BuildSampler() {
       float* cols = &col_cdf_[(static_cast<size_t>(node) * kSampleThetaI + it) * (kSamplePhi + 1)];
       double row_total = 0.0;
       for (int ip = 0; ip < kSamplePhi; ++ip) {
-        row_total += mass[static_cast<size_t>(it * kSamplePhi + ip)];
+        row_total += mass[static_cast<size_t>(it) * kSamplePhi + static_cast<size_t>(ip)];
       }
       double col_acc = 0.0;
       cols[0] = 0.0f;
       for (int ip = 0; ip < kSamplePhi; ++ip) {
-        const double m = mass[static_cast<size_t>(it * kSamplePhi + ip)];
+        const double m = mass[static_cast<size_t>(it) * kSamplePhi + static_cast<size_t>(ip)];
         col_acc += m;
         cols[ip + 1] = static_cast<float>(col_acc / row_total);
         cell_pdf_[static_cast<size_t>(SamplerCell(node, it, ip))] =
