@@ -10,14 +10,11 @@
 #include <immintrin.h>
 #endif
 
+#include "flawforge/ps/lanes.h"
 #include "flawforge/recipe/dict.h"
 #include "flawforge/render/math.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/thread_pool.h"
-
-// The vector helpers are always inlined, so the ABI note about passing AVX
-// vectors without AVX does not apply.
-#pragma GCC diagnostic ignored "-Wpsabi"
 
 namespace flawforge::ps {
 namespace {
@@ -53,19 +50,6 @@ constexpr int kMaxDarkDrops = 3;
 
 constexpr float kDegToRad = 3.14159265358979323846f / 180.0f;
 
-// Sixteen float lanes (GCC vector extension): one AVX-512 register in the
-// avx512f clones, two AVX registers in the avx2 clones, four SSE registers
-// otherwise; unaligned loads and stores through memcpy. With -ffp-contract=off
-// every clone does the same float operations in the same order, so the
-// scores agree to the bit whatever the CPU.
-typedef float VF __attribute__((vector_size(64)));
-constexpr int kLanes = 16;
-inline __attribute__((always_inline)) VF LoadVF(const float* p) {
-  VF v;
-  std::memcpy(&v, p, sizeof v);
-  return v;
-}
-inline __attribute__((always_inline)) void StoreVF(float* p, VF v) { std::memcpy(p, &v, sizeof v); }
 inline __attribute__((always_inline)) VF MaxVF(VF a, VF b) { return a > b ? a : b; }
 
 // out[p] = bias[p] + sum_i y[i] cols[i * cells + p] over p in [0, cells) (a

@@ -11,14 +11,11 @@
 #include <immintrin.h>
 #endif
 
+#include "flawforge/ps/lanes.h"
 #include "flawforge/ps/material_solver.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/huge_pages.h"
 #include "flawforge/util/thread_pool.h"
-
-// The vector helpers are always inlined, so the ABI note about passing AVX
-// vectors without AVX does not apply.
-#pragma GCC diagnostic ignored "-Wpsabi"
 
 namespace flawforge::ps {
 namespace {
@@ -132,20 +129,8 @@ struct LambertianSums {
 // group instead of once per light.
 constexpr int kLightGroup = 8;
 
-// Sixteen float lanes (GCC vector extension): one AVX-512 register in the
-// avx512f clones, two AVX registers in the avx2 clones, four SSE registers
-// otherwise. Loads and stores through memcpy (no alignment needed). With
-// -ffp-contract=off every clone and the scalar tails do the same float
-// operations in the same order, so all pixels agree to the bit.
-typedef float VF __attribute__((vector_size(64)));
-constexpr int kLanes = 16;
-
-inline __attribute__((always_inline)) VF LoadVF(const float* p) {
-  VF v;
-  std::memcpy(&v, p, sizeof v);
-  return v;
-}
-inline __attribute__((always_inline)) void StoreVF(float* p, VF v) { std::memcpy(p, &v, sizeof v); }
+// The float loads of ps/lanes.h, overloaded here for 16-bit codes.
+using ps::LoadVF;
 // Sixteen 16-bit codes as floats (exact: every uint16 is a float).
 typedef unsigned short VU16 __attribute__((vector_size(32)));
 inline __attribute__((always_inline)) VF LoadVF(const uint16_t* p) {

@@ -88,6 +88,22 @@ inline __attribute__((always_inline)) F8 Lambda8(const GgxDistribution& g, F8 x,
   return z2 == Broadcast8(0.0f) ? Broadcast8(1e30f) : 0.5f * (Sqrt8(1.0f + a2_tan2) - 1.0f);
 }
 
+// rgb = FresnelF82Tint(cos_h) · mf per channel where ok, else 0.
+inline __attribute__((always_inline)) void F82TintTimes(const GgxF82Lobe& p, F8 cos_h, F8 mf, I8 ok,
+                                                        F8 rgb[3]) {
+  const F8 zero = Broadcast8(0.0f), one = Broadcast8(1.0f);
+  const F8 mu = cos_h < zero ? zero : (one < cos_h ? one : cos_h);
+  const F8 m = one - mu;
+  const F8 m5 = ((m * m) * (m * m)) * m;
+  const F8 t = mu * (m5 * m);
+  for (int ch = 0; ch < 3; ++ch) {
+    F8 v = (p.f0[ch] + (1.0f - p.f0[ch]) * m5) - p.dip[ch] * t;
+    v = v < zero ? zero : v;
+    v = one < v ? one : v;
+    rgb[ch] = ok ? v * mf : zero;
+  }
+}
+
 // The lobe's value for 8 (wo, wi) pairs, lane-wise; lanes with wi.z ≤ 0 or a
 // degenerate half vector give 0 (the caller handles wo.z ≤ 0).
 inline __attribute__((always_inline)) void GgxF82Lanes(const GgxF82Lobe& p, F8 wox, F8 woy, F8 woz,
@@ -110,17 +126,7 @@ inline __attribute__((always_inline)) void GgxF82Lanes(const GgxF82Lobe& p, F8 w
   // G = 1 / (1 + Λ(wo) + Λ(wi)).
   const F8 lambda_i = Lambda8(g, x, y, z);
   const F8 mf = d * (one / ((1.0f + lambda_o) + lambda_i)) / ((4.0f * woz) * z);
-  // FresnelF82Tint(cos_h).
-  const F8 mu = cos_h < zero ? zero : (one < cos_h ? one : cos_h);
-  const F8 m = one - mu;
-  const F8 m5 = ((m * m) * (m * m)) * m;
-  const F8 t = mu * (m5 * m);
-  for (int ch = 0; ch < 3; ++ch) {
-    F8 v = (p.f0[ch] + (1.0f - p.f0[ch]) * m5) - p.dip[ch] * t;
-    v = v < zero ? zero : v;
-    v = one < v ? one : v;
-    rgb[ch] = ok ? v * mf : zero;
-  }
+  F82TintTimes(p, cos_h, mf, ok, rgb);
 }
 
 // GgxF82Lanes with 2 divisions instead of 9, from the unnormalised half
@@ -134,7 +140,7 @@ inline __attribute__((always_inline)) void GgxF82Lanes(const GgxF82Lobe& p, F8 w
 inline __attribute__((always_inline)) void GgxF82LanesFast(const GgxF82Lobe& p, F8 wox, F8 woy,
                                                            F8 woz, F8 lambda_o, F8 x, F8 y, F8 z,
                                                            F8 rgb[3]) {
-  const F8 zero = Broadcast8(0.0f), one = Broadcast8(1.0f);
+  const F8 zero = Broadcast8(0.0f);
   const GgxDistribution& g = p.ggx;
   const float cr = g.cos_rotation, sr = g.sin_rotation;
   const F8 hx = wox + x, hy = woy + y, hz = woz + z;
@@ -151,16 +157,7 @@ inline __attribute__((always_inline)) void GgxF82LanesFast(const GgxF82Lobe& p, 
   const float pi_axy = kPi * g.alpha_x * g.alpha_y;
   const F8 denominator = ((pi_axy * e) * e) * ((4.0f * woz) * ((0.5f + lambda_o) * z + 0.5f * s));
   const F8 mf = ok ? (len2 * len2) / denominator : zero;
-  const F8 mu = cos_h < zero ? zero : (one < cos_h ? one : cos_h);
-  const F8 m = one - mu;
-  const F8 m5 = ((m * m) * (m * m)) * m;
-  const F8 t = mu * (m5 * m);
-  for (int ch = 0; ch < 3; ++ch) {
-    F8 v = (p.f0[ch] + (1.0f - p.f0[ch]) * m5) - p.dip[ch] * t;
-    v = v < zero ? zero : v;
-    v = one < v ? one : v;
-    rgb[ch] = ok ? v * mf : zero;
-  }
+  F82TintTimes(p, cos_h, mf, ok, rgb);
 }
 
 #endif  // __x86_64__
