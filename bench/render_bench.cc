@@ -1,11 +1,12 @@
 // Renderer throughput: seconds per 8-light capture of the example scene
 // (examples/plate_dent_render.yaml: metal Principled plate with a 50 µm dent,
 // telecentric camera, a ring of 8 directional lights at 45°, shadows) at
-// 512² and 1024², on 2 threads, and rays per second (camera samples + shadow
-// rays). Medians of `reps` renders of the integrator alone (scene built once;
-// its build time is printed too), wall and CPU seconds (the CPU time of both
-// threads: steadier than wall time on a loaded machine). bench/render_vs_cycles.sh runs this beside
-// Blender Cycles.
+// 512² and 1024², on 2 threads, and rays traced per second (camera samples +
+// shadow rays, less those found to leave the scene's bounds untraced, whose
+// share is printed as escaped). Medians of `reps` renders of the integrator alone (scene built
+// once; its build time is printed too), wall and CPU seconds (the CPU time of both threads:
+// steadier than wall time on a loaded machine). bench/render_vs_cycles.sh runs this beside Blender
+// Cycles.
 //
 //   render_bench SCENE.yaml [spp=16] [reps=3]
 #include <algorithm>
@@ -42,7 +43,7 @@ int main(int argc, char** argv) {
         std::chrono::duration<double>(std::chrono::steady_clock::now() - b0).count();
     ThreadPool pool(2);
     std::vector<double> seconds, cpu_seconds;
-    int64_t rays = 0;
+    int64_t rays = 0, shadow_cast = 0, shadow_escaped = 0;
     for (int r = 0; r < reps; ++r) {
       const std::clock_t c0 = std::clock();
       const auto t0 = std::chrono::steady_clock::now();
@@ -52,16 +53,23 @@ int main(int argc, char** argv) {
       seconds.push_back(
           std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       cpu_seconds.push_back(static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC);
-      rays = static_cast<int64_t>(size) * size * spp + images.shadow_rays;
+      rays =
+          static_cast<int64_t>(size) * size * spp + images.shadow_rays - images.shadow_rays_escaped;
+      shadow_cast = images.shadow_rays;
+      shadow_escaped = images.shadow_rays_escaped;
     }
     std::sort(seconds.begin(), seconds.end());
     std::sort(cpu_seconds.begin(), cpu_seconds.end());
     const double median = seconds[seconds.size() / 2];
     std::printf(
         "render size=%d lights=%zu spp=%d threads=2 median_s_per_capture=%.4f "
-        "cpu_s_per_capture=%.4f rays_per_s=%.3g build_scene_s=%.3f (reps=%d)\n",
+        "cpu_s_per_capture=%.4f rays_per_s=%.3g shadow_rays=%lld escaped=%.3f "
+        "build_scene_s=%.3f (reps=%d)\n",
         size, built.lights.size(), spp, median, cpu_seconds[cpu_seconds.size() / 2],
-        static_cast<double>(rays) / median, build_s, reps);
+        static_cast<double>(rays) / median, static_cast<long long>(shadow_cast),
+        shadow_cast > 0 ? static_cast<double>(shadow_escaped) / static_cast<double>(shadow_cast)
+                        : 0.0,
+        build_s, reps);
   }
   return 0;
 }

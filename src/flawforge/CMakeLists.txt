@@ -18,6 +18,12 @@ ff_library(flawforge_lib
   DEPS ${OpenCV_LIBS} yaml-cpp nlohmann_json::nlohmann_json SQLite::SQLite3 OpenSSL::Crypto
        Threads::Threads ZLIB::ZLIB PkgConfig::MATIO Eigen3::Eigen assimp::assimp embree NLopt::nlopt)
 
+# The SIMD lanes of render/bsdf_lanes.h: without errno, GCC turns its lane
+# loop of __builtin_sqrtf into one vsqrtps of the vector's width (nothing in
+# these files reads errno after a math call; the roots are IEEE's either way).
+set_source_files_properties(render/integrator.cc render/bsdfs.cc render/bsdf_test.cc
+                            PROPERTIES COMPILE_OPTIONS -fno-math-errno)
+
 # Generators, defect models and writers register themselves from static
 # initialisers, so the whole archive must be linked.
 add_library(flawforge::lib INTERFACE IMPORTED GLOBAL)

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstring>
+#include <new>
 #include <optional>
 
 #include "flawforge/render/bsdf_lanes.h"
@@ -85,6 +87,17 @@ float PowerHeuristic(float pdf_a, float pdf_b) {
 
 }  // namespace
 
+SimdWidth CpuSimdWidth() {
+#if defined(__x86_64__)
+  static const SimdWidth width = __builtin_cpu_supports("x86-64-v4") ? SimdWidth::kAvx512
+                                 : __builtin_cpu_supports("avx2")    ? SimdWidth::kAvx2
+                                                                     : SimdWidth::kBaseline;
+  return width;
+#else
+  return SimdWidth::kBaseline;
+#endif
+}
+
 void IntegratorOptions::Check() const {
   FF_CHECK_OPTION(spp >= 1 && spp <= 65536, "spp", "use 1 to 65536 samples per pixel");
   FF_CHECK_OPTION(bounces >= 0 && bounces <= 16, "bounces", "use 0 to 16 indirect bounces");
@@ -135,7 +148,8 @@ struct alignas(64) HitGather {
 // Per-thread scratch of one block, reused by every block.
 struct BlockScratch {
   std::vector<Rng> rngs;  // kBlock, with bounces or area lights
-  Ray camera_rays[kBlock];
+  Ray camera_ray_slots[2][kBlock];
+  const Ray* camera_rays = camera_ray_slots[0];  // the slot being shaded
   Hit hits[kBlock];
   ShadingPoint sps[kBlock];
   Vec3f wos[kBlock];
@@ -149,7 +163,7 @@ struct BlockScratch {
   HitLanes lanes{};
   HitGather gather{};
   // Ray packets reused by every query of the thread (RayPacket's constants set once).
-  Packet camera_packet, shadow_packet;
+  Packet camera_packets[2], shadow_packets[2];
   std::vector<cv::Vec3f*> direct_rows;  // per light: the block's first pixel
   std::vector<Rgb> sums;                // lane-major: sums[lane * num_lights + k]
 };
@@ -184,7 +198,28 @@ struct RenderContext {
   std::optional<lanes::GgxF82Lobe> f82;
   float offset = 0.0f;
   int bounces = 0;
+  // A shadow ray from beyond escape_hi[a] with direction[a] >= 0, or from
+  // below escape_lo[a] with direction[a] <= 0, on some axis a, leaves the
+  // scene's bounds and meets nothing (IntegratorOptions::escape_test; with
+  // it off, the box is infinite).
+  float escape_lo[3] = {}, escape_hi[3] = {};
+  SimdWidth simd = SimdWidth::kBaseline;  // the kernels' width
 };
+
+// Whether a shadow ray from `origin` along `dir` surely misses the scene;
+// if not, *t_far is cut to where the ray leaves the escape box (beyond it the
+// ray meets nothing either, and Embree prunes more with a shorter ray).
+inline bool Escapes(const RenderContext& c, const Vec3f& origin, const Vec3f& dir, float* t_far) {
+  for (int a = 0; a < 3; ++a) {
+    if ((origin[a] > c.escape_hi[a] && dir[a] >= 0.0f) ||
+        (origin[a] < c.escape_lo[a] && dir[a] <= 0.0f)) {
+      return true;
+    }
+    if (dir[a] > 0.0f) *t_far = std::min(*t_far, (c.escape_hi[a] - origin[a]) / dir[a]);
+    if (dir[a] < 0.0f) *t_far = std::min(*t_far, (c.escape_lo[a] - origin[a]) / dir[a]);
+  }
+  return false;
+}
 
 // Fills `sp`'s texture-dependent parts and returns the Bsdf to shade it with
 // (`textured_bsdf` holds it when textured).
@@ -312,158 +347,159 @@ void ContinuePath(const RenderContext& c, PathState& path, Rng& rng, Rgb* sum,
 }
 
 #if defined(__x86_64__)
-// MakeShadingPoint, the view direction and Λ(wo) of `ggx` at the camera hits
-// of lanes [8·half, 8·half + 8), lane-wise with the same operations in the
-// same order (the same bits), into h (shaded: a hit with wo.z > 0). Lanes
-// whose tangent is (nearly) parallel to the normal get fallback[i] = -1 and
-// are left to the scalar code (Frame::FromXZ falls back to FromZ there).
-__attribute__((target_clones("avx2", "default"))) void ShadeHits8(const HitGather& g, int half,
-                                                                  const GgxDistribution& ggx,
-                                                                  HitLanes* h, int32_t* fallback) {
-  using lanes::Broadcast8;
-  using lanes::F8;
-  using lanes::I8;
-  using lanes::Load8;
-  using lanes::Sqrt8;
-  using lanes::Store8;
-  const int o = 8 * half;
-  const F8 zero = Broadcast8(0.0f);
-  const F8 t = Load8(g.t + o), u = Load8(g.u + o), v = Load8(g.v + o);
-  const F8 w0 = (1.0f - u) - v;
-  F8 d[3], ng[3], ns[3], n[3];
-  for (int a = 0; a < 3; ++a) {
-    d[a] = Load8(g.direction[a] + o);
-    Store8(h->position[a] + o, Load8(g.origin[a] + o) + t * d[a]);
-    ng[a] = Load8(g.geometric_normal[a] + o);
-    n[a] = (w0 * Load8(g.normals[a] + o) + u * Load8(g.normals[3 + a] + o)) +
-           v * Load8(g.normals[6 + a] + o);
-  }
-  // ns: the interpolated normal, normalised, where there is one of some length.
-  const F8 n2 = n[0] * n[0] + (n[1] * n[1] + n[2] * n[2]);
-  const I8 use_n = Load8(g.has_normals + o) & (n2 > Broadcast8(1e-12f));
-  const F8 n_len = Sqrt8(use_n ? n2 : Broadcast8(1.0f));
-  for (int a = 0; a < 3; ++a) ns[a] = use_n ? n[a] / n_len : ng[a];
-  // Parts are opaque: a back-face hit flips the frame.
-  const I8 back = (ng[0] * d[0] + (ng[1] * d[1] + ng[2] * d[2])) > zero;
-  for (int a = 0; a < 3; ++a) {
-    ng[a] = back ? -ng[a] : ng[a];
-    ns[a] = back ? -ns[a] : ns[a];
-    Store8(h->normal[a] + o, ng[a]);
-  }
-  // Frame::FromXZ(tangent, ns).
-  F8 tan[3];
-  for (int a = 0; a < 3; ++a) tan[a] = Load8(g.tangent[a] + o);
-  const F8 n_dot_t = ns[0] * tan[0] + (ns[1] * tan[1] + ns[2] * tan[2]);
-  F8 x[3];
-  for (int a = 0; a < 3; ++a) x[a] = tan[a] - ns[a] * n_dot_t;
-  const F8 x_len = Sqrt8(x[0] * x[0] + (x[1] * x[1] + x[2] * x[2]));
-  const I8 valid = Load8(g.valid + o);
-  const I8 degenerate = valid & ~(x_len > Broadcast8(1e-6f));
-  const F8 safe_len = degenerate ? Broadcast8(1.0f) : x_len;
-  for (int a = 0; a < 3; ++a) x[a] = x[a] / safe_len;
-  const F8 y[3] = {ns[1] * x[2] - ns[2] * x[1], ns[2] * x[0] - ns[0] * x[2],
-                   ns[0] * x[1] - ns[1] * x[0]};
-  for (int a = 0; a < 3; ++a) {
-    Store8(h->frame[a] + o, x[a]);
-    Store8(h->frame[3 + a] + o, y[a]);
-    Store8(h->frame[6 + a] + o, ns[a]);
-  }
-  // wo = frame.ToLocal(-direction).
-  const F8 e[3] = {-d[0], -d[1], -d[2]};
-  const F8 wo[3] = {e[0] * x[0] + (e[1] * x[1] + e[2] * x[2]),
-                    e[0] * y[0] + (e[1] * y[1] + e[2] * y[2]),
-                    e[0] * ns[0] + (e[1] * ns[1] + e[2] * ns[2])};
-  for (int a = 0; a < 3; ++a) Store8(h->wo[a] + o, wo[a]);
-  Store8(h->lambda_o + o, lanes::Lambda8(ggx, wo[0], wo[1], wo[2]));
-  Store8(h->shaded + o, valid & ~degenerate & (wo[2] > zero));
-  Store8(fallback + o, degenerate);
+namespace simd8 {
+namespace L = lanes;
+#include "flawforge/render/integrator_lanes.inc"
+}  // namespace simd8
+
+// The kernels 8 lanes per pass for baseline x86-64 (SSE2)...
+void ShadeHits8(const HitGather& g, int half, const GgxDistribution& ggx, HitLanes* h,
+                int32_t* fallback) {
+  simd8::ShadeHitsLanes<lanes::F8>(g, 8 * half, ggx, h, fallback);
+}
+void DirectionalF82x8(const lanes::GgxF82Lobe& lobe, const HitLanes& h, int half,
+                      const LightSample& ls, float offset, const float* escape_lo,
+                      const float* escape_hi, Packet* packet, float (*contrib)[kBlock],
+                      int32_t* lit) {
+  simd8::DirectionalF82Lanes<lanes::F8>(lobe, h, 8 * half, ls, offset, escape_lo, escape_hi, packet,
+                                        contrib, lit);
 }
 
-// Next-event estimation of a directional light (its fixed sample `ls`) at
-// the lanes [8·half, 8·half + 8) of a block with an untextured F82 lobe,
-// lane-wise: the operations of ShadeBlockLight, with the lobe's value from
-// GgxF82LanesFast (within a few ulps of Bsdf::Eval), the shadow rays written
-// into `packet` and the contributions into contrib[channel][lane] (0 where
-// no shadow ray is traced).
-__attribute__((target_clones("avx2", "default"))) void DirectionalF82x8(
-    const lanes::GgxF82Lobe& lobe, const HitLanes& h, int half, const LightSample& ls, float offset,
-    Packet* packet, float (*contrib)[kBlock]) {
-  using lanes::Broadcast8;
-  using lanes::F8;
-  using lanes::I8;
-  using lanes::Load8;
-  using lanes::Store8;
-  const int o = 8 * half;
-  const float lx = ls.wi.x(), ly = ls.wi.y(), lz = ls.wi.z();
-  // Frame::ToLocal(ls.wi): each dot product as Eigen sums it, a0 + (a1 + a2).
-  F8 axis[9];
-  for (int a = 0; a < 9; ++a) axis[a] = Load8(h.frame[a] + o);
-  const F8 wix = lx * axis[0] + (ly * axis[1] + lz * axis[2]);
-  const F8 wiy = lx * axis[3] + (ly * axis[4] + lz * axis[5]);
-  const F8 wiz = lx * axis[6] + (ly * axis[7] + lz * axis[8]);
-  const F8 zero = Broadcast8(0.0f);
-  // Below the horizon: no Bsdf value and no shadow ray.
-  const I8 up = Load8(h.shaded + o) & (wiz > zero);
-  F8 f[3];
-  lanes::GgxF82LanesFast(lobe, Load8(h.wo[0] + o), Load8(h.wo[1] + o), Load8(h.wo[2] + o),
-                         Load8(h.lambda_o + o), wix, wiy, wiz, f);
-  const I8 valid = up & ~((f[0] <= zero) & (f[1] <= zero) & (f[2] <= zero));
-  // f · (w · cosθi · Li / pdf), w = 1 for a delta light.
-  const F8 w_cos = 1.0f * wiz;
-  for (int ch = 0; ch < 3; ++ch) {
-    const F8 v = f[ch] * ((w_cos * ls.radiance[ch]) / ls.pdf);
-    Store8(contrib[ch] + o, valid ? v : zero);
-  }
-  // SpawnRay: off the surface along the geometric normal, to the side of wi.
-  const F8 nx = Load8(h.normal[0] + o), ny = Load8(h.normal[1] + o), nz = Load8(h.normal[2] + o);
-  const F8 n_dot_l = nx * lx + (ny * ly + nz * lz);
-  const F8 shift = (n_dot_l >= zero ? Broadcast8(1.0f) : Broadcast8(-1.0f)) * offset;
-  Store8(packet->org_x + o, Load8(h.position[0] + o) + shift * nx);
-  Store8(packet->org_y + o, Load8(h.position[1] + o) + shift * ny);
-  Store8(packet->org_z + o, Load8(h.position[2] + o) + shift * nz);
-  Store8(packet->dir_x + o, Broadcast8(lx));
-  Store8(packet->dir_y + o, Broadcast8(ly));
-  Store8(packet->dir_z + o, Broadcast8(lz));
-  Store8(packet->t_near + o, zero);
-  const float t_far = std::isfinite(ls.distance) ? std::max(0.0f, ls.distance - 2.0f * offset)
-                                                 : std::numeric_limits<float>::infinity();
-  Store8(packet->t_far + o, Broadcast8(t_far));
-  Store8(packet->valid + o, valid);
+// ... built for AVX2 ...
+#pragma GCC push_options
+#pragma GCC target("avx2")
+namespace simd8_avx2 {
+namespace L = lanes::avx2;
+#include "flawforge/render/integrator_lanes.inc"
+}  // namespace simd8_avx2
+
+void ShadeHits8Avx2(const HitGather& g, int half, const GgxDistribution& ggx, HitLanes* h,
+                    int32_t* fallback) {
+  simd8_avx2::ShadeHitsLanes<lanes::F8>(g, 8 * half, ggx, h, fallback);
+}
+void DirectionalF82x8Avx2(const lanes::GgxF82Lobe& lobe, const HitLanes& h, int half,
+                          const LightSample& ls, float offset, const float* escape_lo,
+                          const float* escape_hi, Packet* packet, float (*contrib)[kBlock],
+                          int32_t* lit) {
+  simd8_avx2::DirectionalF82Lanes<lanes::F8>(lobe, h, 8 * half, ls, offset, escape_lo, escape_hi,
+                                             packet, contrib, lit);
+}
+#pragma GCC pop_options
+
+// ... and all 16 lanes of a block in one pass, built for AVX-512. The same
+// operations per lane at every width, so the same bits (IntegratorTest
+// checks it); RenderContext::simd picks one.
+#pragma GCC push_options
+#pragma GCC target("arch=x86-64-v4")
+namespace simd16 {
+namespace L = lanes::v4;
+#include "flawforge/render/integrator_lanes.inc"
+}  // namespace simd16
+
+void ShadeHits16(const HitGather& g, const GgxDistribution& ggx, HitLanes* h, int32_t* fallback) {
+  simd16::ShadeHitsLanes<lanes::F16>(g, 0, ggx, h, fallback);
+}
+void DirectionalF82x16(const lanes::GgxF82Lobe& lobe, const HitLanes& h, const LightSample& ls,
+                       float offset, const float* escape_lo, const float* escape_hi, Packet* packet,
+                       float (*contrib)[kBlock], int32_t* lit) {
+  simd16::DirectionalF82Lanes<lanes::F16>(lobe, h, 0, ls, offset, escape_lo, escape_hi, packet,
+                                          contrib, lit);
 }
 
-// ShadeBlockLight for a directional light and an untextured F82 lobe, 8
-// lanes per SIMD pass (DirectionalF82x8).
-int64_t ShadeBlockDirectionalF82(const RenderContext& c, BlockScratch& b, int n, size_t k,
-                                 size_t num_lights, cv::Vec3f* direct) {
+// Lanes' values (channel-major, RGB) written to 16 BGR pixels, interleaved in
+// registers: three 64-byte stores instead of 48 scalar ones.
+void WriteBgr16(const float (*rgb)[kBlock], cv::Vec3f* dst) {
+  using lanes::F16;
+  F16 r, g, b;
+  std::memcpy(&r, rgb[0], sizeof r);
+  std::memcpy(&g, rgb[1], sizeof g);
+  std::memcpy(&b, rgb[2], sizeof b);
+  const F16 bg0 =
+      __builtin_shufflevector(b, g, 0, 16, 0, 1, 17, 0, 2, 18, 0, 3, 19, 0, 4, 20, 0, 5);
+  const F16 bg1 =
+      __builtin_shufflevector(b, g, 21, 0, 6, 22, 0, 7, 23, 0, 8, 24, 0, 9, 25, 0, 10, 26);
+  const F16 bg2 =
+      __builtin_shufflevector(b, g, 0, 11, 27, 0, 12, 28, 0, 13, 29, 0, 14, 30, 0, 15, 31, 0);
+  const F16 out[3] = {
+      __builtin_shufflevector(bg0, r, 0, 1, 16, 3, 4, 17, 6, 7, 18, 9, 10, 19, 12, 13, 20, 15),
+      __builtin_shufflevector(bg1, r, 0, 21, 2, 3, 22, 5, 6, 23, 8, 9, 24, 11, 12, 25, 14, 15),
+      __builtin_shufflevector(bg2, r, 26, 1, 2, 27, 4, 5, 28, 7, 8, 29, 10, 11, 30, 13, 14, 31)};
+  static_assert(sizeof(cv::Vec3f) == 3 * sizeof(float));
+  std::memcpy(static_cast<void*>(dst), out, sizeof out);
+}
+#pragma GCC pop_options
+
+// The shadow rays and contributions of directional light k at a block with
+// an untextured F82 lobe, 8 lanes per SIMD pass (DirectionalF82x8).
+struct DirectionalLanes {
+  alignas(64) float contrib[3][kBlock];
+  alignas(64) int32_t lit[kBlock];  // -1: a shadow ray is cast
+};
+void FillDirectionalF82(const RenderContext& c, const BlockScratch& b, int n, size_t k,
+                        Packet* packet, DirectionalLanes* d) {
   const LightSample& ls = *c.fixed_samples[k];
-  Packet& packet = b.shadow_packet;
-  alignas(32) float contrib[3][kBlock];
+  if (c.simd == SimdWidth::kAvx512) {
+    DirectionalF82x16(*c.f82, b.lanes, ls, c.offset, c.escape_lo, c.escape_hi, packet, d->contrib,
+                      d->lit);
+    return;
+  }
+  const auto kernel = c.simd == SimdWidth::kAvx2 ? DirectionalF82x8Avx2 : DirectionalF82x8;
   for (int half = 0; half < kBlock / 8; ++half) {
     if (8 * half < n) {
-      DirectionalF82x8(*c.f82, b.lanes, half, ls, c.offset, &packet, contrib);
+      kernel(*c.f82, b.lanes, half, ls, c.offset, c.escape_lo, c.escape_hi, packet, d->contrib,
+             d->lit);
     } else {
-      std::fill_n(packet.valid + static_cast<ptrdiff_t>(half) * 8, 8, 0);
+      std::fill_n(packet->valid + static_cast<ptrdiff_t>(half) * 8, 8, 0);
+      std::fill_n(d->lit + static_cast<ptrdiff_t>(half) * 8, 8, 0);
     }
   }
-  int64_t traced = 0;
-  for (int lane = 0; lane < kBlock; ++lane) traced += packet.valid[lane] != 0;
+}
+
+// Traces the shadow rays of FillDirectionalF82 and adds the unoccluded
+// contributions to light k's sums, or with `direct` (one sample per pixel)
+// writes them there. Adds the rays cast to *cast and those lit without
+// tracing to *escaped.
+void FinishDirectionalF82(const RenderContext& c, BlockScratch& b, int n, size_t k,
+                          size_t num_lights, Packet* packet, const DirectionalLanes& d,
+                          cv::Vec3f* direct, int64_t* cast, int64_t* escaped) {
+  int traced = 0, lit = 0;
+  for (int lane = 0; lane < kBlock; ++lane) {
+    traced += packet->valid[lane] != 0;
+    lit += d.lit[lane] != 0;
+  }
+  *cast += lit;
+  *escaped += lit - traced;
   bool occluded[kBlock] = {};
-  if (traced > 0) c.scene->OccludedPacket(&packet, occluded, /*coherent=*/true);
+  // Not flagged coherent: the rays traced are the few in a dent among lanes that
+  // escaped, and Embree is 2-4% faster so.
+  if (traced > 0) c.scene->OccludedPacket(packet, occluded, /*coherent=*/false);
+  const auto& contrib = d.contrib;
+  if (direct != nullptr && traced == 0 && n == kBlock && c.simd == SimdWidth::kAvx512) {
+    WriteBgr16(contrib, direct);  // nothing occluded: contrib is 0 where not lit
+    return;
+  }
   if (direct != nullptr) {
     // One sample per pixel: its value is 0 + the contribution (BGR).
     for (int lane = 0; lane < n; ++lane) {
-      const bool lit = packet.valid[lane] != 0 && !occluded[lane];
-      direct[lane] = lit ? cv::Vec3f(contrib[2][lane], contrib[1][lane], contrib[0][lane])
-                         : cv::Vec3f(0.0f, 0.0f, 0.0f);
+      const bool on = d.lit[lane] != 0 && !occluded[lane];
+      direct[lane] = on ? cv::Vec3f(contrib[2][lane], contrib[1][lane], contrib[0][lane])
+                        : cv::Vec3f(0.0f, 0.0f, 0.0f);
     }
-    return traced;
+    return;
   }
   for (int lane = 0; lane < kBlock; ++lane) {
-    if (packet.valid[lane] == 0 || occluded[lane]) continue;
+    if (d.lit[lane] == 0 || occluded[lane]) continue;
     b.sums[static_cast<size_t>(lane) * num_lights + k] +=
         Rgb(contrib[0][lane], contrib[1][lane], contrib[2][lane]);
   }
-  return traced;
+}
+
+// ShadeBlockLight for a directional light and an untextured F82 lobe.
+void ShadeBlockDirectionalF82(const RenderContext& c, BlockScratch& b, int n, size_t k,
+                              size_t num_lights, int64_t* cast, int64_t* escaped) {
+  DirectionalLanes d;
+  FillDirectionalF82(c, b, n, k, &b.shadow_packets[0], &d);
+  FinishDirectionalF82(c, b, n, k, num_lights, &b.shadow_packets[0], d, nullptr, cast, escaped);
 }
 
 // One sample of a block with directional lights alone on an untextured F82
@@ -471,7 +507,8 @@ int64_t ShadeBlockDirectionalF82(const RenderContext& c, BlockScratch& b, int n,
 // ShadeBlockDirectionalF82; the same values as the general loop. With
 // `direct` (one sample per pixel), light k's values go straight to direct[k].
 void ShadeBlockF82Directional(const RenderContext& c, BlockScratch& b, int n, size_t num_lights,
-                              cv::Vec3f* const* direct, int64_t* hits, int64_t* shadow_rays) {
+                              cv::Vec3f* const* direct, int64_t* hits, int64_t* shadow_rays,
+                              int64_t* escaped) {
   HitGather& g = b.gather;
   for (int i = 0; i < kBlock; ++i) {
     const Hit& hit = b.hits[i];
@@ -502,12 +539,17 @@ void ShadeBlockF82Directional(const RenderContext& c, BlockScratch& b, int n, si
     g.u[i] = hit.u;
     g.v[i] = hit.v;
   }
-  alignas(32) int32_t fallback[kBlock] = {};
-  for (int half = 0; half < kBlock / 8; ++half) {
-    if (8 * half < n) {
-      ShadeHits8(g, half, c.f82->ggx, &b.lanes, fallback);
-    } else {
-      std::fill_n(b.lanes.shaded + static_cast<ptrdiff_t>(half) * 8, 8, 0);
+  alignas(64) int32_t fallback[kBlock] = {};
+  if (c.simd == SimdWidth::kAvx512) {
+    ShadeHits16(g, c.f82->ggx, &b.lanes, fallback);  // lanes past n are not valid: not shaded
+  } else {
+    const auto kernel = c.simd == SimdWidth::kAvx2 ? ShadeHits8Avx2 : ShadeHits8;
+    for (int half = 0; half < kBlock / 8; ++half) {
+      if (8 * half < n) {
+        kernel(g, half, c.f82->ggx, &b.lanes, fallback);
+      } else {
+        std::fill_n(b.lanes.shaded + static_cast<ptrdiff_t>(half) * 8, 8, 0);
+      }
     }
   }
   for (int i = 0; i < n; ++i) {
@@ -518,9 +560,18 @@ void ShadeBlockF82Directional(const RenderContext& c, BlockScratch& b, int n, si
     b.lanes.shaded[i] = 0;
     if (wo.z() > 0.0f) SetLane(sp, wo, c.f82->ggx, i, &b.lanes);
   }
+  // Light k + 1's packet is filled before light k's is traced: Embree's
+  // 64-byte loads of a packet just written in 32-byte halves would miss
+  // store forwarding and wait for the stores to drain (~7% of a capture).
+  DirectionalLanes d[2];
+  FillDirectionalF82(c, b, n, 0, &b.shadow_packets[0], &d[0]);
   for (size_t k = 0; k < num_lights; ++k) {
-    *shadow_rays +=
-        ShadeBlockDirectionalF82(c, b, n, k, num_lights, direct != nullptr ? direct[k] : nullptr);
+    const size_t cur = k % 2;
+    if (k + 1 < num_lights) {
+      FillDirectionalF82(c, b, n, k + 1, &b.shadow_packets[1 - cur], &d[1 - cur]);
+    }
+    FinishDirectionalF82(c, b, n, k, num_lights, &b.shadow_packets[cur], d[cur],
+                         direct != nullptr ? direct[k] : nullptr, shadow_rays, escaped);
   }
 }
 #endif
@@ -529,8 +580,8 @@ void ShadeBlockF82Directional(const RenderContext& c, BlockScratch& b, int n, si
 // the same samples, Bsdf values and contributions as SampleLights at each of
 // them, one packet of shadow rays, and the unoccluded contributions added
 // into b.sums[lane * num_lights + k]. Returns the number of shadow rays.
-int64_t ShadeBlockLight(const RenderContext& c, BlockScratch& b, int m, size_t k,
-                        size_t num_lights) {
+int64_t ShadeBlockLight(const RenderContext& c, BlockScratch& b, int m, size_t k, size_t num_lights,
+                        int64_t* escaped) {
   const Light& light = (*c.lights)[k];
   LightSample drawn[kBlock];
   const LightSample* samples[kBlock];
@@ -562,10 +613,11 @@ int64_t ShadeBlockLight(const RenderContext& c, BlockScratch& b, int m, size_t k
   } else {
     c.constant_bsdf->EvalPairs(wos, wis, n, fs);
   }
-  Packet& packet = b.shadow_packet;
+  Packet& packet = b.shadow_packets[0];
   std::fill(std::begin(packet.valid), std::end(packet.valid), 0);
   Rgb contributions[kBlock];
-  int64_t traced = 0;
+  bool lit[kBlock] = {};  // a shadow ray is cast (and traced, unless it escapes)
+  int64_t cast = 0, traced = 0;
   for (int j = 0; j < n; ++j) {
     const Rgb& f = fs[j];
     if ((f <= 0.0f).all()) continue;
@@ -578,18 +630,23 @@ int64_t ShadeBlockLight(const RenderContext& c, BlockScratch& b, int m, size_t k
     contributions[lane] = f * (w * wi.z() * ls.radiance / ls.pdf);
     Ray shadow;
     SpawnRay(b.sps[lane], ls.wi, c.offset, ls.distance, &shadow);
+    lit[lane] = true;
+    ++cast;
+    if (Escapes(c, shadow.origin, shadow.direction, &shadow.t_far)) continue;
     packet.Set(lane, shadow);
     ++traced;
   }
-  if (traced == 0) return 0;
-  bool occluded[kBlock];
+  *escaped += cast - traced;
+  bool occluded[kBlock] = {};
   // Parallel rays from neighbouring points: coherent for a directional light.
-  c.scene->OccludedPacket(&packet, occluded, light.kind == LightKind::kDirectional);
+  if (traced > 0) {
+    c.scene->OccludedPacket(&packet, occluded, light.kind == LightKind::kDirectional);
+  }
   for (int lane = 0; lane < kBlock; ++lane) {
-    if (packet.valid[lane] == 0 || occluded[lane]) continue;
+    if (!lit[lane] || occluded[lane]) continue;
     b.sums[static_cast<size_t>(lane) * num_lights + k] += contributions[lane];
   }
-  return traced;
+  return cast;
 }
 
 }  // namespace
@@ -622,6 +679,21 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
   c.offset = options.ray_offset_mm > 0.0 ? static_cast<float>(options.ray_offset_mm)
                                          : std::max(1e-6f, 1e-5f * scene.bounds().diagonal());
   c.bounces = options.bounces;
+  c.simd = std::min(options.max_simd, CpuSimdWidth());
+  {
+    const geometry::Bounds bounds = scene.bounds();
+    // Well clear of the rounding of any coordinate (~32 ulps of the largest)
+    // and below the default ray offset (1e-5 of the diagonal), so that rays
+    // off a face of the box escape.
+    const float scale = std::max(
+        {bounds.lo.cwiseAbs().maxCoeff(), bounds.hi.cwiseAbs().maxCoeff(), bounds.diagonal()});
+    const float margin = 2e-6f * scale;
+    const float inf = std::numeric_limits<float>::infinity();
+    for (int a = 0; a < 3; ++a) {
+      c.escape_lo[a] = options.escape_test ? bounds.lo[a] - margin : -inf;
+      c.escape_hi[a] = options.escape_test ? bounds.hi[a] + margin : inf;
+    }
+  }
   // Area lights and the dome can be reached by BSDF rays (MIS); delta lights cannot.
   c.fixed_samples.resize(num_lights);
   for (size_t k = 0; k < num_lights; ++k) {
@@ -646,7 +718,7 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
   // ~13% of a 1-spp capture, and the allocator hands the same buffers to the
   // next capture (util/huge_pages.h).
   for (auto& img : out.images) img = MakeHugePageMat(height, width, CV_32FC3);
-  std::atomic<int64_t> hits{0}, shadow_rays{0};
+  std::atomic<int64_t> hits{0}, shadow_rays{0}, shadow_escaped{0};
   const float inv_spp = 1.0f / static_cast<float>(options.spp);
 
   // A row at a time, kBlock pixels at a time: their camera rays in one
@@ -658,12 +730,52 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
     thread_local BlockScratch scratch;
     BlockScratch& b = scratch;
     if (continue_paths && b.rngs.empty()) b.rngs.assign(kBlock, Rng(0, 0, kRenderStream));
-    int64_t row_hits = 0, row_shadow = 0;
-    std::array<uint32_t, 4> words[kBlock];
-    for (int b0 = 0; b0 < width; b0 += kBlock) {
+    int64_t row_hits = 0, row_shadow = 0, row_escaped = 0;
+    // The camera rays of sample s of the block at b0 into slot `slot`.
+    const auto fill_camera = [&](int b0, int s, int slot) {
       const int n = std::min(kBlock, width - b0);
       const uint64_t index0 =
           static_cast<uint64_t>(row) * static_cast<uint64_t>(width) + static_cast<uint64_t>(b0);
+      // Pixel p's stream is Rng(seed, p, kRenderStream).Fork(s).
+      const Rng stream = Rng(options.seed, 0, kRenderStream).Fork(static_cast<uint64_t>(s));
+      // Delta lights alone: the jitter is all a sample draws, 8 pixels per Philox pass.
+      std::array<uint32_t, 4> words[kBlock];
+      if (!continue_paths) stream.BlocksForIndices(index0, static_cast<size_t>(n), 0, words);
+      Packet& camera_packet = b.camera_packets[slot];
+      Ray* rays = b.camera_ray_slots[slot];
+      for (int i = 0; i < kBlock; ++i) {
+        if (i >= n) {
+          camera_packet.valid[i] = 0;
+          continue;
+        }
+        float jx, jy;
+        if (continue_paths) {
+          Rng& rng = b.rngs[i];
+          rng = stream.WithIndex(index0 + static_cast<uint64_t>(i));
+          jx = rng.UniformF();
+          jy = rng.UniformF();
+        } else {
+          jx = Rng::ToUniformF(words[i][0]);
+          jy = Rng::ToUniformF(words[i][1]);
+        }
+        const Vec2f cell = StratifiedSample2D(s, nx, ny, Vec2f(jx, jy));
+        // Constructed in place (the callee writes rays[i]): assigning the
+        // returned copy reloaded its floats 8 bytes at a time, which missed
+        // store forwarding (~3% of a 1-spp capture).
+        const Ray* ray = new (&rays[i]) Ray(
+            camera.GenerateRay(b0 + i - 0.5 + cell.x(), static_cast<double>(row) - 0.5 + cell.y()));
+        camera_packet.Set(i, *ray);
+      }
+    };
+    // Without path continuation (whose streams go on in b.rngs after the
+    // camera rays), the next sample's camera packet is filled before this
+    // one is traced: Embree's 64-byte loads of a packet just written would
+    // miss store forwarding and wait for the stores to drain.
+    const bool pipelined = !continue_paths;
+    int slot = 0;
+    if (pipelined) fill_camera(0, 0, 0);
+    for (int b0 = 0; b0 < width; b0 += kBlock) {
+      const int n = std::min(kBlock, width - b0);
       // One sample per pixel on the SIMD path: values go straight to the images.
       const bool direct = all_f82_directional && options.spp == 1;
       if (direct) {
@@ -675,36 +787,21 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
         b.sums.assign(static_cast<size_t>(kBlock) * num_lights, Rgb::Zero());
       }
       for (int s = 0; s < options.spp; ++s) {
-        // Pixel p's stream is Rng(seed, p, kRenderStream).Fork(s).
-        const Rng stream = Rng(options.seed, 0, kRenderStream).Fork(static_cast<uint64_t>(s));
-        // Delta lights alone: the jitter is all a sample draws, 8 pixels per Philox pass.
-        if (!continue_paths) stream.BlocksForIndices(index0, static_cast<size_t>(n), 0, words);
-        Packet& camera_packet = b.camera_packet;
-        for (int i = 0; i < kBlock; ++i) {
-          if (i >= n) {
-            camera_packet.valid[i] = 0;
-            continue;
-          }
-          float jx, jy;
-          if (continue_paths) {
-            Rng& rng = b.rngs[i];
-            rng = stream.WithIndex(index0 + static_cast<uint64_t>(i));
-            jx = rng.UniformF();
-            jy = rng.UniformF();
-          } else {
-            jx = Rng::ToUniformF(words[i][0]);
-            jy = Rng::ToUniformF(words[i][1]);
-          }
-          const Vec2f cell = StratifiedSample2D(s, nx, ny, Vec2f(jx, jy));
-          b.camera_rays[i] = camera.GenerateRay(b0 + i - 0.5 + cell.x(),
-                                                static_cast<double>(row) - 0.5 + cell.y());
-          camera_packet.Set(i, b.camera_rays[i]);
+        const int cur = slot;
+        if (pipelined) {
+          const bool last_sample = s + 1 == options.spp;
+          const int next_b0 = last_sample ? b0 + kBlock : b0;
+          if (next_b0 < width) fill_camera(next_b0, last_sample ? 0 : s + 1, 1 - cur);
+          slot = 1 - cur;
+        } else {
+          fill_camera(b0, s, cur);
         }
-        scene.IntersectPacket(&camera_packet, b.hits, /*coherent=*/true);
+        b.camera_rays = b.camera_ray_slots[cur];
+        scene.IntersectPacket(&b.camera_packets[cur], b.hits, /*coherent=*/true);
 #if defined(__x86_64__)
         if (all_f82_directional) {
           ShadeBlockF82Directional(c, b, n, num_lights, direct ? b.direct_rows.data() : nullptr,
-                                   &row_hits, &row_shadow);
+                                   &row_hits, &row_shadow, &row_escaped);
           continue;
         }
 #endif
@@ -754,11 +851,11 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
           for (size_t k = 0; k < num_lights; ++k) {
 #if defined(__x86_64__)
             if (c.f82 && c.fixed_samples[k]) {
-              row_shadow += ShadeBlockDirectionalF82(c, b, n, k, num_lights, nullptr);
+              ShadeBlockDirectionalF82(c, b, n, k, num_lights, &row_shadow, &row_escaped);
               continue;
             }
 #endif
-            row_shadow += ShadeBlockLight(c, b, m, k, num_lights);
+            row_shadow += ShadeBlockLight(c, b, m, k, num_lights, &row_escaped);
           }
         }
         if (continue_paths) {
@@ -780,9 +877,11 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
     }
     hits += row_hits;
     shadow_rays += row_shadow;
+    shadow_escaped += row_escaped;
   });
   out.camera_hits = hits.load();
   out.shadow_rays = shadow_rays.load();
+  out.shadow_rays_escaped = shadow_escaped.load();
   return out;
 }
 

@@ -50,6 +50,13 @@ class TextureSet;
 inline constexpr uint32_t kRenderStream = 1001;
 
 // How the integrator samples.
+// The SIMD kernels of the integrator's fast paths: 8 lanes per pass for
+// baseline x86-64 or AVX2, or 16 for AVX-512. They give the same bits.
+enum class SimdWidth { kBaseline, kAvx2, kAvx512 };
+
+// The widest this CPU runs.
+SimdWidth CpuSimdWidth();
+
 struct IntegratorOptions {
   // Samples per pixel, stratified on an nx × ny grid with nx · ny == spp
   // (nx the largest divisor of spp not above sqrt(spp)).
@@ -61,6 +68,14 @@ struct IntegratorOptions {
   // Shadow and bounce rays start this far off the surface along the geometric
   // normal, mm (0: 1e-5 of the scene's bounding-box diagonal, at least 1e-6 mm).
   double ray_offset_mm = 0.0;
+  // A shadow ray whose origin lies beyond a face of the scene's bounding box
+  // (by a margin of 2e-6 of its largest coordinate) and that points away from
+  // that face cannot meet the scene: it is lit without tracing. Exact, so
+  // the images are the same either way (tests compare); off traces them all.
+  bool escape_test = true;
+  // The widest SIMD kernels to use (the CPU's widest, up to this): narrower
+  // ones for tests that compare them, and for measuring them.
+  SimdWidth max_simd = SimdWidth::kAvx512;
   // Throws flawforge::Error naming the bad field.
   void Check() const;
 };
@@ -71,8 +86,10 @@ struct RenderedImages {
   std::vector<cv::Mat> images;
   // Camera-ray samples that hit the scene.
   int64_t camera_hits = 0;
-  // Shadow rays traced.
+  // Shadow rays cast, and of those the ones found to leave the scene's
+  // bounds without being traced (IntegratorOptions::escape_test).
   int64_t shadow_rays = 0;
+  int64_t shadow_rays_escaped = 0;
 };
 
 // Renders one image per light of `lights`, seen by `camera`, with every mesh

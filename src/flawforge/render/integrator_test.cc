@@ -7,7 +7,9 @@
 
 #include "flawforge/geometry/parts.h"
 #include "flawforge/image/io.h"
+#include "flawforge/recipe/dict.h"
 #include "flawforge/render/render_testing.h"
+#include "flawforge/render/scene.h"
 #include "flawforge/render/texture.h"
 #include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
@@ -140,6 +142,88 @@ TEST(IntegratorTest, BlockerCastsAShadow) {
   EXPECT_EQ(at(-0.5), 0.0f);
   EXPECT_NEAR(at(-3.0), 0.5f * kInvPi * std::sqrt(0.5f), 1e-5f);
   EXPECT_NEAR(at(3.5), 0.5f * kInvPi * std::sqrt(0.5f), 1e-5f);
+}
+
+// A plate with a dent deep enough (1.5 mm over a 1.5 mm radius) to shadow
+// itself under low lights: most shadow rays start off the plate's top face
+// and escape, those in the dent are traced and some are occluded.
+std::string DeepDent(const std::string& material, const std::string& lights, int spp) {
+  std::string yaml = R"(version: 1
+seed: 7
+part: {type: plate, width_mm: 8, height_mm: 8, edge_length_mm: 0.5}
+defects: [{type: dent, depth_um: 1500, radius_mm: 1.5}]
+refine: {max_edge_um: 100, margin_mm: 0.1}
+camera: {type: orthographic, field_of_view_mm: 6, position_mm: [0, 0, 100],
+         look_at_mm: [0, 0, 0], up: [0, 1, 0]}
+render: {width: 61, height: 48, bounces: 0, spp: )";
+  return yaml + std::to_string(spp) + "}\nmaterial: " + material + "\nlights: " + lights + "\n";
+}
+
+TEST(IntegratorTest, EscapingShadowRaysChangeNoPixel) {
+  const std::string metal =
+      "{type: principled, base_color: [0.9, 0.9, 0.9], metallic: 1.0, "
+      "roughness: 0.35}";
+  const std::string ring = "[{type: ring, count: 4, elevation_deg: 30, irradiance: 1.0}]";
+  const std::string point = "[{type: point, position_mm: [20, 5, 12], intensity: 500}]";
+  // The SIMD path (1 spp), its sums (2 spp), the general path (Lambert; a point light).
+  const struct {
+    std::string material, lights;
+    int spp;
+  } cases[] = {{metal, ring, 1}, {metal, ring, 2}, {"{type: lambert}", ring, 1}, {metal, point, 1}};
+  ThreadPool pool(2);
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.material + " " + c.lights + " spp " + std::to_string(c.spp));
+    const SceneOptions o =
+        ParseScene(recipe::Dict::Parse(DeepDent(c.material, c.lights, c.spp), "deep.yaml"));
+    const BuiltScene b = BuildScene(o);
+    IntegratorOptions io = MakeIntegratorOptions(o);
+    const RenderedImages on = RenderDirect(*b.scene, *b.camera, b.lights, o.material, io, pool);
+    io.escape_test = false;
+    const RenderedImages off = RenderDirect(*b.scene, *b.camera, b.lights, o.material, io, pool);
+    ASSERT_EQ(on.images.size(), off.images.size());
+    EXPECT_EQ(on.shadow_rays, off.shadow_rays);
+    EXPECT_EQ(off.shadow_rays_escaped, 0);
+    EXPECT_GT(on.shadow_rays_escaped, on.shadow_rays / 2);
+    EXPECT_LT(on.shadow_rays_escaped, on.shadow_rays);
+    int shadowed = 0;
+    for (size_t k = 0; k < on.images.size(); ++k) {
+      EXPECT_TRUE(SameBytes(on.images[k], off.images[k])) << "light " << k;
+      shadowed += cv::countNonZero(on.images[k].reshape(1) == 0.0f);
+    }
+    EXPECT_GT(shadowed, 0);  // some traced rays are occluded
+  }
+}
+
+TEST(IntegratorTest, SimdWidthsGiveTheSameBits) {
+  // Baseline x86-64, AVX2 and AVX-512 kernels, as far as this CPU runs them
+  // (each is only ever picked where the CPU runs it).
+  const std::string metal =
+      "{type: principled, base_color: [0.9, 0.6, 0.3], metallic: 1.0, roughness: 0.35}";
+  const std::string brushed =
+      "{type: principled, base_color: [0.9, 0.9, 0.9], metallic: 1.0, "
+      "roughness: 0.2, anisotropic: 0.7}";
+  const std::string ring = "[{type: ring, count: 3, elevation_deg: 30, irradiance: 1.0}]";
+  ThreadPool pool(2);
+  int compared = 0;
+  for (const auto& [material, spp] : {std::pair{metal, 1}, {metal, 3}, {brushed, 1}}) {
+    SCOPED_TRACE(material + " spp " + std::to_string(spp));
+    const SceneOptions o = ParseScene(recipe::Dict::Parse(DeepDent(material, ring, spp), "x.yaml"));
+    const BuiltScene b = BuildScene(o);
+    IntegratorOptions io = MakeIntegratorOptions(o);
+    io.max_simd = SimdWidth::kBaseline;
+    const RenderedImages base = RenderDirect(*b.scene, *b.camera, b.lights, o.material, io, pool);
+    for (const SimdWidth w : {SimdWidth::kAvx2, SimdWidth::kAvx512}) {
+      if (w > CpuSimdWidth()) continue;
+      io.max_simd = w;
+      const RenderedImages r = RenderDirect(*b.scene, *b.camera, b.lights, o.material, io, pool);
+      for (size_t k = 0; k < base.images.size(); ++k) {
+        EXPECT_TRUE(SameBytes(base.images[k], r.images[k]))
+            << "width " << static_cast<int>(w) << " light " << k;
+      }
+      ++compared;
+    }
+  }
+  if (compared == 0) GTEST_SKIP() << "this CPU runs the baseline kernels only";
 }
 
 std::vector<Light> Ring(int n) {
