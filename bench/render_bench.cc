@@ -8,7 +8,13 @@
 // steadier than wall time on a loaded machine). bench/render_vs_cycles.sh runs this beside Blender
 // Cycles.
 //
-//   render_bench SCENE.yaml [spp=16] [reps=3]
+// Also the time to hand the built part to Embree and build its BVH alone
+// (bvh_s: Scene::AddMesh + Commit, what Cycles' scene sync and BVH build do
+// per render; the defects and refinement before it are flawforge's own),
+// median of 3. escape=0 turns off IntegratorOptions::escape_test (every
+// shadow ray traced), to measure what that test saves.
+//
+//   render_bench SCENE.yaml [spp=16] [reps=3] [escape=1]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -23,11 +29,12 @@
 int main(int argc, char** argv) {
   using namespace flawforge;
   if (argc < 2) {
-    std::fprintf(stderr, "usage: render_bench SCENE.yaml [spp] [reps]\n");
+    std::fprintf(stderr, "usage: render_bench SCENE.yaml [spp] [reps] [escape]\n");
     return 2;
   }
   const int spp = argc > 2 ? std::atoi(argv[2]) : 16;
   const int reps = argc > 3 ? std::atoi(argv[3]) : 3;
+  const bool escape = argc > 4 ? std::atoi(argv[4]) != 0 : true;
   for (const int size : {512, 1024}) {
     render::SceneOptions options = render::LoadScene(argv[1]);
     options.camera.width_px = size;
@@ -41,7 +48,20 @@ int main(int argc, char** argv) {
     // Part, defects, refinement and the Embree BVH: once per capture in a generator.
     const double build_s =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - b0).count();
+    std::vector<double> bvh_seconds;
+    for (int r = 0; r < 3; ++r) {
+      geometry::TriangleMesh part = built.scene->mesh(0);
+      const auto t0 = std::chrono::steady_clock::now();
+      render::Scene scene(*built.device);
+      scene.AddMesh(std::move(part));
+      scene.Commit();
+      bvh_seconds.push_back(
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    }
+    std::sort(bvh_seconds.begin(), bvh_seconds.end());
     ThreadPool pool(2);
+    render::IntegratorOptions integrator = render::MakeIntegratorOptions(options);
+    integrator.escape_test = escape;
     std::vector<double> seconds, cpu_seconds;
     int64_t rays = 0, shadow_cast = 0, shadow_escaped = 0;
     for (int r = 0; r < reps; ++r) {
@@ -49,7 +69,7 @@ int main(int argc, char** argv) {
       const auto t0 = std::chrono::steady_clock::now();
       const render::RenderedImages images =
           render::RenderDirect(*built.scene, *built.camera, built.lights, options.material,
-                               render::MakeIntegratorOptions(options), pool, &built.textures);
+                               integrator, pool, &built.textures);
       seconds.push_back(
           std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       cpu_seconds.push_back(static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC);
@@ -64,12 +84,12 @@ int main(int argc, char** argv) {
     std::printf(
         "render size=%d lights=%zu spp=%d threads=2 median_s_per_capture=%.4f "
         "cpu_s_per_capture=%.4f rays_per_s=%.3g shadow_rays=%lld escaped=%.3f "
-        "build_scene_s=%.3f (reps=%d)\n",
+        "build_scene_s=%.3f bvh_s=%.4f (reps=%d)\n",
         size, built.lights.size(), spp, median, cpu_seconds[cpu_seconds.size() / 2],
         static_cast<double>(rays) / median, static_cast<long long>(shadow_cast),
         shadow_cast > 0 ? static_cast<double>(shadow_escaped) / static_cast<double>(shadow_cast)
                         : 0.0,
-        build_s, reps);
+        build_s, bvh_seconds[1], reps);
   }
   return 0;
 }

@@ -293,9 +293,12 @@ void Scene::OccludedBatch(const Ray* rays, size_t n, uint8_t* occluded, bool coh
 namespace {
 
 // RayPacket<kN> is RTCRayN byte for byte, so Embree reads it in place.
-template <int kN, typename EmbreeRay>
+template <int kN, typename EmbreeRayHit>
 constexpr bool SameLayout() {
   using P = RayPacket<kN>;
+  using EmbreeRay = decltype(EmbreeRayHit::ray);
+  using EmbreeHit = decltype(EmbreeRayHit::hit);
+  constexpr size_t hit = offsetof(EmbreeRayHit, hit);
   return sizeof(P::org_x) == sizeof(EmbreeRay::org_x) && offsetof(P, org_x) == 0 &&
          offsetof(P, org_y) == offsetof(EmbreeRay, org_y) &&
          offsetof(P, org_z) == offsetof(EmbreeRay, org_z) &&
@@ -307,10 +310,19 @@ constexpr bool SameLayout() {
          offsetof(P, t_far) == offsetof(EmbreeRay, tfar) &&
          offsetof(P, mask) == offsetof(EmbreeRay, mask) &&
          offsetof(P, id) == offsetof(EmbreeRay, id) &&
-         offsetof(P, flags) == offsetof(EmbreeRay, flags) &&
-         offsetof(P, valid) >= sizeof(EmbreeRay);
+         offsetof(P, flags) == offsetof(EmbreeRay, flags) && offsetof(EmbreeRayHit, ray) == 0 &&
+         offsetof(P, ng_x) == hit + offsetof(EmbreeHit, Ng_x) &&
+         offsetof(P, ng_y) == hit + offsetof(EmbreeHit, Ng_y) &&
+         offsetof(P, ng_z) == hit + offsetof(EmbreeHit, Ng_z) &&
+         offsetof(P, u) == hit + offsetof(EmbreeHit, u) &&
+         offsetof(P, v) == hit + offsetof(EmbreeHit, v) &&
+         offsetof(P, prim_id) == hit + offsetof(EmbreeHit, primID) &&
+         offsetof(P, geom_id) == hit + offsetof(EmbreeHit, geomID) &&
+         offsetof(P, inst_id) == hit + offsetof(EmbreeHit, instID) &&
+         sizeof(EmbreeHit::instID) == sizeof(P::inst_id) &&
+         offsetof(P, valid) >= sizeof(EmbreeRayHit);
 }
-static_assert(SameLayout<8, RTCRay8>() && SameLayout<16, RTCRay16>());
+static_assert(SameLayout<8, RTCRayHit8>() && SameLayout<16, RTCRayHit16>());
 
 }  // namespace
 
@@ -318,26 +330,18 @@ template <int kN>
 void Scene::IntersectPacket(RayPacket<kN>* rays, Hit* hits, bool coherent) const {
   static_assert(kN == 8 || kN == 16);
   FF_CHECK_MSG(committed_, "IntersectPacket before Commit");
-  using EmbreeRayHit = std::conditional_t<kN == 8, RTCRayHit8, RTCRayHit16>;
-  EmbreeRayHit rh;
-  std::memcpy(&rh.ray, rays, sizeof(rh.ray));
-  for (int i = 0; i < kN; ++i) {
-    rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
-    rh.hit.primID[i] = RTC_INVALID_GEOMETRY_ID;
-    rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
-  }
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
   if (coherent) context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  // In place: the packet is RTCRayHitN (its hits reset by RayPacket::Set).
   if constexpr (kN == 8) {
-    rtcIntersect8(rays->valid, scene_, &context, &rh);
+    rtcIntersect8(rays->valid, scene_, &context, reinterpret_cast<RTCRayHit8*>(rays));
   } else {
-    rtcIntersect16(rays->valid, scene_, &context, &rh);
+    rtcIntersect16(rays->valid, scene_, &context, reinterpret_cast<RTCRayHit16*>(rays));
   }
   for (int i = 0; i < kN; ++i) {
-    rays->t_far[i] = rh.ray.tfar[i];
-    hits[i] = rays->valid[i] != 0 ? MakeHit(rh.hit.geomID[i], rh.hit.primID[i], rh.hit.u[i],
-                                            rh.hit.v[i], rh.ray.tfar[i])
+    hits[i] = rays->valid[i] != 0 ? MakeHit(rays->geom_id[i], rays->prim_id[i], rays->u[i],
+                                            rays->v[i], rays->t_far[i])
                                   : Hit();
   }
 }

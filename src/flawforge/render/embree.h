@@ -70,11 +70,14 @@ struct Ray {
   float t_far = std::numeric_limits<float>::infinity();
 };
 
-// kN rays in the layout of Embree's RTCRayN (structure of arrays), filled in
-// place by the caller for the packet queries of Scene; lanes whose valid[i]
-// is 0 are not traced. time, mask, id and flags keep the values set here
-// (Embree does not change them), so a packet reused for many queries sets
-// them once.
+// kN rays and their hits in the layout of Embree's RTCRayHitN (structure of
+// arrays; the rays alone are its RTCRayN), filled in place by the caller for
+// the packet queries of Scene; lanes whose valid[i] is 0 are not traced.
+// time, mask, id and flags keep the values set here (Embree does not change
+// them), so a packet reused for many queries sets them once. Set() also
+// resets the lane's hit, as rtcIntersectN needs: set lanes well before the
+// query (a block ahead), since a 64-byte load of fields just written lane
+// by lane misses store forwarding.
 template <int kN>
 struct alignas(64) RayPacket {
   static constexpr int kLanes = kN;
@@ -85,12 +88,17 @@ struct alignas(64) RayPacket {
       id[i] = 0;
       flags[i] = 0;
       valid[i] = 0;
+      geom_id[i] = prim_id[i] = inst_id[i] = 0xFFFFFFFFu;  // RTC_INVALID_GEOMETRY_ID
     }
   }
   float org_x[kN], org_y[kN], org_z[kN], t_near[kN];
   float dir_x[kN], dir_y[kN], dir_z[kN], time[kN];
   float t_far[kN];
   uint32_t mask[kN], id[kN], flags[kN];
+  // The hit (IntersectPacket): unnormalised geometric normal, barycentrics,
+  // triangle, mesh and instance ids.
+  float ng_x[kN], ng_y[kN], ng_z[kN], u[kN], v[kN];
+  uint32_t prim_id[kN], geom_id[kN], inst_id[kN];
   // -1: trace this lane; 0: skip it.
   alignas(64) int32_t valid[kN];
 
@@ -103,6 +111,7 @@ struct alignas(64) RayPacket {
     dir_z[i] = ray.direction.z();
     t_near[i] = ray.t_near;
     t_far[i] = ray.t_far;
+    geom_id[i] = prim_id[i] = inst_id[i] = 0xFFFFFFFFu;
     valid[i] = -1;
   }
 };

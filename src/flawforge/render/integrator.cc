@@ -726,6 +726,13 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
   // (parallel rays for a directional light). Each pixel's sums see the same
   // terms in the same order as a pixel-by-pixel loop, and rows never depend
   // on the thread count.
+  // Sample s's stream, set up once: pixel p's is Rng(seed, p, kRenderStream).Fork(s),
+  // that is sample_streams[s].WithIndex(p).
+  std::vector<Rng> sample_streams;
+  sample_streams.reserve(static_cast<size_t>(options.spp));
+  for (int s = 0; s < options.spp; ++s) {
+    sample_streams.push_back(Rng(options.seed, 0, kRenderStream).Fork(static_cast<uint64_t>(s)));
+  }
   ParallelFor(pool, 0, height, [&](int64_t row) {
     thread_local BlockScratch scratch;
     BlockScratch& b = scratch;
@@ -736,8 +743,7 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
       const int n = std::min(kBlock, width - b0);
       const uint64_t index0 =
           static_cast<uint64_t>(row) * static_cast<uint64_t>(width) + static_cast<uint64_t>(b0);
-      // Pixel p's stream is Rng(seed, p, kRenderStream).Fork(s).
-      const Rng stream = Rng(options.seed, 0, kRenderStream).Fork(static_cast<uint64_t>(s));
+      const Rng& stream = sample_streams[static_cast<size_t>(s)];
       // Delta lights alone: the jitter is all a sample draws, 8 pixels per Philox pass.
       std::array<uint32_t, 4> words[kBlock];
       if (!continue_paths) stream.BlocksForIndices(index0, static_cast<size_t>(n), 0, words);

@@ -95,9 +95,11 @@ inline __attribute__((always_inline)) void DirectionalF82Lanes(
                      L::Load<F>(h.wo[2] + o), L::Load<F>(h.lambda_o + o), wix, wiy, wiz, f);
   const I valid = up & ~(L::Le(f[0], zero) & L::Le(f[1], zero) & L::Le(f[2], zero));
   // f · (w · cosθi · Li / pdf), w = 1 for a delta light.
+  // A directional light's pdf is 1, and x / 1 is x: no division then.
   const F w_cos = 1.0f * wiz;
   for (int ch = 0; ch < 3; ++ch) {
-    const F v = f[ch] * ((w_cos * ls.radiance[ch]) / ls.pdf);
+    const F li = w_cos * ls.radiance[ch];
+    const F v = f[ch] * (ls.pdf == 1.0f ? li : li / ls.pdf);
     L::Store(contrib[ch] + o, valid ? v : zero);
   }
   // SpawnRay: off the surface along the geometric normal, to the side of wi.
