@@ -8,6 +8,9 @@
 // lanes into callers built for x86-64-v4 (AVX-512) only. Internal to render/.
 #pragma once
 
+#include <algorithm>
+#include <cmath>
+
 #include "flawforge/render/bsdf.h"
 #include "flawforge/render/sampling.h"
 
@@ -46,6 +49,29 @@ struct GgxF82Lobe {
         f82(f82_in),
         dip(F82TintDip(f0_in, f82_in)) {}
 };
+
+// What GgxF82LanesIso needs of one light seen from one direction (every
+// pixel of an orthographic camera): with c = wo·wi of the two unit vectors,
+// |h|² = |wo + wi|² = 2 + 2c, and the Fresnel factor at cos θh = (1 + c)/|h|
+// (FresnelF82Tint, as F82TintTimes computes it).
+struct IsoF82View {
+  float len2 = 0.0f;
+  Rgb fresnel = Rgb::Zero();
+};
+inline IsoF82View MakeIsoF82View(const GgxF82Lobe& p, float cos_wo_wi) {
+  IsoF82View v;
+  v.len2 = 2.0f + 2.0f * cos_wo_wi;
+  const float len = std::sqrt(std::max(v.len2, 0.0f));
+  const float cos_h = len > 0.0f ? (1.0f + cos_wo_wi) / len : 0.0f;
+  const float mu = std::clamp(cos_h, 0.0f, 1.0f);
+  const float m = 1.0f - mu;
+  const float m5 = ((m * m) * (m * m)) * m;
+  const float t = mu * (m5 * m);
+  for (int ch = 0; ch < 3; ++ch) {
+    v.fresnel[ch] = std::clamp((p.f0[ch] + (1.0f - p.f0[ch]) * m5) - p.dip[ch] * t, 0.0f, 1.0f);
+  }
+  return v;
+}
 
 #if defined(__x86_64__)
 typedef float F8 __attribute__((vector_size(32)));

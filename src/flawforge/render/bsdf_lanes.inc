@@ -139,3 +139,31 @@ inline __attribute__((always_inline)) void GgxF82LanesFast(const GgxF82Lobe& p, 
   const F mf = ok ? (len2 * len2) / denominator : zero;
   (F82TintTimes)(p, cos_h, mf, ok, rgb);
 }
+
+// GgxF82LanesFast for an isotropic lobe (αx = αy = α) seen from one
+// direction at every lane, from the cosines alone: with |h|² and the Fresnel
+// factor of `view` (MakeIsoF82View, once per light), hz = cosθo + cosθi,
+//   E = (|h|² − hz²)/α² + hz²,  S = sqrt(α² + (1 − α²) cos²θi),
+// the same quantities as GgxF82LanesFast for unit wo and wi, rounded
+// differently: |h|² − hz² cancels near the highlight, by ~1e-7/α² relative,
+// so callers keep it to α ≥ 0.1 (there within 1e-4 relative of Eval where
+// wo·wi > -0.9, 4.6e-5 the largest measured: bsdf_test).
+template <class F>
+inline __attribute__((always_inline)) void GgxF82LanesIso(const GgxF82Lobe& p,
+                                                          const IsoF82View& view, F woz, F lambda_o,
+                                                          F z, F rgb[3]) {
+  using I = MaskOf<F>;
+  const F zero = Broadcast<F>(0.0f);
+  const float a = p.ggx.alpha_x, a2 = a * a;
+  const F hz = woz + z;
+  const I ok = view.len2 > 1e-14f ? Gt(z, zero) & Gt(hz, zero) : I{};
+  const F hz2 = hz * hz;
+  // |h|² − hz² = hx² + hy² ≥ 0 (rounding could take it below).
+  const F hxy2 = view.len2 - hz2;
+  const F e = (hxy2 < zero ? zero : hxy2) * (1.0f / a2) + hz2;
+  const F s = Sqrt(a2 + (1.0f - a2) * (z * z));
+  const float pi_axy = kPi * p.ggx.alpha_x * p.ggx.alpha_y;
+  const F denominator = ((pi_axy * e) * e) * ((4.0f * woz) * ((0.5f + lambda_o) * z + 0.5f * s));
+  const F mf = ok ? (view.len2 * view.len2) / denominator : zero;
+  for (int ch = 0; ch < 3; ++ch) rgb[ch] = ok ? view.fresnel[ch] * mf : zero;
+}

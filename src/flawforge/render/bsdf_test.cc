@@ -250,6 +250,61 @@ TEST(BsdfTest, FastF82LanesStayWithinUlpsOfEval) {
     }
   }
 }
+
+// The integrator's isotropic, orthographic form of the lobe (α ≥ 0.1 only):
+// one view and light direction in the world, seen in the frames of many
+// shading normals (each lane one), so that wo·wi is the same at every lane.
+TEST(BsdfTest, IsoF82LanesStayCloseToEval) {
+  Rng rng(13, 0, 0);
+  int compared = 0;
+  float worst = 0.0f;
+  for (const float roughness : {0.32f, 0.35f, 0.6f, 0.9f}) {
+    Material metal = Principled(roughness, 1.0f, 0.0f, 0.0f);
+    metal.base_color = Rgb(0.91f, 0.5f, 0.2f);
+    metal.specular_tint = Rgb(0.8f, 0.9f, 0.6f);
+    const Bsdf bsdf = MakeBsdf(metal);
+    GgxDistribution ggx;
+    Rgb f0, f82;
+    ASSERT_TRUE(bsdf.F82Lobe(&ggx, &f0, &f82));
+    ASSERT_EQ(ggx.alpha_x, ggx.alpha_y);
+    const lanes::GgxF82Lobe lobe(Vec3f::UnitZ(), ggx, f0, f82);
+    for (int pass = 0; pass < 400; ++pass) {
+      const Vec3f view = SampleUniformHemisphere(Vec2f(rng.UniformF(), rng.UniformF()));
+      const Vec3f light = SampleUniformSphere(Vec2f(rng.UniformF(), rng.UniformF()));
+      const float c = view.dot(light);
+      if (c < -0.9f) continue;  // wo ≈ −wi: |h| → 0, relative rounding grows
+      const lanes::IsoF82View v = lanes::MakeIsoF82View(lobe, c);
+      Vec3f wo[8], wi[8];
+      lanes::F8 oz, lo, z;
+      for (int i = 0; i < 8; ++i) {
+        Vec3f n = SampleUniformSphere(Vec2f(rng.UniformF(), rng.UniformF()));
+        if (n.dot(view) < 0.0f) n = -n;
+        const Frame frame = Frame::FromZ(n);
+        wo[i] = frame.ToLocal(view);
+        wi[i] = frame.ToLocal(light);
+        oz[i] = wo[i].z();
+        z[i] = wi[i].z();
+        lo[i] = ggx.Lambda(wo[i]);
+      }
+      lanes::F8 rgb[3];
+      lanes::GgxF82LanesIso(lobe, v, oz, lo, z, rgb);
+      for (int i = 0; i < 8; ++i) {
+        const Rgb want = bsdf.Eval(wo[i], wi[i]);
+        for (int ch = 0; ch < 3; ++ch) {
+          if (want[ch] == 0.0f) {
+            EXPECT_EQ(rgb[ch][i], 0.0f);
+          } else {
+            EXPECT_NEAR(rgb[ch][i], want[ch], 1e-4f * want[ch]) << "roughness " << roughness;
+            worst = std::max(worst, std::abs(rgb[ch][i] - want[ch]) / want[ch]);
+            ++compared;
+          }
+        }
+      }
+    }
+  }
+  EXPECT_GT(compared, 3000);
+  std::printf("largest relative deviation: %.3g over %d values\n", worst, compared);  // 4.6e-5
+}
 #endif
 
 TEST(BsdfTest, SampleMatchesPdfChi2) {

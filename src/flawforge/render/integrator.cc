@@ -204,6 +204,10 @@ struct RenderContext {
   // it off, the box is infinite).
   float escape_lo[3] = {}, escape_hi[3] = {};
   SimdWidth simd = SimdWidth::kBaseline;  // the kernels' width
+  // Per light, where the F82 lobe is isotropic and rough (α ≥ 0.1) and the
+  // camera orthographic: the directional lights' lobe from the cosines
+  // alone (GgxF82LanesIso; empty otherwise).
+  std::vector<lanes::IsoF82View> iso_views;
 };
 
 // Whether a shadow ray from `origin` along `dir` surely misses the scene;
@@ -359,10 +363,10 @@ void ShadeHits8(const HitGather& g, int half, const GgxDistribution& ggx, HitLan
 }
 void DirectionalF82x8(const lanes::GgxF82Lobe& lobe, const HitLanes& h, int half,
                       const LightSample& ls, float offset, const float* escape_lo,
-                      const float* escape_hi, Packet* packet, float (*contrib)[kBlock],
-                      int32_t* lit) {
-  simd8::DirectionalF82Lanes<lanes::F8>(lobe, h, 8 * half, ls, offset, escape_lo, escape_hi, packet,
-                                        contrib, lit);
+                      const float* escape_hi, const lanes::IsoF82View* iso, Packet* packet,
+                      float (*contrib)[kBlock], int32_t* lit) {
+  simd8::DirectionalF82Lanes<lanes::F8>(lobe, h, 8 * half, ls, offset, escape_lo, escape_hi, iso,
+                                        packet, contrib, lit);
 }
 
 // ... built for AVX2 ...
@@ -379,10 +383,10 @@ void ShadeHits8Avx2(const HitGather& g, int half, const GgxDistribution& ggx, Hi
 }
 void DirectionalF82x8Avx2(const lanes::GgxF82Lobe& lobe, const HitLanes& h, int half,
                           const LightSample& ls, float offset, const float* escape_lo,
-                          const float* escape_hi, Packet* packet, float (*contrib)[kBlock],
-                          int32_t* lit) {
+                          const float* escape_hi, const lanes::IsoF82View* iso, Packet* packet,
+                          float (*contrib)[kBlock], int32_t* lit) {
   simd8_avx2::DirectionalF82Lanes<lanes::F8>(lobe, h, 8 * half, ls, offset, escape_lo, escape_hi,
-                                             packet, contrib, lit);
+                                             iso, packet, contrib, lit);
 }
 #pragma GCC pop_options
 
@@ -400,9 +404,10 @@ void ShadeHits16(const HitGather& g, const GgxDistribution& ggx, HitLanes* h, in
   simd16::ShadeHitsLanes<lanes::F16>(g, 0, ggx, h, fallback);
 }
 void DirectionalF82x16(const lanes::GgxF82Lobe& lobe, const HitLanes& h, const LightSample& ls,
-                       float offset, const float* escape_lo, const float* escape_hi, Packet* packet,
-                       float (*contrib)[kBlock], int32_t* lit) {
-  simd16::DirectionalF82Lanes<lanes::F16>(lobe, h, 0, ls, offset, escape_lo, escape_hi, packet,
+                       float offset, const float* escape_lo, const float* escape_hi,
+                       const lanes::IsoF82View* iso, Packet* packet, float (*contrib)[kBlock],
+                       int32_t* lit) {
+  simd16::DirectionalF82Lanes<lanes::F16>(lobe, h, 0, ls, offset, escape_lo, escape_hi, iso, packet,
                                           contrib, lit);
 }
 
@@ -438,15 +443,16 @@ struct DirectionalLanes {
 void FillDirectionalF82(const RenderContext& c, const BlockScratch& b, int n, size_t k,
                         Packet* packet, DirectionalLanes* d) {
   const LightSample& ls = *c.fixed_samples[k];
+  const lanes::IsoF82View* iso = c.iso_views.empty() ? nullptr : &c.iso_views[k];
   if (c.simd == SimdWidth::kAvx512) {
-    DirectionalF82x16(*c.f82, b.lanes, ls, c.offset, c.escape_lo, c.escape_hi, packet, d->contrib,
-                      d->lit);
+    DirectionalF82x16(*c.f82, b.lanes, ls, c.offset, c.escape_lo, c.escape_hi, iso, packet,
+                      d->contrib, d->lit);
     return;
   }
   const auto kernel = c.simd == SimdWidth::kAvx2 ? DirectionalF82x8Avx2 : DirectionalF82x8;
   for (int half = 0; half < kBlock / 8; ++half) {
     if (8 * half < n) {
-      kernel(*c.f82, b.lanes, half, ls, c.offset, c.escape_lo, c.escape_hi, packet, d->contrib,
+      kernel(*c.f82, b.lanes, half, ls, c.offset, c.escape_lo, c.escape_hi, iso, packet, d->contrib,
              d->lit);
     } else {
       std::fill_n(packet->valid + static_cast<ptrdiff_t>(half) * 8, 8, 0);
@@ -700,6 +706,18 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
     if (!lights[k].is_delta()) c.area_lights.push_back(k);
     if (lights[k].kind == LightKind::kDirectional) {
       c.fixed_samples[k] = lights[k].SampleLi(Vec3f::Zero(), Vec3f::UnitZ(), Vec2f::Zero());
+    }
+  }
+  // Below α = 0.1, |h|² − cos²θh loses too many digits near the highlight
+  // for GgxF82LanesIso (within 1e-4 relative of Eval above it: bsdf_test).
+  if (c.f82 && camera.orthographic() && c.f82->ggx.alpha_x == c.f82->ggx.alpha_y &&
+      c.f82->ggx.alpha_x >= 0.1f) {
+    const Vec3f view = -camera.GenerateRay(0.0, 0.0).direction;
+    c.iso_views.resize(num_lights);
+    for (size_t k = 0; k < num_lights; ++k) {
+      if (c.fixed_samples[k]) {
+        c.iso_views[k] = lanes::MakeIsoF82View(*c.f82, view.dot(c.fixed_samples[k]->wi));
+      }
     }
   }
   // Whether paths go on past their first vertex's light samples.

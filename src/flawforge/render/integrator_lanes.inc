@@ -77,22 +77,26 @@ inline __attribute__((always_inline)) void ShadeHitsLanes(const HitGather& g, in
 template <class F>
 inline __attribute__((always_inline)) void DirectionalF82Lanes(
     const lanes::GgxF82Lobe& lobe, const HitLanes& h, int o, const LightSample& ls, float offset,
-    const float* escape_lo, const float* escape_hi, Packet* packet, float (*contrib)[kBlock],
-    int32_t* lit) {
+    const float* escape_lo, const float* escape_hi, const lanes::IsoF82View* iso, Packet* packet,
+    float (*contrib)[kBlock], int32_t* lit) {
   using I = lanes::MaskOf<F>;
   const float lx = ls.wi.x(), ly = ls.wi.y(), lz = ls.wi.z();
   // Frame::ToLocal(ls.wi): each dot product as Eigen sums it, a0 + (a1 + a2).
-  F axis[9];
-  for (int a = 0; a < 9; ++a) axis[a] = L::Load<F>(h.frame[a] + o);
-  const F wix = lx * axis[0] + (ly * axis[1] + lz * axis[2]);
-  const F wiy = lx * axis[3] + (ly * axis[4] + lz * axis[5]);
-  const F wiz = lx * axis[6] + (ly * axis[7] + lz * axis[8]);
+  const auto axis = [&](int a) { return L::Load<F>(h.frame[a] + o); };
+  const F wiz = lx * axis(6) + (ly * axis(7) + lz * axis(8));
   const F zero = L::Broadcast<F>(0.0f);
   // Below the horizon: no Bsdf value and no shadow ray.
   const I up = L::Load<I>(h.shaded + o) & L::Gt(wiz, zero);
   F f[3];
-  L::GgxF82LanesFast(lobe, L::Load<F>(h.wo[0] + o), L::Load<F>(h.wo[1] + o),
-                     L::Load<F>(h.wo[2] + o), L::Load<F>(h.lambda_o + o), wix, wiy, wiz, f);
+  if (iso != nullptr) {
+    // Isotropic, one view direction: cosθi is all it takes of wi.
+    L::GgxF82LanesIso(lobe, *iso, L::Load<F>(h.wo[2] + o), L::Load<F>(h.lambda_o + o), wiz, f);
+  } else {
+    const F wix = lx * axis(0) + (ly * axis(1) + lz * axis(2));
+    const F wiy = lx * axis(3) + (ly * axis(4) + lz * axis(5));
+    L::GgxF82LanesFast(lobe, L::Load<F>(h.wo[0] + o), L::Load<F>(h.wo[1] + o),
+                       L::Load<F>(h.wo[2] + o), L::Load<F>(h.lambda_o + o), wix, wiy, wiz, f);
+  }
   const I valid = up & ~(L::Le(f[0], zero) & L::Le(f[1], zero) & L::Le(f[2], zero));
   // f · (w · cosθi · Li / pdf), w = 1 for a delta light.
   // A directional light's pdf is 1, and x / 1 is x: no division then.
