@@ -24,6 +24,19 @@
 // this ABI note at the end of each file that uses them, so it is off there).
 #pragma GCC diagnostic ignored "-Wpsabi"
 
+// FF_TARGET_BEGIN("avx2") ... FF_TARGET_END: the functions defined between
+// them are built for that target (GCC's push_options / target pragmas;
+// clang's attribute push, for clang-tidy).
+#define FF_PRAGMA(x) _Pragma(#x)
+#if defined(__clang__)
+#define FF_TARGET_BEGIN(t) \
+  FF_PRAGMA(clang attribute push(__attribute__((target(t))), apply_to = function))
+#define FF_TARGET_END FF_PRAGMA(clang attribute pop)
+#else
+#define FF_TARGET_BEGIN(t) FF_PRAGMA(GCC push_options) FF_PRAGMA(GCC target(t))
+#define FF_TARGET_END FF_PRAGMA(GCC pop_options)
+#endif
+
 namespace flawforge::render {
 
 // The dip b of F82-tint: F = Schlick(f0) − b · μ(1 − μ)^6 (bsdfs.cc).
@@ -98,20 +111,18 @@ inline __attribute__((always_inline)) F8 Lambda8(const GgxDistribution& g, F8 x,
 }
 
 // The same functions built for AVX2, for 8-lane callers built for it.
-#pragma GCC push_options
-#pragma GCC target("avx2")
+FF_TARGET_BEGIN("avx2")
 namespace avx2 {
 #include "flawforge/render/bsdf_lanes.inc"
 }  // namespace avx2
-#pragma GCC pop_options
+FF_TARGET_END
 
 // And built for AVX-512, for the 16-lane callers (which are built for it too).
-#pragma GCC push_options
-#pragma GCC target("arch=x86-64-v4")
+FF_TARGET_BEGIN("arch=x86-64-v4")
 namespace v4 {
 #include "flawforge/render/bsdf_lanes.inc"
 }  // namespace v4
-#pragma GCC pop_options
+FF_TARGET_END
 
 #endif  // __x86_64__
 

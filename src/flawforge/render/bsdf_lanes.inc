@@ -1,16 +1,16 @@
 // The lane functions of bsdf_lanes.h, included there three times: into
-// namespace lanes (built for the file's target, baseline x86-64), into
-// lanes::avx2 under `#pragma GCC target("avx2")` and into lanes::v4 under
-// `#pragma GCC target("arch=x86-64-v4")` (for the 16-lane callers built for
-// AVX-512). GCC optimises and lowers a function for its own
-// target before inlining it, so a template meant for 16 lanes must be
-// defined for AVX-512 itself: built for baseline x86-64, its comparisons'
-// masks come out lane by lane. No #include here: the names are the
-// enclosing namespace's (F8, F16, MaskOf, GgxF82Lobe, GgxDistribution).
-// Calls between these functions with a class argument name the function in
-// parentheses, (F82TintTimes)(p, ...): argument-dependent lookup would also
-// find the copy in lanes too.
-// NOLINT(build/header_guard): included twice on purpose.
+// namespace lanes (built for the including file's target, baseline x86-64),
+// into lanes::avx2 (built for AVX2) and into lanes::v4 (x86-64-v4, AVX-512;
+// for the 16-lane callers), between FF_TARGET_BEGIN / FF_TARGET_END. GCC
+// optimises and lowers a function for its own target before inlining it,
+// so a template meant for 16 lanes must be defined for AVX-512 itself:
+// built for baseline x86-64, its comparisons' masks come out lane by lane
+// (~400 scalar instructions each). No #include here: the names are the
+// enclosing namespace's (F8, F16, MaskOf, GgxF82Lobe, IsoF82View,
+// GgxDistribution). Calls between these functions with a class argument
+// name the function in parentheses, (F82TintTimes)(p, ...), since
+// argument-dependent lookup would also find the copy in lanes.
+// NOLINT(build/header_guard): included more than once on purpose.
 
 template <class F>
 inline __attribute__((always_inline)) F Broadcast(float v) {

@@ -89,9 +89,14 @@ float PowerHeuristic(float pdf_a, float pdf_b) {
 
 SimdWidth CpuSimdWidth() {
 #if defined(__x86_64__)
-  static const SimdWidth width = __builtin_cpu_supports("x86-64-v4") ? SimdWidth::kAvx512
-                                 : __builtin_cpu_supports("avx2")    ? SimdWidth::kAvx2
-                                                                     : SimdWidth::kBaseline;
+  // x86-64-v4 is AVX-512 F, BW, CD, DQ and VL.
+  static const bool avx512 =
+      __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+      __builtin_cpu_supports("avx512cd") && __builtin_cpu_supports("avx512dq") &&
+      __builtin_cpu_supports("avx512vl");
+  static const SimdWidth width = avx512                           ? SimdWidth::kAvx512
+                                 : __builtin_cpu_supports("avx2") ? SimdWidth::kAvx2
+                                                                  : SimdWidth::kBaseline;
   return width;
 #else
   return SimdWidth::kBaseline;
@@ -370,8 +375,7 @@ void DirectionalF82x8(const lanes::GgxF82Lobe& lobe, const HitLanes& h, int half
 }
 
 // ... built for AVX2 ...
-#pragma GCC push_options
-#pragma GCC target("avx2")
+FF_TARGET_BEGIN("avx2")
 namespace simd8_avx2 {
 namespace L = lanes::avx2;
 #include "flawforge/render/integrator_lanes.inc"
@@ -388,13 +392,12 @@ void DirectionalF82x8Avx2(const lanes::GgxF82Lobe& lobe, const HitLanes& h, int 
   simd8_avx2::DirectionalF82Lanes<lanes::F8>(lobe, h, 8 * half, ls, offset, escape_lo, escape_hi,
                                              iso, packet, contrib, lit);
 }
-#pragma GCC pop_options
+FF_TARGET_END
 
 // ... and all 16 lanes of a block in one pass, built for AVX-512. The same
 // operations per lane at every width, so the same bits (IntegratorTest
 // checks it); RenderContext::simd picks one.
-#pragma GCC push_options
-#pragma GCC target("arch=x86-64-v4")
+FF_TARGET_BEGIN("arch=x86-64-v4")
 namespace simd16 {
 namespace L = lanes::v4;
 #include "flawforge/render/integrator_lanes.inc"
@@ -432,7 +435,7 @@ void WriteBgr16(const float (*rgb)[kBlock], cv::Vec3f* dst) {
   static_assert(sizeof(cv::Vec3f) == 3 * sizeof(float));
   std::memcpy(static_cast<void*>(dst), out, sizeof out);
 }
-#pragma GCC pop_options
+FF_TARGET_END
 
 // The shadow rays and contributions of directional light k at a block with
 // an untextured F82 lobe, 8 lanes per SIMD pass (DirectionalF82x8).

@@ -1,9 +1,10 @@
-// The integrator's lane kernels, included twice by integrator.cc: for 8
-// lanes (namespace simd8, built for AVX2 and baseline x86-64 by its
-// target_clones callers) and for 16 (simd16, under `#pragma GCC
-// target("arch=x86-64-v4")`); `L` names the matching lane functions of
-// bsdf_lanes.h (lanes or lanes::v4: see bsdf_lanes.inc for why twice).
-// NOLINT(build/header_guard): included twice on purpose.
+// The integrator's lane kernels, included three times by integrator.cc: 8
+// lanes built for baseline x86-64 (namespace simd8) and for AVX2
+// (simd8_avx2), 16 lanes built for AVX-512 (simd16), each between
+// FF_TARGET_BEGIN / FF_TARGET_END of its target; `L` names the matching lane
+// functions of bsdf_lanes.h (lanes, lanes::avx2, lanes::v4: see
+// bsdf_lanes.inc for why each target has its own copy).
+// NOLINT(build/header_guard): included more than once on purpose.
 
 // MakeShadingPoint, the view direction and Λ(wo) of `ggx` at the camera hits
 // of lanes [o, o + lanes of F), lane-wise with the same operations in the
