@@ -25,11 +25,15 @@
 // background). Images are CV_32FC3 in OpenCV's BGR channel order (image/io.h).
 //
 // Speed. Pixels are traced 16 at a time: their camera rays as one Embree
-// packet, then each light's shadow rays as one packet. A directional light
-// on an untextured single F82-tint lobe (a bare-metal Principled, an f0/f82
-// conductor) is shaded 8 pixels per SIMD pass, with the lobe in a 2-division
-// form within 2e-6 (relative) of Bsdf::Eval; with such lights alone the
-// hits' shading frames are SIMD too. Everything else is the scalar code.
+// packet, then each light's shadow rays as one packet; shadow rays that
+// surely leave the scene's bounds are lit untraced (escape_test). A
+// directional light on an untextured single F82-tint lobe (a bare-metal
+// Principled, an f0/f82 conductor) is shaded 16 pixels per SIMD pass with
+// AVX-512, 8 with AVX2 or baseline x86-64 (the same bits), with the lobe in
+// a 2-division form within 2e-6 (relative) of Bsdf::Eval, or, isotropic
+// with α ≥ 0.1 under an orthographic camera, from the cosines alone
+// (within 1e-4); with such lights alone the hits' shading frames are SIMD
+// too. Everything else is the scalar code.
 #pragma once
 
 #include <cstdint>
