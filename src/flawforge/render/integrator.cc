@@ -128,7 +128,7 @@ constexpr int kBlock = 16;
 using Packet = RayPacket<kBlock>;
 
 // The shaded first hits of a block as lanes (structure of arrays) for the
-// SIMD path of DirectionalF82x8; a lane that does no next-event estimation
+// SIMD kernels (DirectionalF82x16 / x8); a lane that does no next-event estimation
 // has shaded 0 (its other values are stale).
 struct alignas(64) HitLanes {
   float frame[9][kBlock];  // x, y, z axes of the shading frame, xyz each
@@ -139,7 +139,7 @@ struct alignas(64) HitLanes {
   int32_t shaded[kBlock];   // -1: shaded
 };
 
-// What ShadeHits8 reads of a block's camera hits, gathered lane by lane.
+// What ShadeHits16 / 8 read of a block's camera hits, gathered lane by lane.
 struct alignas(64) HitGather {
   float normals[9][kBlock];  // the triangle's vertex normals, xyz each (unused without)
   float tangent[3][kBlock];  // Scene::tangent
@@ -438,7 +438,7 @@ void WriteBgr16(const float (*rgb)[kBlock], cv::Vec3f* dst) {
 FF_TARGET_END
 
 // The shadow rays and contributions of directional light k at a block with
-// an untextured F82 lobe, 8 lanes per SIMD pass (DirectionalF82x8).
+// an untextured F82 lobe, 16 or 8 lanes per SIMD pass (DirectionalF82x16 / x8).
 struct DirectionalLanes {
   alignas(64) float contrib[3][kBlock];
   alignas(64) int32_t lit[kBlock];  // -1: a shadow ray is cast
@@ -512,7 +512,7 @@ void ShadeBlockDirectionalF82(const RenderContext& c, BlockScratch& b, int n, si
 }
 
 // One sample of a block with directional lights alone on an untextured F82
-// lobe: the camera hits (b.hits) shaded by ShadeHits8, then every light by
+// lobe: the camera hits (b.hits) shaded by ShadeHits16 / 8, then every light by
 // ShadeBlockDirectionalF82; the same values as the general loop. With
 // `direct` (one sample per pixel), light k's values go straight to direct[k].
 void ShadeBlockF82Directional(const RenderContext& c, BlockScratch& b, int n, size_t num_lights,
