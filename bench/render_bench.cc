@@ -12,9 +12,11 @@
 // (bvh_s: Scene::AddMesh + Commit, what Cycles' scene sync and BVH build do
 // per render; the defects and refinement before it are flawforge's own),
 // median of 3. escape=0 turns off IntegratorOptions::escape_test (every
-// shadow ray traced), to measure what that test saves.
+// shadow ray traced), to measure what that test saves; simd=0, 1 or 2 caps
+// the SIMD kernels at baseline x86-64, AVX2 or AVX-512 (the default: the
+// CPU's widest), to measure the narrower ones.
 //
-//   render_bench SCENE.yaml [spp=16] [reps=3] [escape=1]
+//   render_bench SCENE.yaml [spp=16] [reps=3] [escape=1] [simd=2]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -29,12 +31,17 @@
 int main(int argc, char** argv) {
   using namespace flawforge;
   if (argc < 2) {
-    std::fprintf(stderr, "usage: render_bench SCENE.yaml [spp] [reps] [escape]\n");
+    std::fprintf(stderr, "usage: render_bench SCENE.yaml [spp] [reps] [escape] [simd]\n");
     return 2;
   }
   const int spp = argc > 2 ? std::atoi(argv[2]) : 16;
   const int reps = argc > 3 ? std::atoi(argv[3]) : 3;
   const bool escape = argc > 4 ? std::atoi(argv[4]) != 0 : true;
+  const int simd = argc > 5 ? std::atoi(argv[5]) : 2;
+  if (simd < 0 || simd > 2) {
+    std::fprintf(stderr, "simd must be 0 (baseline), 1 (AVX2) or 2 (AVX-512)\n");
+    return 2;
+  }
   for (const int size : {512, 1024}) {
     render::SceneOptions options = render::LoadScene(argv[1]);
     options.camera.width_px = size;
@@ -62,6 +69,7 @@ int main(int argc, char** argv) {
     ThreadPool pool(2);
     render::IntegratorOptions integrator = render::MakeIntegratorOptions(options);
     integrator.escape_test = escape;
+    integrator.max_simd = static_cast<render::SimdWidth>(simd);
     std::vector<double> seconds, cpu_seconds;
     int64_t rays = 0, shadow_cast = 0, shadow_escaped = 0;
     for (int r = 0; r < reps; ++r) {
@@ -82,11 +90,13 @@ int main(int argc, char** argv) {
     std::sort(cpu_seconds.begin(), cpu_seconds.end());
     const double median = seconds[seconds.size() / 2];
     std::printf(
-        "render size=%d lights=%zu spp=%d threads=2 median_s_per_capture=%.4f "
+        "render size=%d lights=%zu spp=%d threads=2 simd=%d median_s_per_capture=%.4f "
         "cpu_s_per_capture=%.4f rays_per_s=%.3g shadow_rays=%lld escaped=%.3f "
         "build_scene_s=%.3f bvh_s=%.4f (reps=%d)\n",
-        size, built.lights.size(), spp, median, cpu_seconds[cpu_seconds.size() / 2],
-        static_cast<double>(rays) / median, static_cast<long long>(shadow_cast),
+        size, built.lights.size(), spp,
+        static_cast<int>(std::min(integrator.max_simd, render::CpuSimdWidth())), median,
+        cpu_seconds[cpu_seconds.size() / 2], static_cast<double>(rays) / median,
+        static_cast<long long>(shadow_cast),
         shadow_cast > 0 ? static_cast<double>(shadow_escaped) / static_cast<double>(shadow_cast)
                         : 0.0,
         build_s, bvh_seconds[1], reps);

@@ -87,6 +87,8 @@ inline IsoF82View MakeIsoF82View(const GgxF82Lobe& p, float cos_wo_wi) {
 }
 
 #if defined(__x86_64__)
+typedef float F4 __attribute__((vector_size(16)));
+typedef int I4 __attribute__((vector_size(16)));
 typedef float F8 __attribute__((vector_size(32)));
 typedef int I8 __attribute__((vector_size(32)));
 typedef float F16 __attribute__((vector_size(64)));

@@ -364,14 +364,19 @@ namespace L = lanes;
 // The kernels 8 lanes per pass for baseline x86-64 (SSE2)...
 void ShadeHits8(const HitGather& g, int half, const GgxDistribution& ggx, HitLanes* h,
                 int32_t* fallback) {
-  simd8::ShadeHitsLanes<lanes::F8>(g, 8 * half, ggx, h, fallback);
+  // As two SSE vectors of 4: GCC splits the masks of 8-lane vectors lane by
+  // lane for SSE2 (3.3x slower in all).
+  simd8::ShadeHitsLanes<lanes::F4>(g, 8 * half, ggx, h, fallback);
+  simd8::ShadeHitsLanes<lanes::F4>(g, 8 * half + 4, ggx, h, fallback);
 }
 void DirectionalF82x8(const lanes::GgxF82Lobe& lobe, const HitLanes& h, int half,
                       const LightSample& ls, float offset, const float* escape_lo,
                       const float* escape_hi, const lanes::IsoF82View* iso, Packet* packet,
                       float (*contrib)[kBlock], int32_t* lit) {
-  simd8::DirectionalF82Lanes<lanes::F8>(lobe, h, 8 * half, ls, offset, escape_lo, escape_hi, iso,
-                                        packet, contrib, lit);
+  for (const int o : {8 * half, 8 * half + 4}) {
+    simd8::DirectionalF82Lanes<lanes::F4>(lobe, h, o, ls, offset, escape_lo, escape_hi, iso, packet,
+                                          contrib, lit);
+  }
 }
 
 // ... built for AVX2 ...
