@@ -1,11 +1,11 @@
 // The F82-tint GGX lobe lane-wise, for the SIMD paths of Bsdf::EvalMany /
-// EvalPairs (bsdfs.cc) and the integrator's blocks: 8 or 16 lanes of GCC
-// vectors (F8, F16; the functions are templates on the vector type), each
-// lane the operations of ConductorBsdf::Eval in the same order, so the same
-// bits as the scalar code and at either width (IEEE lanes, fp-contract off;
-// bsdf_test checks it). Everything here is always inlined: the 8 lanes into
-// callers built for AVX2 and for baseline x86-64 (target_clones), the 16
-// lanes into callers built for x86-64-v4 (AVX-512) only. Internal to render/.
+// EvalPairs (bsdfs.cc) and the integrator's blocks: GCC vectors of 4, 8 or
+// 16 lanes (F4, F8, F16; the functions are templates on the vector type),
+// each lane the operations of ConductorBsdf::Eval in the same order, so the
+// same bits as the scalar code at every width (IEEE lanes, fp-contract off;
+// bsdf_test and integrator_test check it). Everything here is always
+// inlined, from one copy per target (bsdf_lanes.inc, below): baseline
+// x86-64, AVX2 and AVX-512. Internal to render/.
 #pragma once
 
 #include <algorithm>
@@ -66,7 +66,7 @@ struct GgxF82Lobe {
 // What GgxF82LanesIso needs of one light seen from one direction (every
 // pixel of an orthographic camera): with c = wo·wi of the two unit vectors,
 // |h|² = |wo + wi|² = 2 + 2c, and the Fresnel factor at cos θh = (1 + c)/|h|
-// (FresnelF82Tint, as F82TintTimes computes it).
+// (FresnelF82Tint: the same operations as F82TintTimes).
 struct IsoF82View {
   float len2 = 0.0f;
   Rgb fresnel = Rgb::Zero();
@@ -75,24 +75,15 @@ inline IsoF82View MakeIsoF82View(const GgxF82Lobe& p, float cos_wo_wi) {
   IsoF82View v;
   v.len2 = 2.0f + 2.0f * cos_wo_wi;
   const float len = std::sqrt(std::max(v.len2, 0.0f));
-  const float cos_h = len > 0.0f ? (1.0f + cos_wo_wi) / len : 0.0f;
-  const float mu = std::clamp(cos_h, 0.0f, 1.0f);
-  const float m = 1.0f - mu;
-  const float m5 = ((m * m) * (m * m)) * m;
-  const float t = mu * (m5 * m);
-  for (int ch = 0; ch < 3; ++ch) {
-    v.fresnel[ch] = std::clamp((p.f0[ch] + (1.0f - p.f0[ch]) * m5) - p.dip[ch] * t, 0.0f, 1.0f);
-  }
+  v.fresnel = FresnelF82Tint(len > 0.0f ? (1.0f + cos_wo_wi) / len : 0.0f, p.f0, p.f82);
   return v;
 }
 
 #if defined(__x86_64__)
 typedef float F4 __attribute__((vector_size(16)));
-typedef int I4 __attribute__((vector_size(16)));
 typedef float F8 __attribute__((vector_size(32)));
 typedef int I8 __attribute__((vector_size(32)));
 typedef float F16 __attribute__((vector_size(64)));
-typedef int I16 __attribute__((vector_size(64)));
 
 // The lanes of a float vector type F, and its mask type (what F < F gives).
 template <class F>
@@ -101,16 +92,6 @@ template <class F>
 using MaskOf = decltype(F{} < F{});
 
 #include "flawforge/render/bsdf_lanes.inc"
-
-inline __attribute__((always_inline)) F8 Broadcast8(float v) { return Broadcast<F8>(v); }
-inline __attribute__((always_inline)) F8 Load8(const float* p) { return Load<F8>(p); }
-inline __attribute__((always_inline)) I8 Load8(const int32_t* p) { return Load<I8>(p); }
-inline __attribute__((always_inline)) void Store8(float* p, F8 v) { Store(p, v); }
-inline __attribute__((always_inline)) void Store8(int32_t* p, I8 v) { Store(p, v); }
-inline __attribute__((always_inline)) F8 Sqrt8(F8 v) { return Sqrt(v); }
-inline __attribute__((always_inline)) F8 Lambda8(const GgxDistribution& g, F8 x, F8 y, F8 z) {
-  return Lambda(g, x, y, z);
-}
 
 // The same functions built for AVX2, for 8-lane callers built for it.
 FF_TARGET_BEGIN("avx2")

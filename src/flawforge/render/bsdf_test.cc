@@ -207,6 +207,27 @@ TEST(BsdfTest, EvalManyAndEvalPairsEqualEval) {
 }
 
 #if defined(__x86_64__)
+// Expects lane i of rgb (8 lanes, a channel each) to be Eval(wo[i], wi[i])
+// within `rel` relative, and exactly 0 where Eval is; returns the largest
+// relative deviation and counts the nonzero values compared.
+float ExpectLanesNearEval(const Bsdf& bsdf, const Vec3f* wo, const Vec3f* wi, const lanes::F8* rgb,
+                          float rel, const std::string& what, int* compared) {
+  float worst = 0.0f;
+  for (int i = 0; i < 8; ++i) {
+    const Rgb want = bsdf.Eval(wo[i], wi[i]);
+    for (int ch = 0; ch < 3; ++ch) {
+      if (want[ch] == 0.0f) {
+        EXPECT_EQ(rgb[ch][i], 0.0f) << what;
+      } else {
+        EXPECT_NEAR(rgb[ch][i], want[ch], rel * want[ch]) << what;
+        worst = std::max(worst, std::abs(rgb[ch][i] - want[ch]) / want[ch]);
+        ++*compared;
+      }
+    }
+  }
+  return worst;
+}
+
 // The integrator's directional-light blocks use the 3-division form of the
 // F82 lobe: within a few ulps of Eval, for isotropic and anisotropic,
 // rough and near-mirror metals, and 0 wherever Eval is 0.
@@ -235,17 +256,11 @@ TEST(BsdfTest, FastF82LanesStayWithinUlpsOfEval) {
         }
         lanes::F8 rgb[3];
         lanes::GgxF82LanesFast(lobe, ox, oy, oz, lo, x, y, z, rgb);
-        for (int i = 0; i < 8; ++i) {
-          const Rgb want = bsdf.Eval(wo[i], wi[i]);
-          for (int ch = 0; ch < 3; ++ch) {
-            if (want[ch] == 0.0f) {
-              EXPECT_EQ(rgb[ch][i], 0.0f);
-            } else {
-              EXPECT_NEAR(rgb[ch][i], want[ch], 2e-6f * want[ch])
-                  << "roughness " << roughness << " anisotropic " << anisotropic;
-            }
-          }
-        }
+        int compared = 0;
+        ExpectLanesNearEval(bsdf, wo, wi, rgb, 2e-6f,
+                            "roughness " + std::to_string(roughness) + " anisotropic " +
+                                std::to_string(anisotropic),
+                            &compared);
       }
     }
   }
@@ -288,18 +303,9 @@ TEST(BsdfTest, IsoF82LanesStayCloseToEval) {
       }
       lanes::F8 rgb[3];
       lanes::GgxF82LanesIso(lobe, v, oz, lo, z, rgb);
-      for (int i = 0; i < 8; ++i) {
-        const Rgb want = bsdf.Eval(wo[i], wi[i]);
-        for (int ch = 0; ch < 3; ++ch) {
-          if (want[ch] == 0.0f) {
-            EXPECT_EQ(rgb[ch][i], 0.0f);
-          } else {
-            EXPECT_NEAR(rgb[ch][i], want[ch], 1e-4f * want[ch]) << "roughness " << roughness;
-            worst = std::max(worst, std::abs(rgb[ch][i] - want[ch]) / want[ch]);
-            ++compared;
-          }
-        }
-      }
+      worst =
+          std::max(worst, ExpectLanesNearEval(bsdf, wo, wi, rgb, 1e-4f,
+                                              "roughness " + std::to_string(roughness), &compared));
     }
   }
   EXPECT_GT(compared, 3000);

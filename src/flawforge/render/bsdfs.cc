@@ -61,8 +61,6 @@ Rgb F82TintDip(const Rgb& f0, const Rgb& f82) {
   return schlick_bar * (Rgb::Constant(1.0f) - f82) * kInvBasis;
 }
 
-namespace {}  // namespace
-
 Rgb FresnelF82Tint(float cos_i, const Rgb& f0, const Rgb& f82) {
   const float mu = std::clamp(cos_i, 0.0f, 1.0f);
   const float m = 1.0f - mu;
@@ -373,11 +371,11 @@ namespace {
 using lanes::GgxF82Lobe;
 
 #if defined(__x86_64__)
-using lanes::Broadcast8;
+using lanes::Broadcast;
 using lanes::F8;
 using lanes::GgxF82Lanes;
 using lanes::I8;
-using lanes::Lambda8;
+using lanes::Lambda;
 
 // f[i] for wi[i], i in [0, 8), all with p.wo.
 __attribute__((target_clones("avx2", "default"))) void EvalGgxF82x8(const GgxF82Lobe& p,
@@ -389,8 +387,8 @@ __attribute__((target_clones("avx2", "default"))) void EvalGgxF82x8(const GgxF82
     z[i] = wi[i].z();
   }
   F8 rgb[3];
-  GgxF82Lanes(p, Broadcast8(p.wo.x()), Broadcast8(p.wo.y()), Broadcast8(p.wo.z()),
-              Broadcast8(p.lambda_o), x, y, z, rgb);
+  GgxF82Lanes(p, Broadcast<F8>(p.wo.x()), Broadcast<F8>(p.wo.y()), Broadcast<F8>(p.wo.z()),
+              Broadcast<F8>(p.lambda_o), x, y, z, rgb);
   for (int i = 0; i < 8; ++i) f[i] = Rgb(rgb[0][i], rgb[1][i], rgb[2][i]);
 }
 
@@ -408,10 +406,10 @@ __attribute__((target_clones("avx2", "default"))) void EvalGgxF82Pairs8(const Gg
     y[i] = wi[i].y();
     z[i] = wi[i].z();
   }
-  const F8 zero = Broadcast8(0.0f);
+  const F8 zero = Broadcast<F8>(0.0f);
   const I8 wo_up = oz > zero;
   // Λ(wo) of the lanes above the horizon (the others' value is discarded).
-  const F8 lambda_o = Lambda8(p.ggx, ox, oy, wo_up ? oz : Broadcast8(1.0f));
+  const F8 lambda_o = Lambda(p.ggx, ox, oy, wo_up ? oz : Broadcast<F8>(1.0f));
   F8 rgb[3];
   GgxF82Lanes(p, ox, oy, oz, lambda_o, x, y, z, rgb);
   for (int ch = 0; ch < 3; ++ch) rgb[ch] = wo_up ? rgb[ch] : zero;

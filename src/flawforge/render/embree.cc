@@ -94,9 +94,13 @@ Eigen::Vector3f UvTangent(const geometry::TriangleMesh& mesh, size_t t) {
   return dpdu.squaredNorm() > 0.0f ? dpdu : Eigen::Vector3f::UnitX();
 }
 
-// Per-thread ray buffers of the batch queries, grown on demand and reused.
-thread_local std::vector<RTCRayHit> tls_ray_hits;
-thread_local std::vector<RTCRay> tls_rays;
+// A query context, flagged coherent for neighbouring rays.
+RTCIntersectContext Context(bool coherent) {
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  if (coherent) context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  return context;
+}
 
 }  // namespace
 
@@ -236,8 +240,7 @@ Hit Scene::MakeHit(uint32_t geom_id, uint32_t prim_id, float u, float v, float t
 
 Hit Scene::Intersect(const Ray& ray) const {
   FF_CHECK_MSG(committed_, "Intersect before Commit");
-  RTCIntersectContext context;
-  rtcInitIntersectContext(&context);
+  RTCIntersectContext context = Context(/*coherent=*/false);
   RTCRayHit rh;
   FillRayHit(ray, &rh);
   rtcIntersect1(scene_, &context, &rh);
@@ -248,9 +251,7 @@ void Scene::IntersectMany(const std::vector<Ray>& rays, std::vector<Hit>* hits) 
   FF_CHECK_MSG(committed_, "IntersectMany before Commit");
   std::vector<RTCRayHit> rh(rays.size());
   for (size_t i = 0; i < rays.size(); ++i) FillRayHit(rays[i], &rh[i]);
-  RTCIntersectContext context;
-  rtcInitIntersectContext(&context);
-  context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  RTCIntersectContext context = Context(/*coherent=*/true);
   if (!rh.empty()) {
     rtcIntersect1M(scene_, &context, rh.data(), static_cast<unsigned int>(rh.size()),
                    sizeof(RTCRayHit));
@@ -262,37 +263,10 @@ void Scene::IntersectMany(const std::vector<Ray>& rays, std::vector<Hit>* hits) 
   }
 }
 
-void Scene::IntersectBatch(const Ray* rays, size_t n, Hit* hits, bool coherent) const {
-  FF_CHECK_MSG(committed_, "IntersectBatch before Commit");
-  if (n == 0) return;
-  std::vector<RTCRayHit>& rh = tls_ray_hits;
-  if (rh.size() < n) rh.resize(n);
-  for (size_t i = 0; i < n; ++i) FillRayHit(rays[i], &rh[i]);
-  RTCIntersectContext context;
-  rtcInitIntersectContext(&context);
-  if (coherent) context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-  rtcIntersect1M(scene_, &context, rh.data(), static_cast<unsigned int>(n), sizeof(RTCRayHit));
-  for (size_t i = 0; i < n; ++i) {
-    hits[i] = MakeHit(rh[i].hit.geomID, rh[i].hit.primID, rh[i].hit.u, rh[i].hit.v, rh[i].ray.tfar);
-  }
-}
-
-void Scene::OccludedBatch(const Ray* rays, size_t n, uint8_t* occluded, bool coherent) const {
-  FF_CHECK_MSG(committed_, "OccludedBatch before Commit");
-  if (n == 0) return;
-  std::vector<RTCRay>& r = tls_rays;
-  if (r.size() < n) r.resize(n);
-  for (size_t i = 0; i < n; ++i) FillRay(rays[i], &r[i]);
-  RTCIntersectContext context;
-  rtcInitIntersectContext(&context);
-  if (coherent) context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-  rtcOccluded1M(scene_, &context, r.data(), static_cast<unsigned int>(n), sizeof(RTCRay));
-  for (size_t i = 0; i < n; ++i) occluded[i] = r[i].tfar < 0.0f && std::isinf(r[i].tfar);
-}
-
 namespace {
 
-// RayPacket<kN> is RTCRayN byte for byte, so Embree reads it in place.
+// RayPacket<kN> is RTCRayHitN byte for byte (its rays RTCRayN), so Embree
+// reads and writes it in place.
 template <int kN, typename EmbreeRayHit>
 constexpr bool SameLayout() {
   using P = RayPacket<kN>;
@@ -330,9 +304,7 @@ template <int kN>
 void Scene::IntersectPacket(RayPacket<kN>* rays, Hit* hits, bool coherent) const {
   static_assert(kN == 8 || kN == 16);
   FF_CHECK_MSG(committed_, "IntersectPacket before Commit");
-  RTCIntersectContext context;
-  rtcInitIntersectContext(&context);
-  if (coherent) context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  RTCIntersectContext context = Context(coherent);
   // In place: the packet is RTCRayHitN (its hits reset by RayPacket::Set).
   if constexpr (kN == 8) {
     rtcIntersect8(rays->valid, scene_, &context, reinterpret_cast<RTCRayHit8*>(rays));
@@ -350,9 +322,7 @@ template <int kN>
 void Scene::OccludedPacket(RayPacket<kN>* rays, bool* occluded, bool coherent) const {
   static_assert(kN == 8 || kN == 16);
   FF_CHECK_MSG(committed_, "OccludedPacket before Commit");
-  RTCIntersectContext context;
-  rtcInitIntersectContext(&context);
-  if (coherent) context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  RTCIntersectContext context = Context(coherent);
   if constexpr (kN == 8) {
     rtcOccluded8(rays->valid, scene_, &context, reinterpret_cast<RTCRay8*>(rays));
   } else {
@@ -371,8 +341,7 @@ template void Scene::OccludedPacket<16>(RayPacket<16>*, bool*, bool) const;
 
 bool Scene::Occluded(const Ray& ray) const {
   FF_CHECK_MSG(committed_, "Occluded before Commit");
-  RTCIntersectContext context;
-  rtcInitIntersectContext(&context);
+  RTCIntersectContext context = Context(/*coherent=*/false);
   RTCRay r;
   FillRay(ray, &r);
   rtcOccluded1(scene_, &context, &r);

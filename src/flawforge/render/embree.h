@@ -158,16 +158,11 @@ class Scene {
   void IntersectMany(const std::vector<Ray>& rays, std::vector<Hit>* hits) const;
   // Whether anything blocks `ray` within its interval (shadow rays).
   bool Occluded(const Ray& ray) const;
-  // Closest hits of rays[0, n) into hits[0, n) in one call of Embree's stream
-  // API (no allocation once a thread's buffer has grown). `coherent`: the rays
-  // are neighbours (a camera row), so Embree traces them as packets.
-  void IntersectBatch(const Ray* rays, size_t n, Hit* hits, bool coherent) const;
-  // occluded[i] = Occluded(rays[i]) for i in [0, n), in one stream call;
-  // `coherent` as above (e.g. the parallel shadow rays of one directional light).
-  void OccludedBatch(const Ray* rays, size_t n, uint8_t* occluded, bool coherent) const;
   // The same two queries for one packet (kN = 8 or 16: rtcIntersectN /
   // rtcOccludedN), with no copy of the rays: hits[i] and occluded[i] for the
-  // valid lanes (others: an invalid hit, not occluded). The packet's t_far is
+  // valid lanes (others: an invalid hit, not occluded). `coherent`: the rays
+  // are neighbours (a camera row, or the parallel shadow rays of one
+  // directional light), so Embree traces them together. The packet's t_far is
   // overwritten (Embree's result).
   template <int kN>
   void IntersectPacket(RayPacket<kN>* rays, Hit* hits, bool coherent) const;

@@ -356,6 +356,12 @@ void ContinuePath(const RenderContext& c, PathState& path, Rng& rng, Rgb* sum,
 }
 
 #if defined(__x86_64__)
+// The contributions of one directional light at a block (DirectionalF82Lanes).
+struct DirectionalLanes {
+  alignas(64) float contrib[3][kBlock];
+  alignas(64) int32_t lit[kBlock];  // -1: a shadow ray is cast
+};
+
 namespace simd8 {
 namespace L = lanes;
 #include "flawforge/render/integrator_lanes.inc"
@@ -369,13 +375,10 @@ void ShadeHits8(const HitGather& g, int half, const GgxDistribution& ggx, HitLan
   simd8::ShadeHitsLanes<lanes::F4>(g, 8 * half, ggx, h, fallback);
   simd8::ShadeHitsLanes<lanes::F4>(g, 8 * half + 4, ggx, h, fallback);
 }
-void DirectionalF82x8(const lanes::GgxF82Lobe& lobe, const HitLanes& h, int half,
-                      const LightSample& ls, float offset, const float* escape_lo,
-                      const float* escape_hi, const lanes::IsoF82View* iso, Packet* packet,
-                      float (*contrib)[kBlock], int32_t* lit) {
+void DirectionalF82x8(const RenderContext& c, size_t k, const HitLanes& h, int half, Packet* packet,
+                      DirectionalLanes* d) {
   for (const int o : {8 * half, 8 * half + 4}) {
-    simd8::DirectionalF82Lanes<lanes::F4>(lobe, h, o, ls, offset, escape_lo, escape_hi, iso, packet,
-                                          contrib, lit);
+    simd8::DirectionalF82Lanes<lanes::F4>(c, k, h, o, packet, d);
   }
 }
 
@@ -390,12 +393,9 @@ void ShadeHits8Avx2(const HitGather& g, int half, const GgxDistribution& ggx, Hi
                     int32_t* fallback) {
   simd8_avx2::ShadeHitsLanes<lanes::F8>(g, 8 * half, ggx, h, fallback);
 }
-void DirectionalF82x8Avx2(const lanes::GgxF82Lobe& lobe, const HitLanes& h, int half,
-                          const LightSample& ls, float offset, const float* escape_lo,
-                          const float* escape_hi, const lanes::IsoF82View* iso, Packet* packet,
-                          float (*contrib)[kBlock], int32_t* lit) {
-  simd8_avx2::DirectionalF82Lanes<lanes::F8>(lobe, h, 8 * half, ls, offset, escape_lo, escape_hi,
-                                             iso, packet, contrib, lit);
+void DirectionalF82x8Avx2(const RenderContext& c, size_t k, const HitLanes& h, int half,
+                          Packet* packet, DirectionalLanes* d) {
+  simd8_avx2::DirectionalF82Lanes<lanes::F8>(c, k, h, 8 * half, packet, d);
 }
 FF_TARGET_END
 
@@ -411,12 +411,9 @@ namespace L = lanes::v4;
 void ShadeHits16(const HitGather& g, const GgxDistribution& ggx, HitLanes* h, int32_t* fallback) {
   simd16::ShadeHitsLanes<lanes::F16>(g, 0, ggx, h, fallback);
 }
-void DirectionalF82x16(const lanes::GgxF82Lobe& lobe, const HitLanes& h, const LightSample& ls,
-                       float offset, const float* escape_lo, const float* escape_hi,
-                       const lanes::IsoF82View* iso, Packet* packet, float (*contrib)[kBlock],
-                       int32_t* lit) {
-  simd16::DirectionalF82Lanes<lanes::F16>(lobe, h, 0, ls, offset, escape_lo, escape_hi, iso, packet,
-                                          contrib, lit);
+void DirectionalF82x16(const RenderContext& c, size_t k, const HitLanes& h, Packet* packet,
+                       DirectionalLanes* d) {
+  simd16::DirectionalF82Lanes<lanes::F16>(c, k, h, 0, packet, d);
 }
 
 // Lanes' values (channel-major, RGB) written to 16 BGR pixels, interleaved in
@@ -444,24 +441,16 @@ FF_TARGET_END
 
 // The shadow rays and contributions of directional light k at a block with
 // an untextured F82 lobe, 16 or 8 lanes per SIMD pass (DirectionalF82x16 / x8).
-struct DirectionalLanes {
-  alignas(64) float contrib[3][kBlock];
-  alignas(64) int32_t lit[kBlock];  // -1: a shadow ray is cast
-};
 void FillDirectionalF82(const RenderContext& c, const BlockScratch& b, int n, size_t k,
                         Packet* packet, DirectionalLanes* d) {
-  const LightSample& ls = *c.fixed_samples[k];
-  const lanes::IsoF82View* iso = c.iso_views.empty() ? nullptr : &c.iso_views[k];
   if (c.simd == SimdWidth::kAvx512) {
-    DirectionalF82x16(*c.f82, b.lanes, ls, c.offset, c.escape_lo, c.escape_hi, iso, packet,
-                      d->contrib, d->lit);
+    DirectionalF82x16(c, k, b.lanes, packet, d);
     return;
   }
   const auto kernel = c.simd == SimdWidth::kAvx2 ? DirectionalF82x8Avx2 : DirectionalF82x8;
   for (int half = 0; half < kBlock / 8; ++half) {
     if (8 * half < n) {
-      kernel(*c.f82, b.lanes, half, ls, c.offset, c.escape_lo, c.escape_hi, iso, packet, d->contrib,
-             d->lit);
+      kernel(c, k, b.lanes, half, packet, d);
     } else {
       std::fill_n(packet->valid + static_cast<ptrdiff_t>(half) * 8, 8, 0);
       std::fill_n(d->lit + static_cast<ptrdiff_t>(half) * 8, 8, 0);
@@ -731,11 +720,13 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
   // Whether paths go on past their first vertex's light samples.
   const bool continue_paths = options.bounces > 0 || !c.area_lights.empty();
   // Directional lights alone on an untextured F82 lobe: the first hits too
-  // are shaded 8 lanes per SIMD pass (ShadeBlockF82Directional).
+  // are shaded by the SIMD kernels (ShadeBlockF82Directional).
   bool all_f82_directional = c.f82.has_value() && !continue_paths && !SpecularOnly(constant_bsdf);
   for (const std::optional<LightSample>& fixed : c.fixed_samples) {
     all_f82_directional = all_f82_directional && fixed.has_value();
   }
+  // One sample per pixel on that path: values go straight to the images.
+  const bool direct = all_f82_directional && options.spp == 1;
 
   RenderedImages out;
   out.images.resize(num_lights);
@@ -808,8 +799,6 @@ RenderedImages RenderDirect(const Scene& scene, const Camera& camera,
     if (pipelined) fill_camera(0, 0, 0);
     for (int b0 = 0; b0 < width; b0 += kBlock) {
       const int n = std::min(kBlock, width - b0);
-      // One sample per pixel on the SIMD path: values go straight to the images.
-      const bool direct = all_f82_directional && options.spp == 1;
       if (direct) {
         b.direct_rows.resize(num_lights);
         for (size_t k = 0; k < num_lights; ++k) {

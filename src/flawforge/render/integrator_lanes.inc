@@ -68,19 +68,26 @@ inline __attribute__((always_inline)) void ShadeHitsLanes(const HitGather& g, in
   L::Store(fallback + o, degenerate);
 }
 
-// Next-event estimation of a directional light (its fixed sample `ls`) at
-// the lanes [o, o + lanes of F) of a block with an untextured F82 lobe,
+// Next-event estimation of directional light k (its fixed sample) at the
+// lanes [o, o + lanes of F) of a block with an untextured F82 lobe,
 // lane-wise: the operations of ShadeBlockLight, with the lobe's value from
-// GgxF82LanesFast (within a few ulps of Bsdf::Eval), the shadow rays written
-// into `packet` and the contributions into contrib[channel][lane] (0 where
-// none is cast); lit[lane] is -1 where one is cast, and packet->valid too
-// unless it surely escapes the scene (then it is lit without tracing).
+// GgxF82LanesFast (within a few ulps of Bsdf::Eval) or GgxF82LanesIso, the
+// shadow rays written into `packet` and the contributions into
+// d->contrib[channel][lane] (0 where none is cast); d->lit[lane] is -1 where
+// one is cast, and packet->valid too unless it surely escapes the scene
+// (then it is lit without tracing).
 template <class F>
-inline __attribute__((always_inline)) void DirectionalF82Lanes(
-    const lanes::GgxF82Lobe& lobe, const HitLanes& h, int o, const LightSample& ls, float offset,
-    const float* escape_lo, const float* escape_hi, const lanes::IsoF82View* iso, Packet* packet,
-    float (*contrib)[kBlock], int32_t* lit) {
+inline __attribute__((always_inline)) void DirectionalF82Lanes(const RenderContext& c, size_t k,
+                                                               const HitLanes& h, int o,
+                                                               Packet* packet,
+                                                               DirectionalLanes* d) {
   using I = lanes::MaskOf<F>;
+  const lanes::GgxF82Lobe& lobe = *c.f82;
+  const LightSample& ls = *c.fixed_samples[k];
+  const lanes::IsoF82View* iso = c.iso_views.empty() ? nullptr : &c.iso_views[k];
+  const float offset = c.offset;
+  const float* escape_lo = c.escape_lo;
+  const float* escape_hi = c.escape_hi;
   const float lx = ls.wi.x(), ly = ls.wi.y(), lz = ls.wi.z();
   // Frame::ToLocal(ls.wi): each dot product as Eigen sums it, a0 + (a1 + a2).
   const auto axis = [&](int a) { return L::Load<F>(h.frame[a] + o); };
@@ -105,7 +112,7 @@ inline __attribute__((always_inline)) void DirectionalF82Lanes(
   for (int ch = 0; ch < 3; ++ch) {
     const F li = w_cos * ls.radiance[ch];
     const F v = f[ch] * (ls.pdf == 1.0f ? li : li / ls.pdf);
-    L::Store(contrib[ch] + o, valid ? v : zero);
+    L::Store(d->contrib[ch] + o, valid ? v : zero);
   }
   // SpawnRay: off the surface along the geometric normal, to the side of wi.
   const F nx = L::Load<F>(h.normal[0] + o), ny = L::Load<F>(h.normal[1] + o),
@@ -139,5 +146,5 @@ inline __attribute__((always_inline)) void DirectionalF82Lanes(
   L::Store(packet->t_near + o, zero);
   L::Store(packet->t_far + o, t_exit);
   L::Store(packet->valid + o, valid & ~escapes);
-  L::Store(lit + o, valid);
+  L::Store(d->lit + o, valid);
 }
