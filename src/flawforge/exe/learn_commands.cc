@@ -1,6 +1,8 @@
 // `flawforge train`, `evaluate` and `tstr`: the judge's classifier (paper §5).
 #include <cstdio>
 #include <memory>
+#include <string>
+#include <vector>
 
 #include "flawforge/exe/commands.h"
 #include "flawforge/learn/train.h"
@@ -15,6 +17,7 @@ std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
   auto preset = std::make_shared<std::string>();
   auto rule = std::make_shared<std::string>();
   auto seed = std::make_shared<int64_t>(0);
+  auto tiles = std::make_shared<std::string>();
   cmd->add_option("--arch", o->arch, "Classifier: mobilenet_v2 or resnet18");
   auto* width = cmd->add_option("--width", o->width, "MobileNetV2 width multiplier");
   auto* input = cmd->add_option("--input-size", o->input_size, "Input side in pixels");
@@ -44,17 +47,28 @@ std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
   cmd->add_option("--max-epochs-this-run", o->max_epochs_this_run,
                   "Stop after this many epochs (checkpointed; continue with --resume)");
   cmd->add_option("--preset", *preset, "fast (128 px, width 0.5, 15 epochs) or paper (200 px)");
+  cmd->add_option("--tiles", *tiles,
+                  "SIZE[:STRIDE]: cut images into tiles at their own resolution (input size = "
+                  "SIZE unless --input-size); an image's score is the max over its tiles");
   return [=] {
     if (*seed < 0) throw Error("--seed must be >= 0", {}, "use a non-negative integer");
     o->seed = static_cast<uint64_t>(*seed);
     if (!rule->empty()) o->threshold_rule = learn::ParseThresholdRule(*rule);
-    if (preset->empty()) return;
-    const learn::TrainOptions p = learn::ApplyPreset(*preset, *o);
-    if (!width->count()) o->width = p.width;
-    if (!input->count()) o->input_size = p.input_size;
-    if (!epochs->count()) o->epochs = p.epochs;
-    if (!batch->count()) o->batch_size = p.batch_size;
+    if (!tiles->empty()) o->tiles = learn::ParseTiles(*tiles);
+    if (!preset->empty()) {
+      const learn::TrainOptions p = learn::ApplyPreset(*preset, *o);
+      if (!width->count()) o->width = p.width;
+      if (!input->count()) o->input_size = p.input_size;
+      if (!epochs->count()) o->epochs = p.epochs;
+      if (!batch->count()) o->batch_size = p.batch_size;
+    }
+    // Tiles are seen at their own resolution unless the user says otherwise.
+    if (o->tiles.enabled() && !input->count()) o->input_size = o->tiles.size;
   };
+}
+
+void PrintWarnings(const std::vector<std::string>& warnings) {
+  for (const auto& w : warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
 }
 
 void PrintTrainResult(const learn::TrainResult& r, const std::string& dir) {
@@ -76,6 +90,10 @@ void PrintEvaluateResult(const learn::EvaluateResult& r, const std::string& dir)
       "TP %lld  FN %lld  FP %lld  TN %lld  TPR %.3f  FPR %.3f  precision %.3f  AUROC %.4f\n",
       static_cast<long long>(c.tp), static_cast<long long>(c.fn), static_cast<long long>(c.fp),
       static_cast<long long>(c.tn), c.tpr(), c.fpr(), c.precision(), r.report.auroc);
+  for (const auto& t : r.report.by_type) {
+    std::printf("  %-16s %4lld NG  TPR %.3f  AUROC %.4f (against %lld OK)\n", t.type.c_str(),
+                static_cast<long long>(t.ng), t.tpr(), t.auroc, static_cast<long long>(t.ok));
+  }
   std::printf("wrote %s/metrics.json and %s/report.html\n", dir.c_str(), dir.c_str());
 }
 
@@ -92,7 +110,9 @@ void AddTrainCommand(CLI::App& app) {
   auto finish = AddTrainFlags(cmd, o.get());
   cmd->callback([o, finish] {
     finish();
-    PrintTrainResult(learn::Train(*o), o->output_dir);
+    const learn::TrainResult r = learn::Train(*o);
+    PrintTrainResult(r, o->output_dir);
+    PrintWarnings(r.warnings);
   });
 }
 
@@ -109,13 +129,19 @@ void AddEvaluateCommand(CLI::App& app) {
                   "max_f1 or target_tpr:0.9 (on the model's validation scores), fixed:0.5; "
                   "default: the model's threshold");
   cmd->add_option("--normal-map", o->normal_map, "auto, yes or no");
+  cmd->add_option("--tiles", o->tiles,
+                  "SIZE[:STRIDE] or none; default: as the model was trained (model.json)");
   cmd->add_option("--depth-bins", o->depth_edges_um,
                   "Depth-bin edges in um for TPR per bin (default: the dataset's)")
       ->delimiter(',');
   cmd->add_option("--threads", o->threads, "Threads (default: all cores)");
   cmd->add_option("--batch", o->batch_size, "Batch size");
   cmd->add_option("--gallery", o->gallery_per_outcome, "Report patches per outcome");
-  cmd->callback([o] { PrintEvaluateResult(learn::Evaluate(*o), o->output_dir); });
+  cmd->callback([o] {
+    const learn::EvaluateResult r = learn::Evaluate(*o);
+    PrintEvaluateResult(r, o->output_dir);
+    PrintWarnings(r.warnings);
+  });
 }
 
 void AddTstrCommand(CLI::App& app) {
@@ -133,7 +159,8 @@ void AddTstrCommand(CLI::App& app) {
     finish();
     const learn::TstrResult r = learn::RunTstr(*o);
     PrintTrainResult(r.train, o->output_dir + "/model");
-    PrintEvaluateResult(r.evaluate, o->output_dir);
+    if (r.train.finished) PrintEvaluateResult(r.evaluate, o->output_dir);
+    PrintWarnings(r.train.warnings);
   });
 }
 

@@ -5,6 +5,8 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <map>
 #include <mutex>
@@ -12,6 +14,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "flawforge/dataset/manifest.h"
+#include "flawforge/dataset/patcher.h"
 #include "flawforge/dataset/record.h"
 #include "flawforge/dataset/writer.h"
 #include "flawforge/image/io.h"
@@ -59,14 +62,66 @@ fs::path ClassDir(const fs::path& dir, const std::string& label) {
   return {};
 }
 
+std::string Lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
+  return s;
+}
+
+bool EndsWith(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() &&
+         s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+// The images of `dir` with the masks that sit beside them: NAME_mask.png is
+// the mask of NAME.*, and NAME.png is the mask of NAME.jpg (or any other
+// extension) when both exist. Masks are not images.
+std::vector<std::pair<fs::path, fs::path>> ImagesWithMasks(const fs::path& dir) {
+  const std::vector<fs::path> files = ImagesIn(dir);
+  std::map<std::string, std::vector<fs::path>> by_stem;
+  for (const auto& f : files) by_stem[f.stem().string()].push_back(f);
+  std::vector<std::pair<fs::path, fs::path>> out;
+  for (const auto& f : files) {
+    const std::string stem = f.stem().string();
+    const bool png = Lower(f.extension().string()) == ".png";
+    if (png && EndsWith(stem, "_mask") && by_stem.count(stem.substr(0, stem.size() - 5))) {
+      continue;  // the mask of another image
+    }
+    if (png && by_stem.at(stem).size() > 1) continue;  // NAME.png beside NAME.jpg: a mask
+    fs::path mask;
+    for (const auto& cand : by_stem[stem + "_mask"]) {
+      if (Lower(cand.extension().string()) == ".png") mask = cand;
+    }
+    if (mask.empty() && !png) {
+      for (const auto& cand : by_stem.at(stem)) {
+        if (Lower(cand.extension().string()) == ".png") mask = cand;
+      }
+    }
+    out.emplace_back(f, mask);
+  }
+  return out;
+}
+
+// Subfolders of `dir`, sorted by name.
+std::vector<fs::path> SubdirsOf(const fs::path& dir) {
+  std::vector<fs::path> dirs;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    if (e.is_directory() && e.path().filename().string()[0] != '.') dirs.push_back(e.path());
+  }
+  std::sort(dirs.begin(), dirs.end());
+  return dirs;
+}
+
 void AddFolder(const fs::path& root, const fs::path& dir, int label, const std::string& split,
-               std::vector<Item>* items) {
-  for (const auto& p : ImagesIn(dir)) {
+               const std::string& type, std::vector<Item>* items) {
+  for (const auto& [p, mask] : ImagesWithMasks(dir)) {
     Item it;
     it.path = p.string();
     it.label = label;
     it.split = split;
     it.name = fs::relative(p, root).generic_string();
+    if (label == 1 && !type.empty()) it.types = {type};
+    if (!mask.empty()) it.mask_paths = {mask.string()};
     items->push_back(std::move(it));
   }
 }
@@ -80,8 +135,12 @@ void AddImageFolder(const fs::path& root, const fs::path& dir, const std::string
         std::string("the ImageFolder lacks its ") + (ok.empty() ? "OK" : "NG") + " class folder",
         dir.string(), "put defect-free images in OK/ and defective ones in NG/");
   }
-  AddFolder(root, ok, 0, split, items);
-  AddFolder(root, ng, 1, split, items);
+  AddFolder(root, ok, 0, split, "", items);
+  // NG/<type>/: the defect type, for metrics per type.
+  AddFolder(root, ng, 1, split, "", items);
+  for (const auto& sub : SubdirsOf(ng)) {
+    AddFolder(root, sub, 1, split, sub.filename().string(), items);
+  }
 }
 
 bool IsDir(const fs::path& p) {
@@ -107,7 +166,16 @@ std::vector<double> DepthEdgesFromRecipe(const std::string& recipe_text) {
   return edges;
 }
 
-Dataset OpenManifest(const fs::path& manifest) {
+// The sorted, distinct defect types of a sample.
+std::vector<std::string> TypesOf(const std::vector<dataset::DefectRecord>& defects) {
+  std::vector<std::string> types;
+  for (const auto& d : defects) types.push_back(d.type);
+  std::sort(types.begin(), types.end());
+  types.erase(std::unique(types.begin(), types.end()), types.end());
+  return types;
+}
+
+Dataset OpenManifest(const fs::path& manifest, bool whole_images) {
   Dataset ds;
   const fs::path root = manifest.parent_path().empty() ? fs::path(".") : manifest.parent_path();
   ds.root = root.string();
@@ -147,7 +215,7 @@ Dataset OpenManifest(const fs::path& manifest) {
       const auto it = files.find(stem + ".png");
       return it == files.end() ? std::string() : it->second;
     };
-    if (r.patches.empty()) {
+    if (r.patches.empty() || (whole_images && !r.image_path.empty())) {
       Item it;
       it.path = (root / r.image_path).string();
       it.label = r.defects.empty() ? 0 : 1;
@@ -155,9 +223,17 @@ Dataset OpenManifest(const fs::path& manifest) {
         double d = -kInf;
         for (const auto& def : r.defects) d = std::max(d, def.max_depth_um);
         it.depth_um = std::isfinite(d) ? d : std::numeric_limits<double>::quiet_NaN();
+        it.types = TypesOf(r.defects);
       }
       it.split = r.split;
       it.name = r.image_path;
+      // The instance masks the generator wrote beside the image (stem_mask_KK.png).
+      const std::string mask_prefix = dataset::SampleStem(r.index) + "_mask_";
+      for (const auto& f : r.files) {
+        if (fs::path(f.path).filename().string().rfind(mask_prefix, 0) == 0) {
+          it.mask_paths.push_back((root / f.path).string());
+        }
+      }
       ds.items.push_back(std::move(it));
       continue;
     }
@@ -176,6 +252,7 @@ Dataset OpenManifest(const fs::path& manifest) {
       }
       it.label = p.label == "NG" ? 1 : 0;
       if (it.label == 1 && std::isfinite(p.max_depth_um)) it.depth_um = p.max_depth_um;
+      if (it.label == 1) it.types = p.types;
       it.split = r.split;
       ds.items.push_back(std::move(it));
     }
@@ -195,7 +272,7 @@ uint64_t Fnv1a(const std::string& s) {
 
 }  // namespace
 
-Dataset OpenDataset(const std::string& path_text) {
+Dataset OpenDataset(const std::string& path_text, bool whole_images) {
   const fs::path path(path_text);
   std::error_code ec;
   if (!fs::exists(path, ec)) {
@@ -209,13 +286,13 @@ Dataset OpenDataset(const std::string& path_text) {
       throw Error("a dataset file must be a flawforge manifest (.sqlite or .jsonl)", path_text,
                   "give the dataset folder, or its manifest.sqlite");
     }
-    ds = OpenManifest(path);
+    ds = OpenManifest(path, whole_images);
   } else if (fs::exists(dataset::ManifestPath(path), ec)) {
-    ds = OpenManifest(dataset::ManifestPath(path));
+    ds = OpenManifest(dataset::ManifestPath(path), whole_images);
   } else if (fs::exists(path / "manifest.jsonl", ec)) {
-    ds = OpenManifest(path / "manifest.jsonl");
+    ds = OpenManifest(path / "manifest.jsonl", whole_images);
   } else if (IsDir(path / "imagefolder")) {
-    return OpenDataset((path / "imagefolder").string());
+    return OpenDataset((path / "imagefolder").string(), whole_images);
   } else if (!ClassDir(path, "OK").empty() || !ClassDir(path, "NG").empty()) {
     ds.root = path.string();
     ds.layout = "imagefolder";
@@ -223,19 +300,27 @@ Dataset OpenDataset(const std::string& path_text) {
   } else if (IsDir(path / "train/good") || IsDir(path / "test/good")) {
     ds.root = path.string();
     ds.layout = "mvtec";
-    if (IsDir(path / "train/good")) AddFolder(path, path / "train/good", 0, "train", &ds.items);
+    if (IsDir(path / "train/good")) {
+      AddFolder(path, path / "train/good", 0, "train", "", &ds.items);
+    }
     if (IsDir(path / "test")) {
-      std::vector<fs::path> dirs;
-      for (const auto& e : fs::directory_iterator(path / "test", ec)) {
-        if (e.is_directory()) dirs.push_back(e.path());
-      }
-      std::sort(dirs.begin(), dirs.end());
-      for (const auto& d : dirs) {
-        AddFolder(path, d, d.filename() == "good" ? 0 : 1, "test", &ds.items);
+      for (const auto& d : SubdirsOf(path / "test")) {
+        const std::string type = d.filename().string();
+        const size_t first = ds.items.size();
+        AddFolder(path, d, type == "good" ? 0 : 1, "test", type, &ds.items);
+        // MVTec's masks: ground_truth/<type>/NAME_mask.png.
+        for (size_t i = first; i < ds.items.size(); ++i) {
+          Item& it = ds.items[i];
+          const fs::path gt =
+              path / "ground_truth" / type / (fs::path(it.path).stem().string() + "_mask.png");
+          if (it.label == 1 && it.mask_paths.empty() && fs::exists(gt, ec)) {
+            it.mask_paths = {gt.string()};
+          }
+        }
       }
     }
   } else if (IsDir(path / "mvtec")) {
-    return OpenDataset((path / "mvtec").string());
+    return OpenDataset((path / "mvtec").string(), whole_images);
   } else {
     bool any = false;
     ds.root = path.string();
@@ -332,6 +417,147 @@ std::vector<Item> TestItems(const Dataset& ds) {
   return test.empty() ? ds.items : test;
 }
 
+void TileOptions::Check() const {
+  FF_CHECK_OPTION(size == 0 || (size >= 8 && size <= 8192), "tiles",
+                  "give a tile side of 8..8192 pixels (or none)");
+  FF_CHECK_OPTION(stride >= 0 && stride <= size, "tiles",
+                  "give a stride of 1..SIZE pixels (SIZE:STRIDE; tiles must not leave gaps)");
+  FF_CHECK_OPTION(ng_min_pixels >= 1, "tiles.ng_min_pixels", "use at least one defect pixel");
+}
+
+TileOptions ParseTiles(const std::string& text) {
+  TileOptions t;
+  if (text == "none" || text == "0") return t;
+  const auto colon = text.find(':');
+  auto parse = [&](const std::string& v) {
+    char* end = nullptr;
+    const long n = std::strtol(v.c_str(), &end, 10);
+    if (v.empty() || end == nullptr || *end != '\0' || n <= 0 || n > 8192) {
+      throw Error("bad tile size '" + text + "'", "--tiles",
+                  "give SIZE or SIZE:STRIDE in pixels, e.g. --tiles 128 or --tiles 128:64, or "
+                  "none");
+    }
+    return static_cast<int>(n);
+  };
+  t.size = parse(text.substr(0, colon));
+  if (colon != std::string::npos) t.stride = parse(text.substr(colon + 1));
+  t.Check();
+  return t;
+}
+
+std::string TilesText(const TileOptions& t) {
+  if (!t.enabled()) return "none";
+  return std::to_string(t.size) + ":" + std::to_string(t.step());
+}
+
+std::vector<cv::Rect> TileRects(int width, int height, const TileOptions& t) {
+  FF_CHECK(t.enabled() && width > 0 && height > 0);
+  auto origins = [&](int extent) {
+    if (extent <= t.size) return std::vector<int>{0};
+    return dataset::PatchOrigins(extent, t.size, t.step(), /*cover_edges=*/true);
+  };
+  std::vector<cv::Rect> rects;
+  for (const int y : origins(height)) {
+    for (const int x : origins(width)) rects.emplace_back(x, y, t.size, t.size);
+  }
+  return rects;
+}
+
+namespace {
+
+// The region of `item` that is tiled: its crop, or the whole image.
+cv::Rect TiledRegion(const Item& item, const cv::Mat& image) {
+  if (item.crop.empty()) return {0, 0, image.cols, image.rows};
+  return item.crop;
+}
+
+Item TileOf(const Item& image, const cv::Rect& region, const cv::Rect& tile, int index) {
+  Item t = image;
+  t.crop = tile + region.tl();
+  t.pad = tile.x + tile.width > region.width || tile.y + tile.height > region.height;
+  char suffix[16];
+  std::snprintf(suffix, sizeof(suffix), "#t%03d", index);
+  t.name = image.name + suffix;
+  t.group = image.name;
+  t.mask_paths.clear();
+  return t;
+}
+
+}  // namespace
+
+std::vector<Item> TileItems(const std::vector<Item>& images, const TileOptions& tiles) {
+  std::vector<Item> out;
+  for (const auto& image : images) {
+    const cv::Mat raw = image::Read(image.path);
+    const cv::Rect region = TiledRegion(image, raw);
+    const auto rects = TileRects(region.width, region.height, tiles);
+    for (size_t k = 0; k < rects.size(); ++k) {
+      out.push_back(TileOf(image, region, rects[k], static_cast<int>(k)));
+    }
+  }
+  return out;
+}
+
+std::vector<Item> LabelledTiles(const std::vector<Item>& images, const TileOptions& tiles,
+                                int64_t* unlabelled_ng) {
+  std::vector<Item> out;
+  for (const auto& image : images) {
+    if (image.label == 1 && image.mask_paths.empty()) {
+      if (unlabelled_ng != nullptr) ++*unlabelled_ng;
+      continue;
+    }
+    const cv::Mat raw = image::Read(image.path);
+    const cv::Rect region = TiledRegion(image, raw);
+    cv::Mat mask = cv::Mat::zeros(raw.rows, raw.cols, CV_8U);
+    for (const auto& mp : image.mask_paths) {
+      cv::Mat m = image::Read(mp);
+      if (m.rows != raw.rows || m.cols != raw.cols) {
+        throw Error("the defect mask is " + std::to_string(m.cols) + "x" + std::to_string(m.rows) +
+                        " but its image " + image.path + " is " + std::to_string(raw.cols) + "x" +
+                        std::to_string(raw.rows),
+                    mp, "give each image a mask of its own size");
+      }
+      if (m.channels() > 1) cv::extractChannel(m, m, 0);
+      mask.setTo(255, m != 0);
+    }
+    mask = mask(region & cv::Rect(0, 0, raw.cols, raw.rows));
+    const int64_t total = image.label == 1 ? cv::countNonZero(mask) : 0;
+    const int64_t need = std::min<int64_t>(tiles.ng_min_pixels, std::max<int64_t>(total, 1));
+    const auto rects = TileRects(region.width, region.height, tiles);
+    for (size_t k = 0; k < rects.size(); ++k) {
+      Item t = TileOf(image, region, rects[k], static_cast<int>(k));
+      const int64_t defect =
+          total == 0 ? 0 : cv::countNonZero(mask(rects[k] & cv::Rect(0, 0, mask.cols, mask.rows)));
+      if (defect == 0) {
+        t.label = 0;
+        t.depth_um = std::numeric_limits<double>::quiet_NaN();
+        t.types.clear();
+      } else if (defect >= need) {
+        t.label = 1;
+      } else {
+        continue;  // a sliver of a defect: neither clearly OK nor NG
+      }
+      out.push_back(std::move(t));
+    }
+  }
+  return out;
+}
+
+std::vector<double> MaxOverTiles(const std::vector<Item>& images, const std::vector<Item>& tiles,
+                                 const std::vector<double>& tile_scores) {
+  FF_CHECK(tiles.size() == tile_scores.size());
+  std::map<std::string, size_t> index;
+  for (size_t k = 0; k < images.size(); ++k) index[images[k].name] = k;
+  std::vector<double> out(images.size(), -kInf);
+  for (size_t i = 0; i < tiles.size(); ++i) {
+    const auto it = index.find(tiles[i].group);
+    FF_CHECK_MSG(it != index.end(), "a tile of an image not in the set");
+    out[it->second] = std::max(out[it->second], tile_scores[i]);
+  }
+  for (const double v : out) FF_CHECK_MSG(std::isfinite(v), "an image without tiles");
+  return out;
+}
+
 InputSpec MakeInputSpec(int size, int channels, bool normal_map) {
   InputSpec s;
   s.size = size;
@@ -350,11 +576,23 @@ InputSpec MakeInputSpec(int size, int channels, bool normal_map) {
 cv::Mat LoadInput(const Item& item, const InputSpec& spec) {
   cv::Mat raw = image::Read(item.path);
   if (!item.crop.empty()) {
-    if ((item.crop & cv::Rect(0, 0, raw.cols, raw.rows)) != item.crop) {
+    const cv::Rect inside = item.crop & cv::Rect(0, 0, raw.cols, raw.rows);
+    if (inside == item.crop) {
+      raw = raw(item.crop);
+    } else if (item.pad && !inside.empty()) {
+      // A tile of an image smaller than the tile: mirrored, so that the
+      // network sees no artificial edge, at the image's own scale.
+      const bool thin = inside.width < 2 || inside.height < 2;
+      cv::Mat padded;
+      cv::copyMakeBorder(raw(inside), padded, inside.y - item.crop.y,
+                         item.crop.br().y - inside.br().y, inside.x - item.crop.x,
+                         item.crop.br().x - inside.br().x,
+                         thin ? cv::BORDER_REPLICATE : cv::BORDER_REFLECT_101);
+      raw = padded;
+    } else {
       throw Error("the patch lies outside its image", item.path,
                   "the manifest does not match the images; regenerate the dataset");
     }
-    raw = raw(item.crop);
   }
   const int depth = raw.depth();
   double scale = 1.0;

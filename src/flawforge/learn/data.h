@@ -31,8 +31,22 @@ struct Item {
   double depth_um = std::numeric_limits<double>::quiet_NaN();
   // "train", "val", "test", or empty when the dataset is not split.
   std::string split;
-  // A stable name: the path relative to the dataset root (plus "#pNNN" for a crop).
+  // A stable name: the path relative to the dataset root (plus "#pNNN" for a
+  // patch, "#tNNN" for a tile).
   std::string name;
+  // The image a tile was cut from (its item's name), so that tile scores
+  // aggregate per image; empty for an item scored on its own.
+  std::string group;
+  // Whether `crop` may reach past the image (a tile of an image smaller than
+  // the tile): the outside is filled by mirroring the image at its border.
+  bool pad = false;
+  // Defect types of an NG item, sorted: the folder of ImageFolder's
+  // NG/<type>/ and MVTec's test/<type>/, a manifest sample's defect types;
+  // empty when unknown.
+  std::vector<std::string> types;
+  // Files whose union (non-zero pixels) is the defect mask of the whole image,
+  // for labelling its tiles; empty when no mask is known.
+  std::vector<std::string> mask_paths;
 };
 
 // A dataset found on disk.
@@ -53,7 +67,14 @@ struct Dataset {
 // train|val|test/OK|NG, or a flawforge dataset's imagefolder/), or an MVTec AD
 // folder (or a flawforge dataset's mvtec/). Throws flawforge::Error on a
 // missing folder, a missing class folder, or a dataset without images.
-Dataset OpenDataset(const std::string& path);
+//
+// ImageFolder: NG images may sit in NG/ or in NG/<type>/ (the defect type, for
+// metrics per type); a defect mask beside an image, NAME_mask.png, or NAME.png
+// beside NAME.jpg (any other extension), is read as its mask, not as an image.
+// MVTec AD: ground_truth/<type>/NAME_mask.png gives the masks.
+// `whole_images`: a manifest gives one item per sample (its full image, with
+// its defect masks and types) instead of one per patch, for tiling.
+Dataset OpenDataset(const std::string& path, bool whole_images = false);
 
 // Training and validation items.
 struct TrainValSplit {
@@ -74,6 +95,55 @@ std::vector<Item> TestItems(const Dataset& dataset);
 // Number of OK and NG items.
 std::array<int64_t, 2> ClassCounts(const std::vector<Item>& items);
 
+// How images are cut into tiles at their own resolution (`--tiles
+// SIZE[:STRIDE]`): the judge sees small defects that shrinking a whole image to
+// the model's input would erase, and an image's score is the maximum over its
+// tiles.
+struct TileOptions {
+  // Tile side in pixels of the image; 0 = no tiling (whole images are resized).
+  int size = 0;
+  // Step between tile origins in pixels; 0 = size (tiles touch).
+  int stride = 0;
+  // Training labels from masks: a tile is NG when it holds at least this many
+  // defect pixels, or every defect pixel of its image when the image has
+  // fewer; OK when it holds none; left out in between.
+  int64_t ng_min_pixels = 20;
+  bool enabled() const { return size > 0; }
+  // The step in use (stride, or size when stride is 0).
+  int step() const { return stride > 0 ? stride : size; }
+  // Throws flawforge::Error naming the bad field.
+  void Check() const;
+};
+// Parses "SIZE", "SIZE:STRIDE" or "none"; throws flawforge::Error.
+TileOptions ParseTiles(const std::string& text);
+// "SIZE:STRIDE", or "none" when tiling is off.
+std::string TilesText(const TileOptions& tiles);
+
+// The tiles of a width x height image, row-major. Along each axis tiles start
+// every step() pixels; the last one is moved back to end at the border, so
+// every pixel is covered. An axis shorter than the tile gets one tile from 0
+// that reaches past the border (padded by mirroring when loaded).
+std::vector<cv::Rect> TileRects(int width, int height, const TileOptions& tiles);
+
+// Every tile of every item (of its crop, when it has one), labelled as its
+// image, named "<image name>#tNNN", grouped by the image's name: for scoring,
+// where an image's score is the maximum over its tiles. Reads each image's size.
+std::vector<Item> TileItems(const std::vector<Item>& images, const TileOptions& tiles);
+
+// Training tiles with labels of their own: every tile of an OK image is OK;
+// an NG image with masks gives NG tiles (TileOptions::ng_min_pixels) and OK
+// tiles (no defect pixel); an NG image without masks gives no tile, because
+// nothing says which of its tiles show the defect (its count is added to
+// `unlabelled_ng`). Throws flawforge::Error on a mask whose size differs from
+// its image's.
+std::vector<Item> LabelledTiles(const std::vector<Item>& images, const TileOptions& tiles,
+                                int64_t* unlabelled_ng);
+
+// Per-image scores from tile scores: the maximum over each image's tiles
+// (tiles[i].group == images[k].name). FF_CHECKs that every image has a tile.
+std::vector<double> MaxOverTiles(const std::vector<Item>& images, const std::vector<Item>& tiles,
+                                 const std::vector<double>& tile_scores);
+
 // How an image becomes model input.
 struct InputSpec {
   // Square side the image is resized to, pixels.
@@ -91,7 +161,8 @@ struct InputSpec {
 // The InputSpec for `size`, `channels` and `normal_map`, with the normalisation that goes with it.
 InputSpec MakeInputSpec(int size, int channels, bool normal_map);
 
-// Decodes `item` (8/16-bit or float, 1/3/4 channels), crops, resizes to
+// Decodes `item` (8/16-bit or float, 1/3/4 channels), crops (padding by
+// mirroring where a tile's crop reaches past the image), resizes to
 // spec.size and returns float HWC in [0, 1] with spec.channels channels, RGB
 // order. Throws flawforge::Error on an unreadable image or mismatched channels.
 cv::Mat LoadInput(const Item& item, const InputSpec& spec);

@@ -4,7 +4,9 @@
 
 #include <cmath>
 #include <functional>
+#include <map>
 #include <opencv2/imgcodecs.hpp>
+#include <tuple>
 
 #include "flawforge/dataset/manifest.h"
 #include "flawforge/image/io.h"
@@ -136,6 +138,183 @@ TEST(OpenDataset, ImageFolder) {
   EXPECT_EQ(TestItems(ds).size(), 3u);
 }
 
+TEST(OpenDataset, ImageFolderDefectTypesAndMasksBeside) {
+  ScratchDir dir;
+  WritePng(dir / "OK/a.png", Solid(10));
+  WritePng(dir / "NG/plain.png", Solid(200));
+  WritePng(dir / "NG/Blowhole/b1.jpg", Solid(100));
+  WritePng(dir / "NG/Blowhole/b1.png", Solid(255, 8, CV_8UC1));  // NAME.png beside NAME.jpg
+  WritePng(dir / "NG/Blowhole/b2.png", Solid(100));
+  WritePng(dir / "NG/Crack/c1.png", Solid(100));
+  WritePng(dir / "NG/Crack/c1_mask.png", Solid(255, 8, CV_8UC1));
+  WritePng(dir / "NG/Crack/lonely_mask.png", Solid(100));  // no NAME.*: an image
+  const Dataset ds = OpenDataset(dir.path().string());
+  std::map<std::string, const Item*> by;
+  for (const auto& it : ds.items) by[it.name] = &it;
+  ASSERT_EQ(ds.items.size(), 6u);
+  ASSERT_EQ(by.count("NG/Blowhole/b1.jpg"), 1u);
+  EXPECT_EQ(by.count("NG/Blowhole/b1.png"), 0u);
+  EXPECT_EQ(by.count("NG/Crack/c1_mask.png"), 0u);
+  EXPECT_EQ(by.at("NG/Blowhole/b1.jpg")->types, std::vector<std::string>{"Blowhole"});
+  EXPECT_EQ(fs::path(by.at("NG/Blowhole/b1.jpg")->mask_paths.at(0)).filename(), "b1.png");
+  EXPECT_TRUE(by.at("NG/Blowhole/b2.png")->mask_paths.empty());
+  EXPECT_EQ(fs::path(by.at("NG/Crack/c1.png")->mask_paths.at(0)).filename(), "c1_mask.png");
+  EXPECT_EQ(by.at("NG/Crack/lonely_mask.png")->types, std::vector<std::string>{"Crack"});
+  EXPECT_TRUE(by.at("NG/plain.png")->types.empty());
+  EXPECT_EQ(by.at("NG/plain.png")->label, 1);
+  EXPECT_TRUE(by.at("OK/a.png")->types.empty());
+}
+
+TEST(Tiles, ParseAndCheck) {
+  EXPECT_EQ(ParseTiles("128").size, 128);
+  EXPECT_EQ(ParseTiles("128").step(), 128);
+  EXPECT_EQ(ParseTiles("128:64").step(), 64);
+  EXPECT_EQ(TilesText(ParseTiles("128:64")), "128:64");
+  EXPECT_FALSE(ParseTiles("none").enabled());
+  EXPECT_EQ(TilesText(TileOptions()), "none");
+  for (const char* bad : {"", "x", "128:", "128:0", "128:200", "-5", "4", "128:64:2", "12.5"}) {
+    EXPECT_THROW(ParseTiles(bad), Error) << bad;
+  }
+}
+
+TEST(Tiles, GeometryCoversEveryPixelAndEndsAtTheBorder) {
+  for (const auto& [w, h, spec] :
+       std::vector<std::tuple<int, int, std::string>>{{300, 200, "128"},
+                                                      {256, 256, "128"},
+                                                      {300, 130, "100:60"},
+                                                      {90, 500, "128"},
+                                                      {50, 40, "64"},
+                                                      {128, 129, "128:32"}}) {
+    const TileOptions t = ParseTiles(spec);
+    const auto rects = TileRects(w, h, t);
+    cv::Mat covered = cv::Mat::zeros(h, w, CV_8U);
+    for (const auto& r : rects) {
+      EXPECT_EQ(r.size(), cv::Size(t.size, t.size));
+      EXPECT_GE(r.x, 0);
+      EXPECT_GE(r.y, 0);
+      // Inside the image along every axis that is at least one tile long.
+      if (w >= t.size) {
+        EXPECT_LE(r.x + r.width, w) << spec;
+      }
+      if (h >= t.size) {
+        EXPECT_LE(r.y + r.height, h) << spec;
+      }
+      covered(r & cv::Rect(0, 0, w, h)).setTo(1);
+    }
+    EXPECT_EQ(cv::countNonZero(covered), w * h) << w << "x" << h << " " << spec;
+  }
+  // 300 px by 128: origins 0, 128 and the last moved back to end at 300.
+  const auto r = TileRects(300, 128, ParseTiles("128"));
+  ASSERT_EQ(r.size(), 3u);
+  EXPECT_EQ(r[1].x, 128);
+  EXPECT_EQ(r[2].x, 300 - 128);
+  // An exact multiple needs no extra tile; a stride of half the tile doubles them.
+  EXPECT_EQ(TileRects(256, 256, ParseTiles("128")).size(), 4u);
+  EXPECT_EQ(TileRects(256, 128, ParseTiles("128:64")).size(), 3u);
+  // Smaller than a tile: one tile, reaching past the border.
+  const auto small = TileRects(50, 40, ParseTiles("64"));
+  ASSERT_EQ(small.size(), 1u);
+  EXPECT_EQ(small[0], cv::Rect(0, 0, 64, 64));
+}
+
+TEST(Tiles, ItemsOfSmallImagesArePaddedByMirroringAndScoresTakeTheMax) {
+  ScratchDir dir;
+  cv::Mat img(6, 20, CV_8UC1);
+  for (int y = 0; y < img.rows; ++y)
+    for (int x = 0; x < img.cols; ++x) img.at<uint8_t>(y, x) = static_cast<uint8_t>(10 * y + x);
+  WritePng(dir / "a.png", img);
+  WritePng(dir / "b.png", Solid(7, 8, CV_8UC1));
+  Item a, b;
+  a.path = (dir / "a.png").string();
+  a.name = "a.png";
+  a.label = 1;
+  a.types = {"pit"};
+  b.path = (dir / "b.png").string();
+  b.name = "b.png";
+  const auto tiles = TileItems({a, b}, ParseTiles("8"));
+  // a: x origins 0, 8, 12, one row reaching past 6 rows; b: one tile.
+  ASSERT_EQ(tiles.size(), 4u);
+  EXPECT_EQ(tiles[2].crop, cv::Rect(12, 0, 8, 8));
+  EXPECT_EQ(tiles[2].group, "a.png");
+  EXPECT_EQ(tiles[2].name, "a.png#t002");
+  EXPECT_EQ(tiles[2].label, 1);
+  EXPECT_EQ(tiles[2].types, a.types);
+  EXPECT_TRUE(tiles[2].pad);
+  EXPECT_EQ(tiles[3].group, "b.png");
+  EXPECT_FALSE(tiles[3].pad);  // exactly one tile
+  const cv::Mat in = LoadInput(tiles[1], MakeInputSpec(8, 1, false));
+  ASSERT_EQ(in.size(), cv::Size(8, 8));
+  // Rows 6 and 7 mirror rows 4 and 3 (reflect-101: no repeated border row).
+  for (int x = 0; x < 8; ++x) {
+    EXPECT_FLOAT_EQ(in.at<float>(5, x), img.at<uint8_t>(5, 8 + x) / 255.0f);
+    EXPECT_FLOAT_EQ(in.at<float>(6, x), img.at<uint8_t>(4, 8 + x) / 255.0f);
+    EXPECT_FLOAT_EQ(in.at<float>(7, x), img.at<uint8_t>(3, 8 + x) / 255.0f);
+  }
+  // A crop past the image without `pad` is still an error.
+  Item outside = tiles[1];
+  outside.pad = false;
+  EXPECT_THROW(LoadInput(outside, MakeInputSpec(8, 1, false)), Error);
+  EXPECT_EQ(MaxOverTiles({a, b}, tiles, {0.2, 0.9, 0.4, 0.3}), (std::vector<double>{0.9, 0.3}));
+}
+
+TEST(Tiles, TrainingLabelsComeFromMasks) {
+  ScratchDir dir;
+  // 48 x 16, tiles of 16: three tiles. The defect covers 30 pixels in tile 0,
+  // 2 pixels in tile 1 (a sliver: left out), none in tile 2.
+  WritePng(dir / "ng.png", Solid(100, 48, CV_8UC1)(cv::Rect(0, 0, 48, 16)));
+  cv::Mat mask = cv::Mat::zeros(16, 48, CV_8UC1);
+  mask(cv::Rect(1, 1, 15, 2)).setTo(255);  // 30 px in tile 0
+  mask(cv::Rect(16, 1, 1, 2)).setTo(255);  // 2 px in tile 1
+  WritePng(dir / "ng_mask.png", mask);
+  // A small defect (6 px < ng_min_pixels 20): the tile holding all of it is NG.
+  WritePng(dir / "small.png", Solid(100, 16, CV_8UC1));
+  cv::Mat small_mask = cv::Mat::zeros(16, 16, CV_8UC1);
+  small_mask(cv::Rect(3, 3, 3, 2)).setTo(255);
+  WritePng(dir / "small_mask.png", small_mask);
+  WritePng(dir / "ok.png", Solid(100, 32, CV_8UC1));
+  WritePng(dir / "nomask.png", Solid(100, 32, CV_8UC1));
+  WritePng(dir / "wrong_mask.png", Solid(255, 8, CV_8UC1));
+  auto item = [&](const std::string& n, int label, const std::string& mask_name) {
+    Item it;
+    it.path = (dir / n).string();
+    it.name = n;
+    it.label = label;
+    it.depth_um = label ? 30.0 : std::nan("");
+    if (!mask_name.empty()) it.mask_paths = {(dir / mask_name).string()};
+    return it;
+  };
+  int64_t unlabelled = 0;
+  const auto tiles =
+      LabelledTiles({item("ng.png", 1, "ng_mask.png"), item("small.png", 1, "small_mask.png"),
+                     item("ok.png", 0, ""), item("nomask.png", 1, "")},
+                    ParseTiles("16"), &unlabelled);
+  EXPECT_EQ(unlabelled, 1);  // nomask.png: its tiles cannot be labelled
+  std::map<std::string, int> label;
+  for (const auto& t : tiles) label[t.name] = t.label;
+  const std::map<std::string, int> want = {
+      {"ng.png#t000", 1}, {"ng.png#t002", 0}, {"small.png#t000", 1}, {"ok.png#t000", 0},
+      {"ok.png#t001", 0}, {"ok.png#t002", 0}, {"ok.png#t003", 0}};
+  EXPECT_EQ(label, want);
+  for (const auto& t : tiles) {
+    if (t.label == 0) {
+      EXPECT_TRUE(std::isnan(t.depth_um)) << t.name;
+    }
+  }
+  // More defect pixels are needed with a higher ng_min_pixels: tile 0 (30 px) drops out at 40.
+  TileOptions strict = ParseTiles("16");
+  strict.ng_min_pixels = 40;
+  const auto s = LabelledTiles({item("ng.png", 1, "ng_mask.png")}, strict, nullptr);
+  ASSERT_EQ(s.size(), 1u);
+  EXPECT_EQ(s[0].name, "ng.png#t002");
+  // A mask of the wrong size is an error that names the mask.
+  try {
+    LabelledTiles({item("ng.png", 1, "wrong_mask.png")}, ParseTiles("16"), nullptr);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("wrong_mask.png"), std::string::npos) << e.what();
+  }
+}
+
 TEST(OpenDataset, BadFoldersAreErrors) {
   ScratchDir dir;
   EXPECT_THROW(OpenDataset((dir / "missing").string()), Error);
@@ -187,6 +366,15 @@ TEST(OpenDataset, MvtecLayoutAndDeterministicHoldOut) {
   ASSERT_EQ(ds.items.size(), 20u);  // masks are not items
   EXPECT_EQ(ClassCounts(ds.items)[1], 5);
   EXPECT_EQ(TestItems(ds).size(), 10u);
+  // test/<defect>/ names the type; ground_truth/<defect>/NAME_mask.png is the mask.
+  for (const auto& it : ds.items) {
+    if (it.label == 0) {
+      EXPECT_TRUE(it.types.empty()) << it.name;
+      continue;
+    }
+    EXPECT_EQ(it.types, std::vector<std::string>{"dent"}) << it.name;
+    EXPECT_EQ(it.mask_paths.size(), it.name == "test/dent/0.png" ? 1u : 0u) << it.name;
+  }
   const TrainValSplit a = SplitTrainVal(ds, 5, 0.2), b = SplitTrainVal(ds, 5, 0.2);
   ASSERT_EQ(a.val.size(), 4u);  // 3 of 15 OK, 1 of 5 NG
   EXPECT_EQ(ClassCounts(a.val)[1], 1);
@@ -283,7 +471,19 @@ TEST(OpenDataset, FlawforgeManifestWithDepthsAndNormalMaps) {
   ng.rect = cv::Rect(4, 0, 4, 4);
   ng.label = "NG";
   ng.max_depth_um = 12.5;
+  ng.types = {"pit"};
   r.patches = {ok, ng};
+  for (const char* type : {"scratch", "pit", "pit"}) {
+    dataset::DefectRecord d;
+    d.instance = static_cast<int>(r.defects.size());
+    d.type = type;
+    d.max_depth_um = 10.0 + static_cast<double>(r.defects.size());
+    r.defects.push_back(d);
+  }
+  for (const char* mask :
+       {"samples/00000/00000000_mask_00.png", "samples/00000/00000000_mask_01.png"}) {
+    r.files.push_back({mask, "z", 1});
+  }
   // The NG patch was written by the ImageFolder writer; the OK one is cropped.
   const std::string ng_rel = "imagefolder/train/NG/00000000_p001.png";
   WritePng(dir / ng_rel, cv::Mat(4, 4, CV_16UC3, cv::Scalar::all(60000)));
@@ -305,6 +505,16 @@ TEST(OpenDataset, FlawforgeManifestWithDepthsAndNormalMaps) {
   }
   const Dataset ds = OpenDataset(dir.path().string());
   EXPECT_TRUE(ds.normal_map);  // params say nothing, the meta says optical
+  EXPECT_EQ(ds.items[1].types, std::vector<std::string>{"pit"});
+  // Whole images, for tiling: one item per sample with its masks and types.
+  const Dataset whole = OpenDataset(dir.path().string(), /*whole_images=*/true);
+  ASSERT_EQ(whole.items.size(), 1u);
+  EXPECT_EQ(whole.items[0].name, r.image_path);
+  EXPECT_EQ(whole.items[0].label, 1);
+  EXPECT_DOUBLE_EQ(whole.items[0].depth_um, 12.0);
+  EXPECT_EQ(whole.items[0].types, (std::vector<std::string>{"pit", "scratch"}));
+  ASSERT_EQ(whole.items[0].mask_paths.size(), 2u);
+  EXPECT_EQ(fs::path(whole.items[0].mask_paths[1]).filename(), "00000000_mask_01.png");
   const std::vector<double> want = {0, 5, 20, std::numeric_limits<double>::infinity()};
   EXPECT_EQ(ds.depth_edges_um, want);
 }

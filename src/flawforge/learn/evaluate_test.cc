@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 #include <torch/script.h>
 
+#include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -9,6 +10,7 @@
 #include "flawforge/learn/learn_testing.h"
 #include "flawforge/learn/models.h"
 #include "flawforge/learn/train.h"
+#include "flawforge/learn/visibility.h"
 #include "flawforge/testing/cli_runner.h"
 #include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
@@ -90,6 +92,173 @@ TEST(Evaluate, EndToEndSeparableToyDataset) {
                        (dir / "y").string(), "--threshold-rule", "best"},
                       dir.path());
   EXPECT_EQ(bad_rule.exit_code, 2) << bad_rule.err;
+}
+
+// A toy ImageFolder of 80 x 48 images (six 32-px tiles each, overlapping):
+// OK = shaded noise; NG/dark and NG/bright = the same with one small blob of
+// that kind, with NAME_mask.png beside.
+void WriteTiledToy(const fs::path& root, int per_type, uint64_t seed) {
+  for (const std::string cls : {"OK", "NG/dark", "NG/bright"}) {
+    fs::create_directories(root / cls);
+    const int n = cls == "OK" ? 2 * per_type : per_type;
+    for (int i = 0; i < n; ++i) {
+      Rng rng(seed, static_cast<uint64_t>(cls.size() * 1000 + static_cast<size_t>(i)),
+              Stream::kUser);
+      cv::Mat img(48, 80, CV_8UC1);
+      for (int y = 0; y < img.rows; ++y) {
+        for (int x = 0; x < img.cols; ++x) {
+          img.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(140 + 0.3 * x + rng.Normal(0, 5));
+        }
+      }
+      char name[32];
+      std::snprintf(name, sizeof(name), "%03d", i);
+      if (cls != "OK") {
+        cv::Mat mask = cv::Mat::zeros(img.size(), CV_8UC1);
+        const cv::Point c(static_cast<int>(rng.Uniform(8, 72)),
+                          static_cast<int>(rng.Uniform(8, 40)));
+        cv::circle(mask, c, 5, cv::Scalar(255), cv::FILLED);
+        img.setTo(cls == "NG/dark" ? 30 : 250, mask);
+        ASSERT_TRUE(cv::imwrite((root / cls / (std::string(name) + "_mask.png")).string(), mask));
+      }
+      ASSERT_TRUE(cv::imwrite((root / cls / (std::string(name) + ".png")).string(), img));
+    }
+  }
+}
+
+TEST(Evaluate, TilesScoreAnImageByItsMostSuspiciousTile) {
+  ScratchDir dir;
+  WriteTiledToy(dir / "train", 10, 1);
+  WriteTiledToy(dir / "test", 4, 2);
+  // --tiles without --input-size: the tiles are seen at their own 32 px.
+  const testing::CliResult train =
+      testing::RunCli({"train", (dir / "train").string(), "-o", (dir / "model").string(), "--tiles",
+                       "32", "--width", "0.25", "--epochs", "2", "--batch", "16", "--threads", "1",
+                       "--seed", "3", "--patience", "0"},
+                      dir.path());
+  ASSERT_EQ(train.exit_code, 0) << train.err;
+  const auto model = nlohmann::json::parse(ReadFile(dir / "model/model.json"));
+  EXPECT_EQ(model.at("input").at("size"), 32);
+  EXPECT_EQ(model.at("tiles").at("size"), 32);
+  EXPECT_EQ(model.at("tiles").at("stride"), 32);
+  EXPECT_EQ(model.at("training").at("images"), 32);                // 40 images less 8 validating
+  EXPECT_GT(model.at("training").at("items").get<int>(), 6 * 20);  // tiles, not images
+
+  // evaluate tiles as the model was trained, per image.
+  EvaluateOptions e;
+  e.model_dir = (dir / "model").string();
+  e.dataset = (dir / "test").string();
+  e.output_dir = (dir / "eval").string();
+  e.threads = 1;
+  const EvaluateResult er = Evaluate(e);
+  ASSERT_EQ(er.items.size(), 16u);
+  const auto m = nlohmann::json::parse(ReadFile(dir / "eval/metrics.json"));
+  EXPECT_EQ(m.at("tiles"), "32:32");
+  EXPECT_EQ(m.at("test_tiles"), 16 * 6);
+  EXPECT_EQ(m.at("tp").get<int>() + m.at("fn").get<int>(), 8);
+  // Per type: each type's 4 NG images against the 8 OK.
+  for (const char* type : {"bright", "dark"}) {
+    ASSERT_TRUE(m.at("per_type").contains(type)) << m.at("per_type").dump();
+    EXPECT_EQ(m.at("per_type").at(type).at("ng"), 4);
+    EXPECT_EQ(m.at("per_type").at(type).at("ok"), 8);
+  }
+  const std::string html = ReadFile(dir / "eval/report.html");
+  EXPECT_NE(html.find("id=\"per-type-table\""), std::string::npos);
+  EXPECT_NE(html.find("bright"), std::string::npos);
+
+  // The image's score is the maximum of its tiles scored one by one, each
+  // written as an image of its own and given to the model untiled.
+  const Dataset test = OpenDataset((dir / "test").string());
+  std::vector<Item> tile_files;
+  std::vector<size_t> image_of;
+  for (size_t k = 0; k < test.items.size(); ++k) {
+    const cv::Mat img = cv::imread(test.items[k].path, cv::IMREAD_UNCHANGED);
+    const auto rects = TileRects(img.cols, img.rows, ParseTiles("32"));
+    ASSERT_EQ(rects.size(), 6u);
+    for (size_t t = 0; t < rects.size(); ++t) {
+      Item it;
+      it.path = (dir / "tiles" / (std::to_string(k) + "_" + std::to_string(t) + ".png")).string();
+      it.name = it.path;
+      fs::create_directories(dir / "tiles");
+      ASSERT_TRUE(cv::imwrite(it.path, img(rects[t])));
+      tile_files.push_back(it);
+      image_of.push_back(k);
+    }
+  }
+  const std::vector<double> one_by_one =
+      ScoreImages((dir / "model").string(), tile_files, "none", 1);
+  std::vector<double> max_of(test.items.size(), -1.0);
+  for (size_t i = 0; i < one_by_one.size(); ++i) {
+    max_of[image_of[i]] = std::max(max_of[image_of[i]], one_by_one[i]);
+  }
+  const std::vector<double> tiled = ScoreImages((dir / "model").string(), test.items, "", 1);
+  ASSERT_EQ(tiled.size(), test.items.size());
+  std::map<std::string, double> reported;
+  for (const auto& s : er.items) reported[s.path] = s.score;
+  bool differ_from_untiled = false;
+  const std::vector<double> untiled = ScoreImages((dir / "model").string(), test.items, "none", 1);
+  for (size_t k = 0; k < test.items.size(); ++k) {
+    EXPECT_NEAR(tiled[k], max_of[k], 1e-5) << test.items[k].name;
+    EXPECT_NEAR(reported.at(test.items[k].name), max_of[k], 1e-5) << test.items[k].name;
+    differ_from_untiled |= std::abs(untiled[k] - tiled[k]) > 1e-4;
+  }
+  EXPECT_TRUE(differ_from_untiled);  // "none" really scores whole images
+
+  // --tiles none on evaluate overrides the model's.
+  const testing::CliResult none =
+      testing::RunCli({"evaluate", (dir / "model").string(), (dir / "test").string(), "-o",
+                       (dir / "eval_none").string(), "--tiles", "none", "--threads", "1"},
+                      dir.path());
+  ASSERT_EQ(none.exit_code, 0) << none.err;
+  EXPECT_EQ(nlohmann::json::parse(ReadFile(dir / "eval_none/metrics.json")).at("tiles"), "none");
+  EXPECT_NE(none.out.find("bright"), std::string::npos) << none.out;  // per-type lines
+
+  // Training tiles need masks: an ImageFolder whose NG images have none is an error with a fix.
+  std::vector<fs::path> masks;
+  for (const auto& f : fs::recursive_directory_iterator(dir / "test")) {
+    if (f.path().stem().string().find("_mask") != std::string::npos) masks.push_back(f.path());
+  }
+  for (const auto& f : masks) fs::remove(f);
+  const testing::CliResult no_masks =
+      testing::RunCli({"train", (dir / "test").string(), "-o", (dir / "m2").string(), "--tiles",
+                       "32", "--width", "0.25", "--epochs", "1", "--threads", "1"},
+                      dir.path());
+  EXPECT_EQ(no_masks.exit_code, 2) << no_masks.err;
+  EXPECT_NE(no_masks.err.find("_mask.png"), std::string::npos) << no_masks.err;
+  const testing::CliResult bad = testing::RunCli(
+      {"train", (dir / "train").string(), "-o", (dir / "m3").string(), "--tiles", "32:64"},
+      dir.path());
+  EXPECT_EQ(bad.exit_code, 2) << bad.err;
+}
+
+// Defects the judge cannot see: NG images identical to the OK ones give a
+// validation AUROC of exactly 0.5, and tstr says so on stderr, in model.json,
+// metrics.json and the report.
+TEST(Tstr, WarnsWhenTheJudgeCannotSeeTheDefectsOfItsOwnValidationSet) {
+  ScratchDir dir;
+  // Every image the same picture: every score ties, whichever images validate.
+  WriteToyImageFolder(dir / "data", 12, 4);
+  const std::string same = ReadFile(dir / "data/OK/000.png");
+  std::vector<fs::path> files;
+  for (const char* cls : {"OK", "NG"}) {
+    for (const auto& e : fs::directory_iterator(dir / "data" / cls)) files.push_back(e.path());
+  }
+  for (const auto& f : files) WriteFileAtomic(f, same);
+  const testing::CliResult r =
+      testing::RunCli({"tstr", "--synthetic", (dir / "data").string(), "--real",
+                       (dir / "data").string(), "-o", (dir / "out").string(), "--width", "0.25",
+                       "--input-size", "32", "--epochs", "1", "--batch", "8", "--threads", "1"},
+                      dir.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("warning: the judge cannot see the defects"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("--tiles"), std::string::npos) << r.err;
+  const auto model = nlohmann::json::parse(ReadFile(dir / "out/model/model.json"));
+  EXPECT_DOUBLE_EQ(model.at("validation").at("auroc").get<double>(), 0.5);
+  ASSERT_EQ(model.at("warnings").size(), 1u);
+  EXPECT_EQ(model.at("warnings")[0].get<std::string>(), *VisibilityWarning(0.5));
+  const auto m = nlohmann::json::parse(ReadFile(dir / "out/metrics.json"));
+  ASSERT_EQ(m.at("warnings").size(), 1u);
+  EXPECT_DOUBLE_EQ(m.at("validation_auroc").get<double>(), 0.5);
+  EXPECT_NE(ReadFile(dir / "out/report.html").find("id=\"warnings\""), std::string::npos);
 }
 
 }  // namespace

@@ -16,6 +16,7 @@
 #include "flawforge/image/io.h"
 #include "flawforge/learn/data.h"
 #include "flawforge/learn/models.h"
+#include "flawforge/learn/visibility.h"
 #include "flawforge/report/report.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
@@ -137,8 +138,33 @@ std::vector<metrics::ScoredItem> ToScored(const std::vector<Item>& items,
     out[i].label = items[i].label;
     out[i].depth_um = items[i].depth_um;
     out[i].path = items[i].name;
+    out[i].types = items[i].types;
   }
   return out;
+}
+
+// Per-image scores and loss of `images`: with tiles (`loader` holds `tiles`),
+// the maximum tile probability and its cross-entropy against the image's
+// label (multiple-instance: an image is NG when any tile is); without, the
+// loader holds the images themselves.
+Scored ScoreImagesWith(ClassifierNet& net, BatchLoader& loader, int batch_size,
+                       const std::vector<Item>& images, const std::vector<Item>& tiles) {
+  Scored s = ScoreAll(net, loader, batch_size);
+  if (tiles.empty()) return s;
+  Scored out;
+  out.scores = MaxOverTiles(images, tiles, s.scores);
+  double loss = 0.0;
+  for (size_t k = 0; k < images.size(); ++k) {
+    const double p = images[k].label == 1 ? out.scores[k] : 1.0 - out.scores[k];
+    loss -= std::log(std::max(p, 1e-12));
+  }
+  out.loss = images.empty() ? 0.0 : loss / static_cast<double>(images.size());
+  return out;
+}
+
+json ToJson(const TileOptions& t) {
+  if (!t.enabled()) return nullptr;
+  return {{"size", t.size}, {"stride", t.step()}, {"ng_min_pixels", t.ng_min_pixels}};
 }
 
 std::string RuleText(const metrics::ThresholdRule& r) {
@@ -164,7 +190,8 @@ json Fingerprint(const TrainOptions& o, const ModelSpec& spec, const InputSpec& 
           {"augment", o.augment},
           {"val_fraction", o.val_fraction},
           {"patience", o.patience},
-          {"precise_bn_batches", o.precise_bn_batches}};
+          {"precise_bn_batches", o.precise_bn_batches},
+          {"tiles", ToJson(o.tiles)}};
 }
 
 json ToJson(const EpochRecord& e) {
@@ -244,6 +271,8 @@ void EpochDraws(const TrainOptions& o, const std::vector<Item>& train, int epoch
 struct LoadedModel {
   ModelSpec spec;
   InputSpec input;
+  // As trained (model.json "tiles"; off for models from before tiling).
+  TileOptions tiles;
   json meta;
   ClassifierNet net{nullptr};
 };
@@ -265,6 +294,12 @@ LoadedModel LoadModel(const std::string& model_dir) {
                             in.at("normal_map").get<bool>());
     m.input.mean = in.at("mean").get<std::array<float, 3>>();
     m.input.std = in.at("std").get<std::array<float, 3>>();
+    const json t = m.meta.value("tiles", json());
+    if (!t.is_null()) {
+      m.tiles.size = t.at("size").get<int>();
+      m.tiles.stride = t.at("stride").get<int>();
+      m.tiles.ng_min_pixels = t.at("ng_min_pixels").get<int64_t>();
+    }
   } catch (const json::exception& e) {
     throw Error(std::string("bad model description: ") + e.what(), json_path.string(),
                 "the model folder was not written by flawforge train, or is damaged");
@@ -276,6 +311,18 @@ LoadedModel LoadModel(const std::string& model_dir) {
   LoadWeights(m.net, (dir / "weights.pt").string());
   m.net->eval();
   return m;
+}
+
+// Scores of `images` under `m`: per image, the maximum over its tiles when
+// `tiles` is on. `n_scored` (if given) receives the number of inputs scored.
+std::vector<double> ScoreWithModel(LoadedModel& m, const std::vector<Item>& images,
+                                   const TileOptions& tiles, int threads, int batch_size,
+                                   int64_t* n_scored) {
+  const std::vector<Item> tile_items = tiles.enabled() ? TileItems(images, tiles) : images;
+  if (n_scored != nullptr) *n_scored = static_cast<int64_t>(tile_items.size());
+  BatchLoader loader(tile_items, m.input, ThreadsOrAll(threads), 0);
+  const std::vector<double> scores = ScoreAll(m.net, loader, batch_size).scores;
+  return tiles.enabled() ? MaxOverTiles(images, tile_items, scores) : scores;
 }
 
 int DetectChannels(const Item& item) {
@@ -314,6 +361,7 @@ void TrainOptions::Check() const {
                   "use 0 (keep the running averages) or a number of batches");
   FF_CHECK_OPTION(cache_mb >= 0, "cache-mb", "use a non-negative cache size");
   FF_CHECK_OPTION(max_epochs_this_run >= 0, "max-epochs-this-run", "use 0 (no limit) or more");
+  tiles.Check();
   threshold_rule.Check();
 }
 
@@ -374,23 +422,53 @@ TrainResult Train(const TrainOptions& opts) {
   }
   SetTorchThreads(o.threads);
 
-  const Dataset ds = OpenDataset(o.dataset);
+  const Dataset ds = OpenDataset(o.dataset, /*whole_images=*/o.tiles.enabled());
   const TrainValSplit split = SplitTrainVal(ds, o.seed, o.val_fraction);
+  // With tiles, training sees labelled tiles and validation scores images
+  // by their tiles; the split is by image, so no image straddles the two.
+  int64_t unlabelled_ng = 0;
+  const std::vector<Item> train_items =
+      o.tiles.enabled() ? LabelledTiles(split.train, o.tiles, &unlabelled_ng) : split.train;
+  const std::vector<Item> val_tiles =
+      o.tiles.enabled() ? TileItems(split.val, o.tiles) : std::vector<Item>();
+  if (o.tiles.enabled()) {
+    const auto n = ClassCounts(train_items);
+    std::ostringstream os;
+    os << "tiles " << TilesText(o.tiles) << ": " << train_items.size() << " training tiles ("
+       << n[0] << " OK, " << n[1] << " NG) from " << split.train.size() << " images, "
+       << val_tiles.size() << " validation tiles from " << split.val.size() << " images";
+    if (unlabelled_ng > 0) {
+      os << "; " << unlabelled_ng << " NG training image(s) without a mask left out";
+    }
+    if (o.input_size != o.tiles.size) {
+      os << "; tiles resized from " << o.tiles.size << " to " << o.input_size << " px";
+    }
+    Info(os.str());
+    if (n[0] == 0 || n[1] == 0) {
+      throw Error("tiling left no " + std::string(n[1] == 0 ? "NG" : "OK") +
+                      " training tile (NG tiles need defect masks: " +
+                      std::to_string(unlabelled_ng) + " NG image(s) had none)",
+                  o.dataset,
+                  "train on a flawforge dataset (its manifest has the masks), an MVTec folder "
+                  "with ground_truth/, or an ImageFolder with NAME_mask.png beside each NG "
+                  "image; or train without --tiles");
+    }
+  }
   const bool normal_map = o.normal_map == "auto" ? ds.normal_map : o.normal_map == "yes";
   int channels = o.channels;
-  if (channels == 0) channels = normal_map ? 3 : DetectChannels(split.train.front());
+  if (channels == 0) channels = normal_map ? 3 : DetectChannels(train_items.front());
   ModelSpec spec;
   spec.arch = o.arch;
   spec.width = o.width;
   spec.in_channels = channels;
   spec.dropout = o.arch == "mobilenet_v2" ? 0.2 : 0.0;
   const InputSpec input = MakeInputSpec(o.input_size, channels, normal_map);
-  const auto train_counts = ClassCounts(split.train);
+  const auto train_counts = ClassCounts(train_items);
   {
     std::ostringstream os;
     os << "training " << o.arch << " (width " << o.width << ", " << o.input_size << " px, "
        << channels << " channel(s)" << (normal_map ? ", normal maps" : "") << ") on "
-       << split.train.size() << " items (" << train_counts[0] << " OK, " << train_counts[1]
+       << train_items.size() << " items (" << train_counts[0] << " OK, " << train_counts[1]
        << " NG), validating on " << split.val.size() << " (" << split.how << ")";
     Info(os.str());
   }
@@ -402,9 +480,10 @@ TrainResult Train(const TrainOptions& opts) {
   auto optimizer = MakeOptimizer(o, net, o.lr);
 
   const int threads = ThreadsOrAll(o.threads);
-  BatchLoader train_loader(split.train, input, threads, o.cache_mb << 20);
-  BatchLoader val_loader(split.val, input, threads, o.cache_mb << 20);
-  const auto n_train = static_cast<int64_t>(split.train.size());
+  BatchLoader train_loader(train_items, input, threads, o.cache_mb << 20);
+  BatchLoader val_loader(o.tiles.enabled() ? val_tiles : split.val, input, threads,
+                         o.cache_mb << 20);
+  const auto n_train = static_cast<int64_t>(train_items.size());
   const int64_t batch = std::min<int64_t>(o.batch_size, n_train);
   const int64_t steps_per_epoch =
       std::max<int64_t>(1, n_train / batch);  // drop the last partial batch
@@ -419,6 +498,7 @@ TrainResult Train(const TrainOptions& opts) {
   TrainResult result;
   result.train_items = n_train;
   result.val_items = static_cast<int64_t>(split.val.size());
+  result.unlabelled_ng_images = unlabelled_ng;
   double best_val_loss = std::numeric_limits<double>::infinity();
   int first_epoch = 1;
   bool stopped = false;
@@ -461,7 +541,7 @@ TrainResult Train(const TrainOptions& opts) {
     torch::manual_seed(MixSeed(o.seed, static_cast<uint64_t>(epoch)));
     std::vector<int64_t> order;
     std::vector<Augment> augments;
-    EpochDraws(o, split.train, epoch, &order, &augments);
+    EpochDraws(o, train_items, epoch, &order, &augments);
     // Loader seconds (decoding, augmenting, filling, on the loader's own threads beside the
     // training step) and seconds the step waited for a batch: data loading is the bottleneck
     // only when the wait is a sizeable share of the epoch.
@@ -474,7 +554,7 @@ TrainResult Train(const TrainOptions& opts) {
                                augments.begin() + (step + 1) * batch);
       train_loader.Fill(idx, aug, x.data_ptr<float>());
       std::vector<int64_t> labels;
-      for (const int64_t i : idx) labels.push_back(split.train[static_cast<size_t>(i)].label);
+      for (const int64_t i : idx) labels.push_back(train_items[static_cast<size_t>(i)].label);
       // One batch is loaded at a time (the next starts after this one was taken).
       load_seconds +=
           std::chrono::duration<double>(std::chrono::steady_clock::now() - load_start).count();
@@ -508,7 +588,7 @@ TrainResult Train(const TrainOptions& opts) {
     const double epoch_load_seconds = load_seconds;
     RecalibrateBatchNorm(net, std::min<int64_t>(o.precise_bn_batches, steps_per_epoch),
                          [&](int64_t b) { return make_batch(b).first; });
-    const Scored val = ScoreAll(net, val_loader, o.batch_size);
+    const Scored val = ScoreImagesWith(net, val_loader, o.batch_size, split.val, val_tiles);
     EpochRecord rec;
     rec.epoch = epoch;
     rec.lr = lr;
@@ -559,10 +639,11 @@ TrainResult Train(const TrainOptions& opts) {
   // The kept model: the epoch with the lowest validation loss.
   CopyState(*best, *net);
   net->eval();
-  const Scored val = ScoreAll(net, val_loader, o.batch_size);
+  const Scored val = ScoreImagesWith(net, val_loader, o.batch_size, split.val, val_tiles);
   const std::vector<metrics::ScoredItem> val_items = ToScored(split.val, val.scores);
   result.threshold = metrics::SelectThreshold(val_items, o.threshold_rule);
   result.val_auroc = metrics::Auroc(val_items);
+  if (auto w = VisibilityWarning(result.val_auroc)) result.warnings.push_back(*w);
 
   {
     torch::serialize::OutputArchive archive;
@@ -597,6 +678,8 @@ TrainResult Train(const TrainOptions& opts) {
                        {"layout",
                         "N x C x H x W float, RGB order, (v - mean) / std with v = pixel / max "
                         "(255 for 8-bit, 65535 for 16-bit), resized to size x size"}}},
+                     {"tiles", ToJson(o.tiles)},
+                     {"warnings", result.warnings},
                      {"class_names", {"OK", "NG"}},
                      {"score", "softmax probability of class 1 (NG)"},
                      {"threshold", result.threshold},
@@ -607,13 +690,16 @@ TrainResult Train(const TrainOptions& opts) {
                        {"ng", val_counts[1]},
                        {"auroc", NumberOrNull(result.val_auroc)},
                        {"loss", val.loss},
-                       {"split", split.how}}},
+                       {"split", split.how},
+                       {"per", o.tiles.enabled() ? "image, the maximum over its tiles" : "item"}}},
                      {"training",
                       {{"dataset", fs::path(o.dataset).filename().string()},
                        {"dataset_layout", ds.layout},
                        {"items", n_train},
                        {"ok", train_counts[0]},
                        {"ng", train_counts[1]},
+                       {"images", split.train.size()},
+                       {"unlabelled_ng_images", unlabelled_ng},
                        {"options", fingerprint},
                        {"threads", threads},
                        {"best_epoch", result.best_epoch},
@@ -637,13 +723,15 @@ void EvaluateOptions::Check() const {
                     "give increasing depth edges in µm");
   }
   if (!threshold_rule.empty()) ParseThresholdRule(threshold_rule);
+  if (!tiles.empty()) ParseTiles(tiles);
 }
 
 EvaluateResult Evaluate(const EvaluateOptions& o) {
   o.Check();
   SetTorchThreads(o.threads);
   LoadedModel m = LoadModel(o.model_dir);
-  const Dataset ds = OpenDataset(o.dataset);
+  const TileOptions tiles = o.tiles.empty() ? m.tiles : ParseTiles(o.tiles);
+  const Dataset ds = OpenDataset(o.dataset, /*whole_images=*/tiles.enabled());
   const std::vector<Item> items = TestItems(ds);
   InputSpec input = m.input;
   if (o.normal_map != "auto" && (o.normal_map == "yes") != input.normal_map) {
@@ -652,10 +740,14 @@ EvaluateResult Evaluate(const EvaluateOptions& o) {
             std::string(input.normal_map ? "normal maps" : "images that are not normal maps"),
         o.model_dir, "evaluate it on the same kind of images (or leave --normal-map auto)");
   }
-  BatchLoader loader(items, input, ThreadsOrAll(o.threads), 0);
-  const Scored scored = ScoreAll(m.net, loader, o.batch_size);
+  int64_t n_tiles = 0;
+  const std::vector<double> scores =
+      ScoreWithModel(m, items, tiles, o.threads, o.batch_size, &n_tiles);
   EvaluateResult result;
-  result.items = ToScored(items, scored.scores);
+  result.items = ToScored(items, scores);
+  for (const auto& w : m.meta.value("warnings", json::array())) {
+    result.warnings.push_back(w.get<std::string>());
+  }
 
   double threshold = m.meta.at("threshold").get<double>();
   std::string rule_text = m.meta.value("threshold_rule", std::string("model's"));
@@ -687,6 +779,12 @@ EvaluateResult Evaluate(const EvaluateOptions& o) {
   mj["test_items"] = items.size();
   mj["model"] = fs::path(o.model_dir).filename().string();
   mj["dataset_layout"] = ds.layout;
+  mj["tiles"] = TilesText(tiles);
+  mj["test_tiles"] = tiles.enabled() ? json(n_tiles) : json(nullptr);
+  mj["scores"] = tiles.enabled() ? "per image: the maximum over its tiles" : "per item";
+  mj["validation_auroc"] =
+      m.meta.contains("validation") ? m.meta["validation"].value("auroc", json()) : json(nullptr);
+  mj["warnings"] = result.warnings;
   WriteFileAtomic(out / "metrics.json", mj.dump(2) + "\n");
   std::string csv = "name,label,score,predicted,depth_um\n";
   for (const auto& s : result.items) {
@@ -708,6 +806,14 @@ EvaluateResult Evaluate(const EvaluateOptions& o) {
   page.provenance.emplace_back(
       "test set", o.dataset + " (" + ds.layout + ", " + std::to_string(items.size()) + " items)");
   page.provenance.emplace_back("threshold", std::to_string(threshold) + " (" + rule_text + ")");
+  page.provenance.emplace_back(
+      "tiles", tiles.enabled() ? TilesText(tiles) +
+                                     " (SIZE:STRIDE px at the images' own "
+                                     "resolution; " +
+                                     std::to_string(n_tiles) +
+                                     " tiles; an image's score is the maximum over its tiles)"
+                               : std::string("none (whole images resized to the input)"));
+  page.warnings = result.warnings;
   page.classification = result.report;
   for (const std::string outcome : {"TP", "FP", "FN", "TN"}) {
     std::vector<size_t> idx;
@@ -767,6 +873,14 @@ TstrResult RunTstr(const TstrOptions& o) {
                   {"threshold", RuleText(t.threshold_rule) + " on the training set's validation"}};
   r.evaluate = Evaluate(e);
   return r;
+}
+
+std::vector<double> ScoreImages(const std::string& model_dir, const std::vector<Item>& images,
+                                const std::string& tiles, int threads) {
+  SetTorchThreads(threads);
+  LoadedModel m = LoadModel(model_dir);
+  return ScoreWithModel(m, images, tiles.empty() ? m.tiles : ParseTiles(tiles), threads, 64,
+                        nullptr);
 }
 
 std::vector<std::vector<float>> ExtractFeatures(const std::string& model_dir,

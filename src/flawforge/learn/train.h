@@ -13,9 +13,11 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
+#include "flawforge/learn/data.h"
 #include "flawforge/learn/model_spec.h"
 #include "flawforge/metrics/classification.h"
 
@@ -30,8 +32,13 @@ struct TrainOptions {
   std::string arch = "mobilenet_v2";
   // MobileNetV2 width multiplier.
   double width = 1.0;
-  // Square input side the images are resized to, pixels.
+  // Square input side the images (or tiles) are resized to, pixels.
   int input_size = 224;
+  // Tiling at the images' own resolution (--tiles SIZE[:STRIDE]): the model
+  // learns from tiles labelled by the defect masks (see LabelledTiles) and an
+  // image's validation score is the maximum over its tiles; stored in
+  // model.json so that evaluate tiles the same way. Off by default.
+  TileOptions tiles;
   // Input channels; 0 = from the first training image (1 for grey, else 3).
   int channels = 0;
   // Passes over the training set (an upper bound with early stopping).
@@ -100,8 +107,15 @@ struct TrainResult {
   // The epoch whose weights were kept (lowest validation loss), 1-based.
   int best_epoch = 0;
   double threshold = 0.5;
+  // Validation AUROC, per image (the maximum over its tiles when tiling).
   double val_auroc = 0.0;
+  // Training items (tiles when tiling) and validation images.
   int64_t train_items = 0, val_items = 0;
+  // NG training images left out because, without a mask, their tiles cannot be labelled.
+  int64_t unlabelled_ng_images = 0;
+  // Warnings for the user (VisibilityWarning), also in model.json; the
+  // caller prints them (the CLI: on stderr).
+  std::vector<std::string> warnings;
 };
 
 // Trains a classifier on `o.dataset` and writes the model folder.
@@ -120,6 +134,9 @@ struct EvaluateOptions {
   std::string threshold_rule;
   // Normal maps: "auto" (as the model was trained), "yes", "no".
   std::string normal_map = "auto";
+  // Tiling: empty = as the model was trained (model.json), "none" = whole
+  // images, or "SIZE[:STRIDE]"; an image's score is the maximum over its tiles.
+  std::string tiles;
   // Depth-bin edges for TPR per depth bin, µm; empty = the dataset's (manifests) or none.
   std::vector<double> depth_edges_um;
   int threads = 0;
@@ -133,12 +150,21 @@ struct EvaluateOptions {
 };
 
 struct EvaluateResult {
+  // Per image: with tiles, each image's score is the maximum over its tiles.
   metrics::ClassificationReport report;
   std::vector<metrics::ScoredItem> items;
+  // The model's warnings (model.json), repeated in metrics.json and the report.
+  std::vector<std::string> warnings;
 };
 
 // Scores the test set, writes metrics.json, report.html and scores.csv.
 EvaluateResult Evaluate(const EvaluateOptions& o);
+
+// NG scores of `images` under the model in `model_dir`, one per image: with
+// `tiles` ("" = the model's, "none", "SIZE[:STRIDE]") the maximum over the
+// image's tiles (TileItems), else the image resized to the model's input.
+std::vector<double> ScoreImages(const std::string& model_dir, const std::vector<Item>& images,
+                                const std::string& tiles, int threads);
 
 // Parses "max_f1", "target_tpr:0.9" or "fixed:0.5"; throws flawforge::Error.
 metrics::ThresholdRule ParseThresholdRule(const std::string& text);

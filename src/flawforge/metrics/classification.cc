@@ -65,6 +65,7 @@ double Confusion::precision() const { return Ratio(tp, tp + fp); }
 double Confusion::f1() const { return Ratio(2 * tp, 2 * tp + fp + fn); }
 
 double DepthBin::tpr() const { return Ratio(detected, ng); }
+double TypeMetrics::tpr() const { return Ratio(detected, ng); }
 
 Confusion ConfusionAt(const std::vector<ScoredItem>& items, double threshold) {
   CheckItems(items);
@@ -210,6 +211,38 @@ std::vector<DepthBin> TprByDepthBin(const std::vector<ScoredItem>& items, double
   return bins;
 }
 
+std::vector<TypeMetrics> MetricsByType(const std::vector<ScoredItem>& items, double threshold) {
+  CheckItems(items);
+  std::vector<std::string> types;
+  for (const auto& it : items) {
+    if (it.label == 1) types.insert(types.end(), it.types.begin(), it.types.end());
+  }
+  std::sort(types.begin(), types.end());
+  types.erase(std::unique(types.begin(), types.end()), types.end());
+  std::vector<ScoredItem> ok;
+  for (const auto& it : items) {
+    if (it.label == 0) ok.push_back(it);
+  }
+  std::vector<TypeMetrics> out;
+  for (const auto& type : types) {
+    TypeMetrics m;
+    m.type = type;
+    m.ok = static_cast<int64_t>(ok.size());
+    std::vector<ScoredItem> subset = ok;
+    for (const auto& it : items) {
+      if (it.label != 1 || std::find(it.types.begin(), it.types.end(), type) == it.types.end()) {
+        continue;
+      }
+      ++m.ng;
+      if (it.score >= threshold) ++m.detected;
+      subset.push_back(it);
+    }
+    m.auroc = Auroc(subset);
+    out.push_back(std::move(m));
+  }
+  return out;
+}
+
 ClassificationReport EvaluateScores(const std::vector<ScoredItem>& items, double threshold,
                                     const std::vector<double>& depth_edges_um) {
   ClassificationReport r;
@@ -220,6 +253,7 @@ ClassificationReport EvaluateScores(const std::vector<ScoredItem>& items, double
   r.roc = RocCurve(items);
   r.pr = PrCurve(items);
   if (!depth_edges_um.empty()) r.depth_bins = TprByDepthBin(items, threshold, depth_edges_um);
+  r.by_type = MetricsByType(items, threshold);
   return r;
 }
 
@@ -261,6 +295,15 @@ nlohmann::json ToJson(const ClassificationReport& report) {
                     {"tpr", Num(b.tpr())}});
   }
   j["tpr_by_depth_bin"] = bins;
+  nlohmann::json per_type = nlohmann::json::object();
+  for (const auto& t : report.by_type) {
+    per_type[t.type] = {{"ng", t.ng},
+                        {"detected", t.detected},
+                        {"ok", t.ok},
+                        {"tpr", Num(t.tpr())},
+                        {"auroc", Num(t.auroc)}};
+  }
+  j["per_type"] = per_type;
   // The first point's threshold (above every score) is null.
   j["roc"] = {{"fpr", Array(report.roc.x)},
               {"tpr", Array(report.roc.y)},

@@ -24,6 +24,9 @@ struct ScoredItem {
   double depth_um = std::numeric_limits<double>::quiet_NaN();
   // Where the item came from (image path); for the report's gallery.
   std::string path;
+  // Defect types of an NG item (sorted, e.g. {"Blowhole"}), for metrics per
+  // type; empty when unknown. Ignored for OK items.
+  std::vector<std::string> types;
 };
 
 // Counts at one threshold, and the rates derived from them (NaN where the
@@ -84,6 +87,21 @@ struct DepthBin {
 std::vector<DepthBin> TprByDepthBin(const std::vector<ScoredItem>& items, double threshold,
                                     const std::vector<double>& edges_um);
 
+// One defect type's NG items against every OK item of the set: how well the
+// classifier catches that kind of defect (an NG item of several types counts
+// for each).
+struct TypeMetrics {
+  std::string type;
+  int64_t ng = 0;        // NG items of this type
+  int64_t detected = 0;  // of which predicted NG at the threshold
+  int64_t ok = 0;        // OK items they were ranked against
+  double tpr() const;    // NaN when ng == 0
+  // AUROC of this type's NG items against all OK items; NaN without OK items.
+  double auroc = 0.0;
+};
+// Metrics per defect type, in type order; empty when no NG item names a type.
+std::vector<TypeMetrics> MetricsByType(const std::vector<ScoredItem>& items, double threshold);
+
 // Everything `flawforge evaluate` reports about one scored test set.
 struct ClassificationReport {
   double threshold = 0.5;
@@ -92,13 +110,16 @@ struct ClassificationReport {
   double auroc = 0.0, average_precision = 0.0;
   Curve roc, pr;
   std::vector<DepthBin> depth_bins;
+  std::vector<TypeMetrics> by_type;
 };
 ClassificationReport EvaluateScores(const std::vector<ScoredItem>& items, double threshold,
                                     const std::vector<double>& depth_edges_um);
 
 // metrics.json content: keys tp, fn, fp, tn, tpr, fpr, precision, f1, auroc,
 // average_precision, threshold, tpr_by_depth_bin (a list of
-// {lo_um, hi_um, ng, detected, tpr}), plus roc / pr curves; NaN as null.
+// {lo_um, hi_um, ng, detected, tpr}), per_type (an object keyed by defect type
+// of {ng, detected, ok, tpr, auroc}; empty when no item names a type), plus
+// roc / pr curves; NaN as null.
 nlohmann::json ToJson(const ClassificationReport& report);
 
 }  // namespace flawforge::metrics

@@ -144,6 +144,39 @@ TEST(Classification, TprByDepthBin) {
   EXPECT_THROW(TprByDepthBin(items, 0.5, {10}), Error);
 }
 
+TEST(Classification, MetricsPerTypeRankEachTypeAgainstEveryOk) {
+  // OK 0.1, 0.4, 0.6; pit NG 0.8, 0.5; scratch NG 0.3; one NG of both types 0.7;
+  // one NG without a type (counted in the totals only).
+  auto items =
+      Items({{0.1, 0}, {0.4, 0}, {0.6, 0}, {0.8, 1}, {0.5, 1}, {0.3, 1}, {0.7, 1}, {0.9, 1}});
+  items[3].types = {"pit"};
+  items[4].types = {"pit"};
+  items[5].types = {"scratch"};
+  items[6].types = {"pit", "scratch"};
+  items[0].types = {"ignored on OK"};
+  const auto by = MetricsByType(items, 0.55);
+  ASSERT_EQ(by.size(), 2u);
+  EXPECT_EQ(by[0].type, "pit");
+  EXPECT_EQ(by[0].ng, 3);
+  EXPECT_EQ(by[0].ok, 3);
+  EXPECT_EQ(by[0].detected, 2);  // 0.8 and 0.7
+  EXPECT_DOUBLE_EQ(by[0].tpr(), 2.0 / 3.0);
+  // pit {0.8, 0.5, 0.7} against OK {0.1, 0.4, 0.6}: 8 of 9 pairs ranked right.
+  EXPECT_DOUBLE_EQ(by[0].auroc, 8.0 / 9.0);
+  EXPECT_EQ(by[1].type, "scratch");
+  EXPECT_EQ(by[1].ng, 2);
+  EXPECT_EQ(by[1].detected, 1);
+  // scratch {0.3, 0.7} against OK: 0.3 beats 0.1 only (1 of 3), 0.7 beats all (3).
+  EXPECT_DOUBLE_EQ(by[1].auroc, 4.0 / 6.0);
+  const auto j = ToJson(EvaluateScores(items, 0.55, {}));
+  EXPECT_EQ(j["per_type"]["pit"]["ng"], 3);
+  EXPECT_DOUBLE_EQ(j["per_type"]["scratch"]["tpr"].get<double>(), 0.5);
+  EXPECT_FALSE(j["per_type"].contains("ignored on OK"));
+  // Without types: an empty object; without OK items: AUROC null.
+  EXPECT_TRUE(ToJson(EvaluateScores(Items({{0.2, 0}, {0.9, 1}}), 0.5, {}))["per_type"].empty());
+  EXPECT_TRUE(std::isnan(MetricsByType({items[3]}, 0.5)[0].auroc));
+}
+
 TEST(Classification, BadLabelIsError) {
   EXPECT_THROW(Auroc(Items({{0.1, 2}})), Error);
   EXPECT_THROW(ConfusionAt(Items({{std::nan(""), 1}}), 0.5), Error);

@@ -403,6 +403,8 @@ td.num{text-align:right;font-variant-numeric:tabular-nums}
 .outcome-TP img,.outcome-TN img{border-color:#1f6fb2}
 .outcome-FP img,.outcome-FN img{border-color:#d9480f}
 .path{color:#777;word-break:break-all}
+.warning{background:#fff4e6;border-color:#f08c00;color:#5c3200}
+.warning h2{color:#c2410c}
 footer{color:#888;font-size:11px;text-align:center;margin-top:24px}
 )css";
 
@@ -426,6 +428,12 @@ std::string RenderReportHtml(const ReportInput& input) {
     << FLAWFORGE_VERSION
     << " · binary inspection: NG = defective (positive class), OK = good · an item is flagged "
        "NG when its score ≥ the threshold</p></header><main>";
+
+  if (!input.warnings.empty()) {
+    s << "<section id=\"warnings\" class=\"warning\"><h2>Warning</h2>";
+    for (const auto& w : input.warnings) s << "<p class=\"warning-text\">" << Escape(w) << "</p>";
+    s << "</section>";
+  }
 
   // Headline figures.
   s << "<section id=\"summary\"><h2>Summary at the operating threshold</h2><p class=\"note\">"
@@ -489,6 +497,21 @@ std::string RenderReportHtml(const ReportInput& input) {
     s << DepthChart(r);
   }
   s << "</section>";
+
+  if (!r.by_type.empty()) {
+    s << "<section id=\"per-type\"><h2>Detection by defect type</h2><p class=\"note\">Each "
+         "type's NG items against every OK item: TPR at the operating threshold, and AUROC as if "
+         "the test set held only that type of defect (an item of several types counts for "
+         "each).</p><table id=\"per-type-table\"><tr><th>Defect type</th><th>NG items</th>"
+         "<th>Detected</th><th>TPR</th><th>AUROC (vs. "
+      << Count(r.by_type.front().ok) << " OK)</th></tr>";
+    for (const auto& t : r.by_type) {
+      s << "<tr><td>" << Escape(t.type) << "</td><td class=\"num\">" << Count(t.ng)
+        << "</td><td class=\"num\">" << Count(t.detected) << "</td><td class=\"num\">"
+        << Percent(t.tpr()) << "</td><td class=\"num\">" << Number(t.auroc) << "</td></tr>";
+    }
+    s << "</table></section>";
+  }
 
   s << Gallery(input.gallery);
 

@@ -1,7 +1,7 @@
 // report.html: one self-contained page (inline SVG and inline images, no
 // network) that a quality engineer can read: the confusion matrix, ROC and PR
-// curves, the TPR-by-depth bar chart, a metric table and a gallery of
-// TP / FP / FN / TN patches.
+// curves, the TPR-by-depth bar chart, TPR and AUROC per defect type, a metric
+// table, warnings, and a gallery of TP / FP / FN / TN patches.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -36,6 +36,9 @@ struct ReportInput {
   std::vector<std::pair<std::string, std::string>> extra_metrics;
   // At most a few per outcome; chosen by the caller.
   std::vector<GalleryItem> gallery;
+  // Warnings shown at the top of the page (e.g. the judge could not see the
+  // defects of its own validation set).
+  std::vector<std::string> warnings;
 };
 
 // The page as a string.

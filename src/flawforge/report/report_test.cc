@@ -28,6 +28,7 @@ ReportInput SyntheticInput() {
       it.score = 0.6 * u;
     }
     it.path = "real/patch_" + std::to_string(i) + ".png";
+    if (it.label == 1) it.types = {i % 10 == 0 ? "blow<hole>" : "crack"};
     items.push_back(it);
   }
   const double inf = std::numeric_limits<double>::infinity();
@@ -38,6 +39,7 @@ ReportInput SyntheticInput() {
   in.provenance = {{"model", "runs/mobilenet_v2"},
                    {"feature extractor", "inception.pt (sha256 ab12)"}};
   in.extra_metrics = {{"SSIM (mean)", "0.7961"}, {"FID", "41.2"}};
+  in.warnings = {"the judge cannot see the defects"};
   const char* outcomes[] = {"TP", "FP", "FN", "TN"};
   for (int k = 0; k < 8; ++k) {
     GalleryItem g;
@@ -53,11 +55,28 @@ ReportInput SyntheticInput() {
 }
 
 void ExpectParts(const std::string& html) {
-  for (const char* part :
-       {"id=\"confusion-matrix\"", "id=\"roc-curve\"", "id=\"pr-curve\"", "id=\"tpr-by-depth\"",
-        "id=\"metric-table\"", "id=\"gallery\"", "id=\"provenance\"", "class=\"operating-point\"",
-        "outcome-TP", "outcome-FP", "outcome-FN", "outcome-TN", "data:image/png;base64,",
-        "False positive rate", "Maximum defect depth (µm)", "SSIM (mean)", "inception.pt"}) {
+  for (const char* part : {"id=\"confusion-matrix\"",
+                           "id=\"roc-curve\"",
+                           "id=\"pr-curve\"",
+                           "id=\"tpr-by-depth\"",
+                           "id=\"metric-table\"",
+                           "id=\"gallery\"",
+                           "id=\"provenance\"",
+                           "class=\"operating-point\"",
+                           "outcome-TP",
+                           "outcome-FP",
+                           "outcome-FN",
+                           "outcome-TN",
+                           "data:image/png;base64,",
+                           "False positive rate",
+                           "Maximum defect depth (µm)",
+                           "SSIM (mean)",
+                           "inception.pt",
+                           "id=\"per-type-table\"",
+                           "blow&lt;hole&gt;",
+                           "crack",
+                           "id=\"warnings\"",
+                           "the judge cannot see the defects"}) {
     EXPECT_NE(html.find(part), std::string::npos) << part;
   }
 }
@@ -99,6 +118,9 @@ TEST(Report, OneClassStillRenders) {
   EXPECT_NE(html.find("undefined"), std::string::npos);
   EXPECT_NE(html.find("No depth bins"), std::string::npos);
   EXPECT_EQ(html.find("nan"), std::string::npos);
+  // No types, no warnings: neither section.
+  EXPECT_EQ(html.find("id=\"per-type\""), std::string::npos);
+  EXPECT_EQ(html.find("id=\"warnings\""), std::string::npos);
 }
 
 TEST(Report, WriteFailsOnBadPath) {

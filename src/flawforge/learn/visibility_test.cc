@@ -1,0 +1,23 @@
+#include "flawforge/learn/visibility.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+namespace flawforge::learn {
+namespace {
+
+TEST(VisibilityWarning, OnlyBelowThePointSeven) {
+  const auto w = VisibilityWarning(0.54);
+  ASSERT_TRUE(w.has_value());
+  EXPECT_NE(w->find("cannot see the defects"), std::string::npos) << *w;
+  EXPECT_NE(w->find("0.540"), std::string::npos) << *w;
+  EXPECT_NE(w->find("--tiles"), std::string::npos) << *w;
+  EXPECT_TRUE(VisibilityWarning(0.6999).has_value());
+  EXPECT_FALSE(VisibilityWarning(kVisibleValAuroc).has_value());
+  EXPECT_FALSE(VisibilityWarning(0.95).has_value());
+  EXPECT_FALSE(VisibilityWarning(std::nan("")).has_value());
+}
+
+}  // namespace
+}  // namespace flawforge::learn
