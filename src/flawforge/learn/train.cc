@@ -643,7 +643,9 @@ TrainResult Train(const TrainOptions& opts) {
   const std::vector<metrics::ScoredItem> val_items = ToScored(split.val, val.scores);
   result.threshold = metrics::SelectThreshold(val_items, o.threshold_rule);
   result.val_auroc = metrics::Auroc(val_items);
-  if (auto w = VisibilityWarning(result.val_auroc)) result.warnings.push_back(*w);
+  if (auto w = VisibilityWarning(result.val_auroc, o.tiles.enabled())) {
+    result.warnings.push_back(*w);
+  }
 
   {
     torch::serialize::OutputArchive archive;
