@@ -20,8 +20,8 @@ struct PatchOptions {
   bool cover_edges = true;
   // A patch is NG if it holds at least this many defect pixels deeper than ng_min_depth_um.
   int64_t ng_min_pixels = 20;
-  // Depth threshold for NG pixels, µm (ignored where depth is not modelled: then any mask pixel
-  // counts).
+  // Depth threshold for NG pixels, µm (ignored where depth is not modelled, by the generator or
+  // for one instance such as a stain: then any of its mask pixels counts).
   double ng_min_depth_um = 5.0;
   // A patch is OK only if it holds no defect pixel at all; patches in between are skipped.
   // Fraction of OK patches kept (deterministic per patch), to balance classes.

@@ -27,6 +27,15 @@ std::vector<PatchRecord> CutPatches(const Sample& sample, const PatchOptions& op
   if (!options.enabled) return out;
   const cv::Mat mask = UnionMask(sample);
   const bool has_depth = !sample.depth_um.empty();
+  // Instances without a depth (stains, chips: NaN in their record) are NG
+  // wherever they are, whatever the depth layer says there.
+  cv::Mat depthless;
+  for (size_t k = 0; k < sample.masks.size(); ++k) {
+    if (has_depth && std::isnan(sample.defects[k].max_depth_um)) {
+      if (depthless.empty()) depthless = cv::Mat::zeros(mask.size(), CV_8UC1);
+      depthless |= sample.masks[k];
+    }
+  }
   const auto xs = PatchOrigins(mask.cols, options.size, options.stride, options.cover_edges);
   const auto ys = PatchOrigins(mask.rows, options.size, options.stride, options.cover_edges);
   Rng rng(seed, static_cast<uint64_t>(sample.index), Stream::kPatch);
@@ -40,10 +49,11 @@ std::vector<PatchRecord> CutPatches(const Sample& sample, const PatchOptions& op
       for (int y = y0; y < y0 + options.size; ++y) {
         const uint8_t* m = mask.ptr<uint8_t>(y);
         const float* d = has_depth ? sample.depth_um.ptr<float>(y) : nullptr;
+        const uint8_t* dl = depthless.empty() ? nullptr : depthless.ptr<uint8_t>(y);
         for (int x = x0; x < x0 + options.size; ++x) {
           if (m[x] == 0) continue;
           ++p.defect_px;
-          if (d == nullptr) {
+          if (d == nullptr || (dl != nullptr && dl[x] != 0)) {
             ++p.ng_px;
           } else {
             max_depth = std::max(max_depth, static_cast<double>(d[x]));

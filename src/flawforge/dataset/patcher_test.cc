@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 namespace flawforge::dataset {
 namespace {
 
@@ -97,6 +99,25 @@ TEST(Patcher, NoDepthUsesMaskOnly) {
   EXPECT_EQ(patches[0].label, "NG");
   EXPECT_EQ(patches[0].depth_bin, -1);
   EXPECT_TRUE(std::isnan(patches[0].max_depth_um));
+}
+
+TEST(Patcher, InstancesWithoutDepthAreNgInASampleWithDepth) {
+  // A stain has no depth (NaN in its record) although the sample's depth layer exists.
+  Sample s = MakeSample(200, 200);
+  cv::Mat mask = cv::Mat::zeros(s.image.size(), CV_8UC1);
+  mask(cv::Rect(10, 10, 10, 10)).setTo(255);
+  s.masks.push_back(mask);
+  s.defects.push_back(MakeDefectRecord(0, "stain", mask, cv::Mat(), 10));
+  ASSERT_TRUE(std::isnan(s.defects[0].max_depth_um));
+  PatchOptions o;
+  o.size = 100;
+  o.ng_min_pixels = 20;
+  const auto patches = CutPatches(s, o, 1);
+  ASSERT_EQ(patches.size(), 4u);
+  EXPECT_EQ(patches[0].label, "NG");
+  EXPECT_EQ(patches[0].ng_px, 100);
+  EXPECT_EQ(patches[0].types, (std::vector<std::string>{"stain"}));
+  EXPECT_EQ(patches[1].label, "OK");
 }
 
 }  // namespace

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
+#include <opencv2/imgproc.hpp>
 
 #include "flawforge/util/error.h"
 #include "flawforge/util/strings.h"
@@ -132,6 +133,104 @@ cv::Rect WindowAround(cv::Point2d center, double half_extent_x_px, double half_e
   const int y1 = static_cast<int>(std::ceil(center.y + half_extent_y_px)) + 2;
   if (center_in_window != nullptr) *center_in_window = center - cv::Point2d(x0, y0);
   return cv::Rect(x0, y0, x1 - x0, y1 - y0);
+}
+
+cv::Mat PartInWindow(const DefectContext& ctx, const cv::Rect& window) {
+  FF_CHECK(!ctx.image_size.empty());
+  cv::Mat part = cv::Mat::zeros(window.size(), CV_8UC1);
+  const cv::Rect inside = window & cv::Rect(cv::Point(0, 0), ctx.image_size);
+  if (inside.empty()) return part;
+  if (ctx.foreground != nullptr) {
+    FF_CHECK(ctx.foreground->type() == CV_8UC1 && ctx.foreground->size() == ctx.image_size);
+    (*ctx.foreground)(inside).copyTo(part(inside - window.tl()));
+  } else {
+    part(inside - window.tl()).setTo(255);
+  }
+  return part;
+}
+
+cv::Mat RoughPolygonCoverage(cv::Size size, cv::Point2d center, cv::Point2d along,
+                             double half_along_px, double half_across_px, int vertices,
+                             double roughness, Rng& rng) {
+  FF_CHECK(vertices >= 3);
+  const cv::Point2d across(-along.y, along.x);
+  std::vector<cv::Point2d> poly;
+  for (int k = 0; k < vertices; ++k) {
+    const double theta = 2.0 * M_PI * (k + rng.Uniform(-0.3, 0.3)) / vertices;
+    const double rho = std::max(0.2, 1.0 + roughness * rng.Uniform(-1.0, 1.0));
+    poly.push_back(center + along * (half_along_px * rho * std::cos(theta)) +
+                   across * (half_across_px * rho * std::sin(theta)));
+  }
+  // Two rounds of midpoint displacement: a fractured edge is faceted at every scale.
+  for (int round = 0; round < 2; ++round) {
+    std::vector<cv::Point2d> finer;
+    for (size_t i = 0; i < poly.size(); ++i) {
+      const cv::Point2d a = poly[i], b = poly[(i + 1) % poly.size()];
+      const cv::Point2d d = b - a;
+      const cv::Point2d normal(-d.y, d.x);  // length |d|
+      finer.push_back(a);
+      finer.push_back(0.5 * (a + b) + normal * (0.3 * roughness * rng.Uniform(-1.0, 1.0)));
+    }
+    poly = std::move(finer);
+  }
+  // Area coverage from a 4 × 4 supersampled raster. fillPoly puts integer
+  // coordinates at pixel centres, ours are at +0.5: hence the -0.5 (fine pixels).
+  constexpr int kSuper = 4;
+  constexpr int kShift = 4;  // fraction bits of fillPoly's fixed-point vertices
+  std::vector<cv::Point> fixed;
+  for (const auto& p : poly) {
+    fixed.emplace_back(static_cast<int>(std::lround((p.x * kSuper - 0.5) * (1 << kShift))),
+                       static_cast<int>(std::lround((p.y * kSuper - 0.5) * (1 << kShift))));
+  }
+  cv::Mat fine = cv::Mat::zeros(size.height * kSuper, size.width * kSuper, CV_8UC1);
+  const std::vector<std::vector<cv::Point>> polys = {fixed};
+  cv::fillPoly(fine, polys, cv::Scalar(255), cv::LINE_8, kShift);
+  cv::Mat coverage;
+  fine.convertTo(fine, CV_32FC1, 1.0 / 255.0);
+  cv::resize(fine, coverage, size, 0, 0, cv::INTER_AREA);
+  return coverage;
+}
+
+cv::Mat BackgroundFill(const DefectContext& ctx, const cv::Rect& window, double reach_px,
+                       double level, double noise, Rng& rng) {
+  FF_CHECK(ctx.image != nullptr);
+  const int channels = ctx.image->channels();
+  cv::Scalar mean = cv::Scalar::all(level), spread = cv::Scalar::all(level * noise);
+  if (ctx.foreground != nullptr) {
+    const int r = static_cast<int>(std::ceil(reach_px));
+    const cv::Rect near =
+        cv::Rect(window.x - r, window.y - r, window.width + 2 * r, window.height + 2 * r) &
+        cv::Rect(cv::Point(0, 0), ctx.image_size);
+    if (!near.empty()) {
+      const cv::Mat background = (*ctx.foreground)(near) == 0;
+      // A handful of background pixels is an edge artefact of the foreground
+      // mask, not a background to copy.
+      if (cv::countNonZero(background) >= 16) {
+        cv::meanStdDev((*ctx.image)(near), mean, spread, background);
+      }
+    }
+  }
+  cv::Mat fill(window.size(), ctx.image->type());
+  for (int y = 0; y < fill.rows; ++y) {
+    float* row = fill.ptr<float>(y);
+    for (int x = 0; x < fill.cols; ++x) {
+      const double n = rng.Normal();
+      for (int c = 0; c < channels; ++c) {
+        row[x * channels + c] = static_cast<float>(std::clamp(mean[c] + spread[c] * n, 0.0, 1.0));
+      }
+    }
+  }
+  return fill;
+}
+
+void DropFaint(cv::Mat& coverage) {
+  FF_CHECK(coverage.type() == CV_32FC1);
+  for (int y = 0; y < coverage.rows; ++y) {
+    float* row = coverage.ptr<float>(y);
+    for (int x = 0; x < coverage.cols; ++x) {
+      if (!(row[x] >= 1.0f / 512.0f)) row[x] = 0.0f;
+    }
+  }
 }
 
 }  // namespace flawforge::surface

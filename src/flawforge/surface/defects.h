@@ -1,4 +1,6 @@
-// Route-1 defect models: each draws one defect instance as a depth field.
+// Route-1 defect models: each draws one defect instance as a depth field and,
+// optionally, an albedo gain and a replacement of the pixels (see
+// DefectInstance).
 //
 // A defect model is built from one item of the recipe's `surface.defects` list
 // and draws instances from a per-instance Rng. A new defect type is one file
@@ -26,20 +28,47 @@ namespace flawforge::surface {
 // stops being measurable instead of in a halo of numerical dust.
 inline constexpr float kMinDepthUm = 0.05f;
 
+// Where a type's instances are centred: anywhere on the part (the ROI and the
+// foreground), or on the part's outline (the image border when the part fills
+// the image).
+enum class Placement { kSurface, kEdge };
+
 // What a model needs to know to draw an instance.
 struct DefectContext {
   // Centre of the instance in image pixels (x right, y down; pixel centres at +0.5).
   cv::Point2d center_px;
   // Physical size of one pixel, µm.
   double pixel_size_um = 40.0;
+  // Size of the image the instance goes into.
+  cv::Size image_size;
+  // The sample's image before this instance (linear, CV_32FC1/3), or nullptr;
+  // edge models read the background and the part's surface from it.
+  const cv::Mat* image = nullptr;
+  // Where the part is (CV_8UC1, 255 = part, image size), or nullptr when the
+  // part fills the image; beyond the image border counts as background.
+  const cv::Mat* foreground = nullptr;
+  // Edge placement: unit vector from the part toward the background at
+  // center_px (image axes, y down); (0, 0) for surface placement.
+  cv::Point2d outward;
 };
 
-// One drawn instance: depth below the undamaged surface in a local window.
+// One drawn instance in a local window. The generator applies, in this order:
+// the albedo gain, the replacement, then shades the depth. The instance mask
+// is where any of the three is active (depth > 0, gain != 1, coverage > 0).
 struct DefectInstance {
   // Window in image pixels; may extend past the image (the caller clips it).
   cv::Rect window;
   // Depth in µm (CV_32FC1, window size): >= 0, exactly 0 outside the footprint.
   cv::Mat depth_um;
+  // Optional multiplicative albedo gain (CV_32FC1, window size; exactly 1
+  // outside the footprint): stains, and the occlusion of a cavity. Empty = none.
+  cv::Mat albedo_gain;
+  // Optional coverage (CV_32FC1 in [0, 1], window size; exactly 0 outside the
+  // footprint): the pixel becomes (1 - c) · pixel + c · replacement. Empty = none.
+  cv::Mat coverage;
+  // What covered pixels become (the image's type, window size): the background
+  // for a chip, the part's surface for a burr. Set together with coverage.
+  cv::Mat replacement;
   // The parameters drawn for this instance.
   nlohmann::json params = nlohmann::json::object();
 };
@@ -70,6 +99,8 @@ class DefectModel {
   virtual DefectInstance Draw(const DefectContext& ctx, Rng& rng) const = 0;
   // The corrosion-product tint of this type's instances, or nullptr for none.
   virtual const TintOptions* tint() const { return nullptr; }
+  // Where this type's instances are centred.
+  virtual Placement placement() const { return Placement::kSurface; }
 };
 
 // Builds a model from its recipe item; reads every key it uses and runs its
@@ -113,6 +144,31 @@ void DropShallow(cv::Mat& depth_um);
 // in window coordinates.
 cv::Rect WindowAround(cv::Point2d center, double half_extent_x_px, double half_extent_y_px,
                       cv::Point2d* center_in_window);
+
+// The part in `window` (CV_8UC1, 255 = part): ctx.foreground where the window
+// lies in the image, background (0) beyond the image border; all part inside
+// the image when ctx.foreground is nullptr.
+cv::Mat PartInWindow(const DefectContext& ctx, const cv::Rect& window);
+
+// A polygon around `center` (window pixels) with `vertices` corners at radius
+// `half_along_px` along the unit direction `along` and `half_across_px` across
+// it, each corner's radius scaled by 1 ± roughness and every side broken twice
+// by midpoint displacement (a bitten, faceted outline), rasterised as area
+// coverage in [0, 1] (CV_32FC1, `size`).
+cv::Mat RoughPolygonCoverage(cv::Size size, cv::Point2d center, cv::Point2d along,
+                             double half_along_px, double half_across_px, int vertices,
+                             double roughness, Rng& rng);
+
+// What material removed at the part's edge shows (the image's type, window
+// size): the mean and spread of the background pixels (ctx.foreground == 0)
+// within `reach_px` of the window when there are enough of them, else
+// `level` (linear) with a relative pixel noise of `noise`. `rng` keys the noise.
+cv::Mat BackgroundFill(const DefectContext& ctx, const cv::Rect& window, double reach_px,
+                       double level, double noise, Rng& rng);
+
+// Sets coverage below 1/512 to exactly 0 (the footprint ends where a change
+// would round away in an 8-bit image, not in a halo of dust).
+void DropFaint(cv::Mat& coverage);
 
 }  // namespace flawforge::surface
 

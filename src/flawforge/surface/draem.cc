@@ -353,8 +353,7 @@ class DraemGenerator final : public dataset::Generator {
     }
     // One scratch per worker thread: buffers are reused across samples.
     thread_local DraemScratch scratch;
-    DraemResult r = DraemAugment(base.linear, texture, options_, augment,
-                                 input_->RoiMask(base.linear.size()), &scratch);
+    DraemResult r = DraemAugment(base.linear, texture, options_, augment, base.roi, &scratch);
 
     dataset::Sample s;
     s.index = index;

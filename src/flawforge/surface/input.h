@@ -47,8 +47,14 @@ struct InputOptions {
   std::string color_space = "srgb";
   // Physical size of one pixel in µm (sets slopes for shading and mm² areas).
   double pixel_size_um = 40.0;
-  // Optional region-of-interest mask (white = defects may go here), same size as the images.
+  // Optional region-of-interest mask (white = defects may go here), same size
+  // as the images: one file for every image, or a folder or glob of masks
+  // matched to the images by name (NAME, NAME_mask or NAME_roi for NAME.*).
   std::string roi_mask;
+  // Where the part is in each photo: "none" (the whole image), "auto" (a part
+  // brighter than its background, by Otsu threshold + morphology) or
+  // "auto_dark" (a part darker than its background).
+  std::string foreground = "none";
   // Output bit depth of the image: 0 = same as the input (8 for the built-in surface), 8 or 16.
   int bit_depth = 0;
   ProceduralOptions builtin;
@@ -61,6 +67,11 @@ InputOptions ParseInputOptions(const recipe::Dict& dict, const std::string& base
 // The base image of one sample.
 struct BaseImage {
   cv::Mat linear;  // CV_32FC1 / CV_32FC3 in [0, 1]
+  // Its region-of-interest mask (CV_8UC1, 0/255, image size), or empty for none.
+  cv::Mat roi;
+  // Where the part is (CV_8UC1, 0/255, image size), or empty when the part
+  // fills the image (foreground: none, or auto found no background).
+  cv::Mat foreground;
   std::string source;
   image::ColorSpace encoding = image::ColorSpace::kSrgb;
   int bit_depth = 8;
@@ -72,24 +83,44 @@ class InputSource {
   // throws flawforge::Error if a folder/glob matches no image.
   InputSource(InputOptions options, uint64_t seed);
 
-  // The base image of sample `index` (files are used round-robin). Throws
-  // flawforge::Error naming the file if it is corrupt or unreadable.
+  // The base image of sample `index` (files are used round-robin) with its ROI
+  // and foreground. Throws flawforge::Error naming the file if it (or its ROI
+  // mask) is corrupt, unreadable or of the wrong size.
   BaseImage Load(int64_t index) const;
-  // The ROI mask (CV_8UC1, 0/255) for an image of `size`, or an empty Mat.
-  cv::Mat RoiMask(cv::Size size) const;
 
   const InputOptions& options() const { return options_; }
   const std::vector<std::string>& files() const { return files_; }
   bool builtin() const { return files_.empty(); }
 
  private:
+  // Adds the shared ROI (checking its size) and the foreground to `b`.
+  void AddMasks(BaseImage& b) const;
+  // Throws unless `b.roi` has the image's size.
+  static void CheckRoiSize(const BaseImage& b, const std::string& roi_path);
+
   InputOptions options_;
   uint64_t seed_;
   std::vector<std::string> files_;
+  // One ROI mask for every image, or (roi_files_) one per entry of files_.
   cv::Mat roi_;
+  std::vector<std::string> roi_files_;
 };
 
 // Lists the images a folder, glob or single path names (sorted). Throws if none.
 std::vector<std::string> ResolveImages(const std::string& spec);
+
+// For each image, its mask among `masks` by file name: NAME_mask, NAME_roi or
+// NAME (any image extension) for an image NAME.ext. Throws flawforge::Error
+// naming the first image without one and the names that would match.
+std::vector<std::string> MatchMasks(const std::vector<std::string>& images,
+                                    const std::vector<std::string>& masks,
+                                    const std::string& mask_spec);
+
+// The part in a photo (linear CV_32FC1/3): Otsu threshold of the blurred grey
+// image, opening and closing, the largest region of the part's class with its
+// holes filled. `dark_part` says the part is the darker class. Returns an
+// empty Mat when the image holds no clear background (the grey levels are not
+// bimodal, or the part would cover almost all of it): the part fills the image.
+cv::Mat FindForeground(const cv::Mat& linear, bool dark_part);
 
 }  // namespace flawforge::surface
