@@ -185,7 +185,9 @@ namespace {
 // Parses {values: [...], weights: [...]} or [...] for a choice.
 void ParseChoiceLists(const Dict& owner, const std::string& key, const YAML::Node& c,
                       std::vector<YAML::Node>* values, std::vector<double>* weights) {
-  YAML::Node list = c;
+  // Copy-constructed, not assigned: assigning a YAML::Node writes through to
+  // the node it refers to (it would turn `c` into its own values list).
+  const YAML::Node list = c.IsMap() ? c["values"] : c;
   if (c.IsMap()) {
     for (const auto& kv : c) {
       const std::string k = kv.first.as<std::string>();
@@ -194,7 +196,6 @@ void ParseChoiceLists(const Dict& owner, const std::string& key, const YAML::Nod
                    "use choice: {values: [...], weights: [...]}");
       }
     }
-    list = c["values"];
     const YAML::Node w = c["weights"];
     if (w.IsDefined()) {
       if (!w.IsSequence()) owner.Fail(key, "choice weights must be a list", "weights: [1, 2]");

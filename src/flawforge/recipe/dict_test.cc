@@ -86,5 +86,16 @@ TEST(Recipe, VersionIsRequiredAndChecked) {
   EXPECT_THROW(ParseRecipe("version: 1\ncount: 0\n", "r.yaml", ""), Error);
 }
 
+TEST(Dict, ChoiceWeightsAreHonoured) {
+  const Dict d = Dict::Parse(
+      "count: {choice: {values: [0, 1], weights: [4, 1]}}\n"
+      "kind: {choice: {values: [a, b], weights: [0, 1]}}\n",
+      "r.yaml");
+  EXPECT_DOUBLE_EQ(d.GetDist("count", 0.0).Mean(), 0.2);
+  Rng rng(1, 0, Stream::kUser);
+  const Distribution kind = d.GetLabelDist("kind", "a", {"a", "b"});
+  for (int i = 0; i < 20; ++i) EXPECT_EQ(kind.SampleLabel(rng), "b");
+}
+
 }  // namespace
 }  // namespace flawforge::recipe
