@@ -31,22 +31,23 @@ surface:
       count: {choice: {values: [0, 1, 2], weights: [3, 2, 1]}}
       radius_mm: {uniform: [0.2, 0.8]}
       elongation: {uniform: [1.0, 3.0]}
-      depth_um: {uniform: [400, 1500]}
+      depth_um: {uniform: [200, 700]}
     - type: break
       count: {choice: {values: [0, 1], weights: [3, 1]}}
-      width_mm: {uniform: [1.0, 5.0]}
-      depth_ratio: {uniform: [0.2, 0.6]}
+      width_mm: {uniform: [1.0, 6.0]}
+      depth_ratio: {uniform: [0.15, 0.5]}
       background_level: {uniform: [0.01, 0.05]}
     - type: fray
       count: {choice: {values: [0, 1], weights: [4, 1]}}
-      length_mm: {uniform: [2, 8]}
-      depth_mm: {uniform: [0.2, 0.8]}
+      length_mm: {uniform: [3, 12]}
+      depth_mm: {uniform: [0.5, 2.0]}
       background_level: {uniform: [0.01, 0.05]}
     - type: stain
       count: {choice: {values: [0, 1], weights: [4, 1]}}
       size_mm: {uniform: [4, 15]}
       gain: {uniform: [0.55, 0.8]}
       edge_softness: {uniform: [0.05, 0.2]}
+      roughness: 0.15
     - type: uneven
       count: {choice: {values: [0, 1], weights: [4, 1]}}
     - type: crack

@@ -21,13 +21,13 @@ struct BlowholeOptions {
   // Direction of the long axis, degrees counter-clockwise from the image x axis.
   recipe::Distribution angle_deg = recipe::Distribution::Uniform(0.0, 180.0);
   // Depth of the cavity's floor, µm.
-  recipe::Distribution depth_um = recipe::Distribution::Uniform(300.0, 1200.0);
+  recipe::Distribution depth_um = recipe::Distribution::Uniform(150.0, 600.0);
   // Weight of the occlusion term (1 = the visible-sky fraction; 0 = shadows only).
   recipe::Distribution occlusion = 1.0;
   // Irregularity of the opening's outline (0 = an ellipse).
   double roughness = 0.25;
   // Steepness of the walls: depth ∝ 1 - t^wall_exponent at relative radius t.
-  double wall_exponent = 4.0;
+  double wall_exponent = 2.5;
 
   void Check() const {
     recipe::CheckRange(radius_mm, "radius_mm", 0, false, 50, "use a radius in (0, 50] mm");

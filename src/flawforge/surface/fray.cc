@@ -17,11 +17,11 @@ struct FrayOptions {
   // Length of the frayed stretch along the outline, mm.
   recipe::Distribution length_mm = recipe::Distribution::Uniform(1.5, 6.0);
   // Deepest erosion into the part, mm.
-  recipe::Distribution depth_mm = recipe::Distribution::Uniform(0.2, 0.8);
+  recipe::Distribution depth_mm = recipe::Distribution::Uniform(0.3, 1.5);
   // How much of the erosion depth the noise takes away (0 = a smooth scallop, 1 = shreds).
-  recipe::Distribution raggedness = 0.7;
+  recipe::Distribution raggedness = 0.6;
   // Feature size of the ragged boundary, mm.
-  recipe::Distribution noise_scale_mm = 0.15;
+  recipe::Distribution noise_scale_mm = 0.3;
   // Linear grey level of the background where no background is visible.
   recipe::Distribution background_level = recipe::Distribution::Uniform(0.02, 0.08);
   // Relative pixel noise of that level.

@@ -28,7 +28,7 @@ struct StainOptions {
   // Width of the soft edge, as a fraction of the half size (0 = a sharp edge).
   recipe::Distribution edge_softness = recipe::Distribution::Uniform(0.05, 0.4);
   // Irregularity of the outline (0 = an ellipse or straight edges).
-  double roughness = 0.3;
+  double roughness = 0.2;
   // Strength of the low-frequency texture of the gain (0 = uniform, < 1).
   recipe::Distribution texture = 0.3;
   // Cell size of that texture, mm.
