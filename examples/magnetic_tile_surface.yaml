@@ -3,8 +3,8 @@
 # occluded cavities, breaks bite the tile's corners and edges off (dark: the
 # tile fills the image, so the removed part shows `background_level`), frays
 # erode a stretch of an edge raggedly, stains are dark blotches and uneven
-# finish a lighter or darker streaky band. Half the samples stay defect-free,
-# so the good photos alone give a balanced OK/NG dataset.
+# finish a lighter or darker streaky band. About half the samples stay
+# defect-free, so the good photos alone give a balanced OK/NG dataset.
 #
 # Put your photos of good tiles in photos/ beside this file (or edit `images`).
 version: 1
@@ -19,7 +19,8 @@ input:
 
 generator: surface
 surface:
-  defect_free_fraction: 0.5
+  # 0.46 defect-free + the ~8 % of the others whose counts all come out 0 ≈ half OK.
+  defect_free_fraction: 0.46
   lights:
     - {azimuth_deg: 90, elevation_deg: 40, intensity: 1.0}
   ambient: 0.15
@@ -28,7 +29,7 @@ surface:
   shininess: 20
   defects:
     - type: blowhole
-      count: {choice: {values: [0, 1, 2], weights: [3, 2, 1]}}
+      count: {choice: {values: [0, 1, 2], weights: [1, 2, 1]}}
       radius_mm: {uniform: [0.2, 0.8]}
       elongation: {uniform: [1.0, 3.0]}
       depth_um: {uniform: [200, 700]}
@@ -56,5 +57,6 @@ surface:
       length_mm: {uniform: [3, 10]}
       width_mm: {uniform: [0.1, 0.2]}
 
-patches: {size: 128, stride: 96, ng_min_pixels: 10, ng_min_depth_um: 20}
+# Most patches of a defective tile are clean: keep a fifth of the OK patches.
+patches: {size: 128, stride: 96, ng_min_pixels: 10, ng_min_depth_um: 20, keep_ok: 0.2}
 writers: {imagefolder: {}}
