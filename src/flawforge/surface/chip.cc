@@ -75,7 +75,7 @@ class ChipModel : public DefectModel {
     if (blur > 0) cv::GaussianBlur(bite, bite, cv::Size(), blur);
     // Only the part loses material: the background is already background.
     cv::Mat part;
-    PartInWindow(ctx, inst.window).convertTo(part, CV_32FC1, 1.0 / 255.0);
+    RemovableInWindow(ctx, inst.window).convertTo(part, CV_32FC1, 1.0 / 255.0);
     inst.coverage = bite.mul(part);
     DropFaint(inst.coverage);
     Rng fill_rng = rng.Fork(1);

@@ -149,6 +149,17 @@ cv::Mat PartInWindow(const DefectContext& ctx, const cv::Rect& window) {
   return part;
 }
 
+cv::Mat RemovableInWindow(const DefectContext& ctx, const cv::Rect& window) {
+  cv::Mat part = PartInWindow(ctx, window);
+  if (ctx.foreground == nullptr) return part;
+  cv::dilate(part, part, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)), {-1, -1}, 2);
+  // Beyond the image nothing is removed (and nothing shows).
+  const cv::Rect inside = window & cv::Rect(cv::Point(0, 0), ctx.image_size);
+  cv::Mat keep = cv::Mat::zeros(window.size(), CV_8UC1);
+  if (!inside.empty()) keep(inside - window.tl()).setTo(255);
+  return part & keep;
+}
+
 cv::Mat RoughPolygonCoverage(cv::Size size, cv::Point2d center, cv::Point2d along,
                              double half_along_px, double half_across_px, int vertices,
                              double roughness, Rng& rng) {

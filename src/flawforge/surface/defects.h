@@ -150,6 +150,12 @@ cv::Rect WindowAround(cv::Point2d center, double half_extent_x_px, double half_e
 // the image when ctx.foreground is nullptr.
 cv::Mat PartInWindow(const DefectContext& ctx, const cv::Rect& window);
 
+// What removing material may replace in `window`: the part grown by 2 px
+// where a foreground mask bounds it, because the pixels on a photo's
+// silhouette mix part and background and a threshold leaves some of them
+// outside the mask (they would stay as a bright seam inside a chip).
+cv::Mat RemovableInWindow(const DefectContext& ctx, const cv::Rect& window);
+
 // A polygon around `center` (window pixels) with `vertices` corners at radius
 // `half_along_px` along the unit direction `along` and `half_across_px` across
 // it, each corner's radius scaled by 1 ± roughness and every side broken twice

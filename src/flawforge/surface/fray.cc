@@ -59,6 +59,8 @@ class FrayModel : public DefectModel {
     inst.window = WindowAround(ctx.center_px, reach, reach, &c);
     const cv::Size size = inst.window.size();
     const cv::Mat part8 = PartInWindow(ctx, inst.window);
+    // The seam of mixed pixels just outside a foreground mask goes too (distance 0).
+    const cv::Mat removable = RemovableInWindow(ctx, inst.window);
     // Distance of each part pixel from the background (1 on the outline).
     cv::Mat inward;
     cv::distanceTransform(part8, inward, cv::DIST_L2, 3);
@@ -70,7 +72,7 @@ class FrayModel : public DefectModel {
     const cv::Point2d tangent(-ctx.outward.y, ctx.outward.x);
     inst.coverage = cv::Mat::zeros(size, CV_32FC1);
     for (int y = 0; y < size.height; ++y) {
-      const uint8_t* on_part = part8.ptr<uint8_t>(y);
+      const uint8_t* on_part = removable.ptr<uint8_t>(y);
       const float* in = inward.ptr<float>(y);
       const float* nz = noise.ptr<float>(y);
       float* cov = inst.coverage.ptr<float>(y);

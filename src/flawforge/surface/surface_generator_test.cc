@@ -340,8 +340,11 @@ TEST(SurfaceGeneratorTest, ForegroundAutoPutsSurfaceDefectsOnThePartAndEdgeDefec
         const auto& p = r.params["center_px"];
         const cv::Point2d c(p[0].get<double>(), p[1].get<double>());
         EXPECT_NEAR(cv::norm(c - centre), radius, 2.0) << r.type << " off the outline";
-        // A chip or fray removes only part, a burr adds only beyond it.
-        const int on_part = cv::countNonZero(s.masks[i] & foreground);
+        // A chip or fray removes only part (and the seam of mixed pixels within
+        // 2 px of the mask found), a burr adds only beyond it.
+        cv::Mat grown;
+        cv::dilate(foreground, grown, cv::Mat(), {-1, -1}, 2);
+        const int on_part = cv::countNonZero(s.masks[i] & (r.type == "burr" ? foreground : grown));
         EXPECT_EQ(on_part, r.type == "burr" ? 0 : r.area_px) << r.type << " in sample " << index;
         ++edge;
       }
