@@ -44,6 +44,8 @@ std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
   cmd->add_option("--threshold-rule", *rule,
                   "Threshold on validation: max_f1, target_tpr:0.9 or fixed:0.5");
   cmd->add_option("--cache-mb", o->cache_mb, "Memory for decoded training images, MiB");
+  cmd->add_option("--epoch-items", o->epoch_items,
+                  "Training draws per epoch (0: the training set's size; bounds --tiles epochs)");
   cmd->add_option("--max-epochs-this-run", o->max_epochs_this_run,
                   "Stop after this many epochs (checkpointed; continue with --resume)");
   cmd->add_option("--preset", *preset, "fast (128 px, width 0.5, 15 epochs) or paper (200 px)");

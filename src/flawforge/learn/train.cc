@@ -191,6 +191,7 @@ json Fingerprint(const TrainOptions& o, const ModelSpec& spec, const InputSpec& 
           {"val_fraction", o.val_fraction},
           {"patience", o.patience},
           {"precise_bn_batches", o.precise_bn_batches},
+          {"epoch_items", o.epoch_items},
           {"tiles", ToJson(o.tiles)}};
 }
 
@@ -200,7 +201,8 @@ json ToJson(const EpochRecord& e) {
           {"train_loss", e.train_loss},
           {"val_loss", e.val_loss},
           {"val_auroc", NumberOrNull(e.val_auroc)},
-          {"seconds", e.seconds}};
+          {"seconds", e.seconds},
+          {"steps", e.steps}};
 }
 
 EpochRecord EpochFromJson(const json& j) {
@@ -209,6 +211,7 @@ EpochRecord EpochFromJson(const json& j) {
   e.lr = j.at("lr").get<double>();
   e.train_loss = j.at("train_loss").get<double>();
   e.val_loss = j.at("val_loss").get<double>();
+  e.steps = j.value("steps", int64_t{0});
   e.val_auroc = j.at("val_auroc").is_null() ? std::nan("") : j.at("val_auroc").get<double>();
   e.seconds = j.at("seconds").get<double>();
   return e;
@@ -246,26 +249,31 @@ double LrAt(double peak, int64_t step, int64_t warmup, int64_t total) {
 void EpochDraws(const TrainOptions& o, const std::vector<Item>& train, int epoch,
                 std::vector<int64_t>* order, std::vector<Augment>* augments) {
   const auto n = static_cast<int64_t>(train.size());
+  const int64_t draws = o.epoch_items > 0 ? o.epoch_items : n;
   Rng rng(o.seed, static_cast<uint64_t>(epoch), kSamplerStream);
   order->clear();
   if (o.balance == "sampler") {
     std::vector<int64_t> by_class[2];
     for (int64_t i = 0; i < n; ++i) by_class[train[static_cast<size_t>(i)].label].push_back(i);
-    for (int64_t k = 0; k < n; ++k) {
+    for (int64_t k = 0; k < draws; ++k) {
       const auto& cls = by_class[rng.NextU32() & 1u];
       order->push_back(cls[rng.UniformInt(cls.size())]);
     }
   } else {
-    order->resize(static_cast<size_t>(n));
-    std::iota(order->begin(), order->end(), 0);
-    for (int64_t i = n - 1; i > 0; --i) {
-      std::swap((*order)[static_cast<size_t>(i)],
-                (*order)[rng.UniformInt(static_cast<uint64_t>(i + 1))]);
+    // Shuffled passes, as many as the draws need; the last one cut short.
+    std::vector<int64_t> pass(static_cast<size_t>(n));
+    while (static_cast<int64_t>(order->size()) < draws) {
+      std::iota(pass.begin(), pass.end(), 0);
+      for (int64_t i = n - 1; i > 0; --i) {
+        std::swap(pass[static_cast<size_t>(i)], pass[rng.UniformInt(static_cast<uint64_t>(i + 1))]);
+      }
+      const int64_t take = std::min<int64_t>(n, draws - static_cast<int64_t>(order->size()));
+      order->insert(order->end(), pass.begin(), pass.begin() + take);
     }
   }
   Rng aug_rng(o.seed, static_cast<uint64_t>(epoch), Stream::kInput);
   augments->clear();
-  for (int64_t k = 0; k < n; ++k) augments->push_back(DrawAugment(aug_rng, o.augment));
+  for (int64_t k = 0; k < draws; ++k) augments->push_back(DrawAugment(aug_rng, o.augment));
 }
 
 struct LoadedModel {
@@ -361,6 +369,8 @@ void TrainOptions::Check() const {
                   "use 0 (keep the running averages) or a number of batches");
   FF_CHECK_OPTION(cache_mb >= 0, "cache-mb", "use a non-negative cache size");
   FF_CHECK_OPTION(max_epochs_this_run >= 0, "max-epochs-this-run", "use 0 (no limit) or more");
+  FF_CHECK_OPTION(epoch_items >= 0, "epoch-items",
+                  "use 0 (one pass over the training set) or a number of draws per epoch");
   tiles.Check();
   threshold_rule.Check();
 }
@@ -485,8 +495,9 @@ TrainResult Train(const TrainOptions& opts) {
                          o.cache_mb << 20);
   const auto n_train = static_cast<int64_t>(train_items.size());
   const int64_t batch = std::min<int64_t>(o.batch_size, n_train);
+  const int64_t epoch_draws = o.epoch_items > 0 ? o.epoch_items : n_train;
   const int64_t steps_per_epoch =
-      std::max<int64_t>(1, n_train / batch);  // drop the last partial batch
+      std::max<int64_t>(1, epoch_draws / batch);  // drop the last partial batch
   const int64_t total_steps = steps_per_epoch * o.epochs;
   const auto warmup_steps = static_cast<int64_t>(std::llround(o.warmup_epochs * steps_per_epoch));
   torch::Tensor class_weights;
@@ -593,6 +604,7 @@ TrainResult Train(const TrainOptions& opts) {
     rec.epoch = epoch;
     rec.lr = lr;
     rec.train_loss = loss_sum / static_cast<double>(steps_per_epoch);
+    rec.steps = steps_per_epoch;
     rec.val_loss = val.loss;
     rec.val_auroc = metrics::Auroc(ToScored(split.val, val.scores));
     rec.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -85,6 +85,9 @@ struct TrainOptions {
   // to --resume from: for time-boxed jobs. The model files are written only
   // once training has finished.
   int max_epochs_this_run = 0;
+  // Training draws per epoch; 0 = the size of the training set. Bounds the
+  // cost of an epoch where tiling multiplies the items (--tiles).
+  int64_t epoch_items = 0;
   // Throws flawforge::Error naming the bad field.
   void Check() const;
 };
@@ -98,6 +101,8 @@ struct EpochRecord {
   int epoch = 0;
   double lr = 0.0, train_loss = 0.0, val_loss = 0.0, val_auroc = 0.0;
   double seconds = 0.0;
+  // Optimiser steps taken in the epoch.
+  int64_t steps = 0;
 };
 
 struct TrainResult {

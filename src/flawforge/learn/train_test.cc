@@ -131,6 +131,23 @@ TEST(Train, BadInputsAreErrors) {
   EXPECT_EQ(ParseThresholdRule("target_tpr:0.9").kind, "target_tpr");
 }
 
+TEST(Train, EpochItemsSetTheDrawsPerEpoch) {
+  ScratchDir dir;
+  WriteToyImageFolder(dir / "data", 6, 3, /*grey=*/true);
+  TrainOptions o = TinyOptions(dir / "data", dir / "whole");
+  o.epochs = 1;
+  const TrainResult whole = Train(o);
+  ASSERT_EQ(whole.history.size(), 1u);
+  const int64_t batch = std::min<int64_t>(o.batch_size, whole.train_items);
+  EXPECT_EQ(whole.history[0].steps, std::max<int64_t>(1, whole.train_items / batch));
+  o.output_dir = (dir / "bounded").string();
+  o.epoch_items = 3 * batch;
+  const TrainResult bounded = Train(o);
+  EXPECT_EQ(bounded.history[0].steps, 3);
+  o.epoch_items = -1;
+  EXPECT_THROW(Train(o), Error);
+}
+
 TEST(Train, TstrResNetAndSgdRun) {
   ScratchDir dir;
   WriteToyImageFolder(dir / "syn", 12, 4);
