@@ -1,9 +1,11 @@
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 
 #include "flawforge/exe/commands.h"
 #include "flawforge/pipeline/generate.h"
 #include "flawforge/pipeline/info.h"
+#include "flawforge/pipeline/info_html.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/log.h"
 #include "flawforge/util/thread_pool.h"
@@ -104,19 +106,45 @@ void AddValidateCommand(CLI::App& app) {
 }
 
 void AddInfoCommand(CLI::App& app) {
-  auto* cmd =
-      app.add_subcommand("info", "Show what a dataset holds (counts per class, type, depth bin)");
+  auto* cmd = app.add_subcommand(
+      "info", "Show what a dataset holds (counts per class, type, depth bin; --html: a page)");
   auto path = std::make_shared<std::string>();
   auto json = std::make_shared<bool>(false);
+  auto html = std::make_shared<bool>(false);
+  auto html_path = std::make_shared<std::string>();
+  auto opts = std::make_shared<pipeline::InfoHtmlOptions>();
   cmd->add_option("dataset", *path, "Dataset folder")->required();
   cmd->add_flag("--json", *json, "Print JSON");
-  cmd->callback([path, json] {
+  cmd->add_flag("--html", *html,
+                "Also write a self-contained page (DATASET/info.html): samples with their "
+                "defects outlined, crops per type, histograms, class balance");
+  cmd->add_option("--html-file", *html_path, "Write the page here instead (implies --html)");
+  cmd->add_option("--real", opts->real,
+                  "Real defect photos with masks (<type>/ folders, MVTec AD or a .txt list) "
+                  "to show beside the synthetic ones (implies --html)");
+  cmd->add_option("--samples", opts->contact_samples,
+                  "Samples on the page's contact sheet (default 24)");
+  cmd->add_option("--crops", opts->crops_per_type, "Crops per defect type (default 8)");
+  cmd->callback([path, json, html, html_path, opts] {
     const auto info = pipeline::ReadDatasetInfo(*path);
     if (*json) {
       std::cout << pipeline::InfoToJson(info).dump(2) << "\n";
     } else {
       std::cout << pipeline::FormatInfo(info);
     }
+    if (!*html && html_path->empty() && opts->real.empty()) return;
+    const std::string out =
+        html_path->empty() ? (std::filesystem::path(*path) / "info.html").string() : *html_path;
+    const auto r = pipeline::WriteInfoHtml(*path, out, *opts);
+    for (const auto& type : r.real_only_types) {
+      FF_LOG(Warning) << "real defect type '" << type
+                      << "' matches no defect type of the dataset (shown alone on the page)";
+    }
+    // With --json, stdout stays JSON: the note goes to stderr.
+    std::fprintf(*json ? stderr : stdout,
+                 "wrote %s (%lld KiB: %d samples, %d synthetic and %d real defect crops)\n",
+                 r.path.c_str(), static_cast<long long>(r.bytes / 1024), r.thumbnails,
+                 r.synthetic_crops, r.real_crops);
   });
 }
 

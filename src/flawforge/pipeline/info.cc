@@ -24,25 +24,35 @@ std::string DatasetInfo::BinLabel(int bin) const {
   return num(depth_bins_um[bin - 1]) + "-" + num(depth_bins_um[bin]) + " um";
 }
 
-DatasetInfo ReadDatasetInfo(const std::filesystem::path& root) {
-  DatasetInfo info;
-  info.root = root.string();
+DatasetContents ReadDatasetContents(const std::filesystem::path& root) {
+  DatasetContents c;
   std::error_code ec;
-  std::vector<dataset::SampleRecord> records;
-  dataset::DatasetMeta meta;
   if (std::filesystem::exists(dataset::JournalPath(root), ec)) {
     auto journal = dataset::Journal::Open(root);
-    meta = journal->meta();
-    records = journal->Records();
-    info.complete = false;
+    c.meta = journal->meta();
+    c.records = journal->Records();
+    c.complete = false;
   } else if (std::filesystem::exists(dataset::ManifestPath(root), ec)) {
-    meta = dataset::ReadManifestMeta(dataset::ManifestPath(root));
-    records = dataset::ReadManifestRecords(dataset::ManifestPath(root));
-    info.complete = true;
+    c.meta = dataset::ReadManifestMeta(dataset::ManifestPath(root));
+    c.records = dataset::ReadManifestRecords(dataset::ManifestPath(root));
+    c.complete = true;
   } else {
     throw Error("not a flawforge dataset (no manifest.sqlite)", root.string(),
                 "give the folder written by flawforge generate -o");
   }
+  return c;
+}
+
+DatasetInfo ReadDatasetInfo(const std::filesystem::path& root) {
+  return SummarizeDataset(ReadDatasetContents(root), root);
+}
+
+DatasetInfo SummarizeDataset(const DatasetContents& contents, const std::filesystem::path& root) {
+  DatasetInfo info;
+  info.root = root.string();
+  info.complete = contents.complete;
+  const dataset::DatasetMeta& meta = contents.meta;
+  const std::vector<dataset::SampleRecord>& records = contents.records;
   info.generator = meta.generator;
   info.recipe_name = meta.recipe_name;
   info.recipe_sha256 = meta.recipe_sha256;

@@ -5,8 +5,23 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <vector>
+
+#include "flawforge/dataset/manifest.h"
 
 namespace flawforge::pipeline {
+
+// The records of a dataset folder: the finished manifest, or the journal of
+// an unfinished run.
+struct DatasetContents {
+  dataset::DatasetMeta meta;
+  std::vector<dataset::SampleRecord> records;
+  // False for an unfinished run (read from its journal).
+  bool complete = false;
+};
+
+// Reads a dataset folder's records; throws flawforge::Error (path and fix) if it is not one.
+DatasetContents ReadDatasetContents(const std::filesystem::path& root);
 
 // Summary of a dataset folder (finished, or an unfinished run's journal).
 struct DatasetInfo {
@@ -38,6 +53,8 @@ struct DatasetInfo {
 
 // Reads a dataset folder; throws flawforge::Error if it is not one.
 DatasetInfo ReadDatasetInfo(const std::filesystem::path& root);
+// The summary of contents read from `root`.
+DatasetInfo SummarizeDataset(const DatasetContents& contents, const std::filesystem::path& root);
 // Human-readable report.
 std::string FormatInfo(const DatasetInfo& info);
 nlohmann::json InfoToJson(const DatasetInfo& info);

@@ -76,7 +76,7 @@ HistogramBins BinSeries(const std::vector<HistogramSeries>& series, const Histog
 
 std::string HistogramSvg(const std::vector<HistogramSeries>& series, const HistogramSpec& spec) {
   const HistogramBins h = BinSeries(series, spec);
-  const double width = 520, height = 300, left = 56, right = 14, top = 34, bottom = 58;
+  const double width = 520, height = 300, left = 56, right = 30, top = 34, bottom = 58;
   const double plot_w = width - left - right, plot_h = height - top - bottom;
   std::ostringstream s;
   s << Fmt("<svg id=\"%s\" class=\"chart histogram\" xmlns=\"http://www.w3.org/2000/svg\" "
@@ -95,11 +95,13 @@ std::string HistogramSvg(const std::vector<HistogramSeries>& series, const Histo
       if (totals[k] > 0) max_share = std::max(max_share, static_cast<double>(n) / totals[k]);
     }
   }
-  // The y axis in shares of each series' total, rounded up to a tenth.
-  const double y_max = std::max(0.1, std::ceil(max_share * 10.0 - 1e-9) / 10.0);
+  // The y axis in shares of each series' total, up to a round step above the highest bar.
+  const double y_step = max_share <= 0.25 ? 0.05 : max_share <= 0.5 ? 0.1 : 0.2;
+  const int y_ticks = std::max(1, static_cast<int>(std::ceil(max_share / y_step - 1e-9)));
+  const double y_max = y_step * y_ticks;
   auto Y = [&](double share) { return top + plot_h * (1.0 - share / y_max); };
-  for (int t = 0; t <= 4; ++t) {
-    const double v = y_max * t / 4.0;
+  for (int t = 0; t <= y_ticks; ++t) {
+    const double v = y_step * t;
     s << Fmt("<line class=\"grid\" x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\"/>", left, Y(v),
              left + plot_w, Y(v))
       << Fmt("<text class=\"tick\" x=\"%.1f\" y=\"%.1f\" text-anchor=\"end\">%.0f %%</text>",
@@ -129,14 +131,20 @@ std::string HistogramSvg(const std::vector<HistogramSeries>& series, const Histo
           << ")</title></rect>";
       }
     }
-    // At most ~6 tick labels, at bin edges.
-    const size_t every = std::max<size_t>(1, (bins + 5) / 6);
-    for (size_t b = 0; b <= bins; b += every) {
-      const double x = left + slot * static_cast<double>(b);
+    // Round ticks: decades on a log axis, 1-2-5 steps on a linear one.
+    const double lo = h.edges.front(), hi = h.edges.back();
+    double step = 1.0;
+    if (!spec.log_x || hi - lo < 2) {
+      const double raw = (hi - lo) / 5.0;
+      const double decade = std::pow(10.0, std::floor(std::log10(raw)));
+      step = raw / decade < 1.5 ? decade : raw / decade < 3.5 ? 2 * decade : 5 * decade;
+    }
+    for (double v = std::ceil(lo / step - 1e-9) * step; v <= hi + 1e-9 * step; v += step) {
+      const double x = left + plot_w * (v - lo) / (hi - lo);
       s << Fmt("<line class=\"axis-line\" x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\"/>", x,
                Y(0), x, Y(0) + 4)
         << Fmt("<text class=\"tick\" x=\"%.1f\" y=\"%.1f\" text-anchor=\"middle\">%s</text>", x,
-               Y(0) + 17, Tick(h.edges[b], spec.log_x).c_str());
+               Y(0) + 17, Tick(std::fabs(v) < 1e-9 * step ? 0.0 : v, spec.log_x).c_str());
     }
   }
   s << Fmt("<line class=\"axis-line\" x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\"/>", left,
