@@ -98,10 +98,9 @@ void ReadTypeFolder(const std::string& type, const fs::path& dir, const fs::path
     if (Lower(f.extension().string()) != ".png") non_png_stems.insert(f.stem().string());
   }
   for (const fs::path& f : files) {
-    const bool is_mask =
-        IsMaskStem(f.stem().string()) ||
-        (mask_dir == dir && Lower(f.extension().string()) == ".png" &&
-         non_png_stems.count(f.stem().string()) != 0);
+    const bool is_mask = IsMaskStem(f.stem().string()) ||
+                         (mask_dir == dir && Lower(f.extension().string()) == ".png" &&
+                          non_png_stems.count(f.stem().string()) != 0);
     if (!is_mask) images.push_back(f);
   }
   if (images.empty()) {
@@ -115,11 +114,11 @@ void ReadTypeFolder(const std::string& type, const fs::path& dir, const fs::path
     if (!masks_of[i].empty()) ++with_mask;
   }
   if (with_mask == 0) {
-    throw Error("no photo of this type folder has a mask (" + std::to_string(images.size()) +
-                    " photo(s))",
-                dir.string(),
-                "add a mask per photo in " + mask_dir.string() +
-                    ": NAME_mask.png, or NAME.png beside NAME.jpg (white = defect, same size)");
+    throw Error(
+        "no photo of this type folder has a mask (" + std::to_string(images.size()) + " photo(s))",
+        dir.string(),
+        "add a mask per photo in " + mask_dir.string() +
+            ": NAME_mask.png, or NAME.png beside NAME.jpg (white = defect, same size)");
   }
   for (size_t i = 0; i < images.size(); ++i) {
     if (masks_of[i].empty()) {

@@ -2,8 +2,8 @@
 //
 //   DIR/<type>/NAME.jpg + NAME.png          (mask beside a non-PNG image, same stem)
 //   DIR/<type>/NAME.png + NAME_mask.png     (any image format; the mask's stem ends in _mask)
-//   DIR/test/<type>/NAME.png + DIR/ground_truth/<type>/NAME_mask.png   (MVTec AD; test/good skipped)
-//   LIST.txt: one image path per line, relative to the list's folder, each in
+//   DIR/test/<type>/NAME.png + DIR/ground_truth/<type>/NAME_mask.png   (MVTec AD; test/good
+//   skipped) LIST.txt: one image path per line, relative to the list's folder, each in
 //             a <type>/ folder laid out as above ("defects/Blowhole/a.jpg")
 //
 // The type of a defect is the name of its folder. Reading checks every pair
