@@ -22,5 +22,6 @@ void AddTextureMaterialCommand(CLI::App& app);
 void AddCompareOpticsCommand(CLI::App& app);
 void AddFitBrdfCommand(CLI::App& app);
 void AddFitMaterialCommand(CLI::App& app);
+void AddFitDefectsCommand(CLI::App& app);
 
 }  // namespace flawforge::exe

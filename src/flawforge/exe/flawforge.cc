@@ -39,6 +39,7 @@ int main(int argc, char** argv) {
   flawforge::exe::AddCompareOpticsCommand(app);
   flawforge::exe::AddFitBrdfCommand(app);
   flawforge::exe::AddFitMaterialCommand(app);
+  flawforge::exe::AddFitDefectsCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

@@ -113,6 +113,9 @@ DefectStats ComputeDefectStats(const cv::Mat& image, const cv::Mat& region,
   if (theta < 0) theta += 180.0;
   if (theta >= 180.0) theta -= 180.0;
   s.orientation_deg = theta;
+  const cv::Rect box = cv::boundingRect(inside);
+  s.touches_border =
+      box.x == 0 || box.y == 0 || box.br().x == image.cols || box.br().y == image.rows;
   const double px = cx + 0.5, py = cy + 0.5;
   const double border = std::min(
       {px, py, static_cast<double>(image.cols) - px, static_cast<double>(image.rows) - py});
@@ -187,10 +190,11 @@ std::vector<cv::Mat> SplitDefectRegions(const cv::Mat& mask, const DefectStatsOp
   options.Check();
   FF_CHECK(mask.type() == CV_8UC1);
   const cv::Mat binary = mask != 0;
-  cv::Mat joined = binary;
+  cv::Mat joined = binary.clone();  // not a view: dilate would grow `binary` too
   if (options.merge_gap_px > 0) {
-    cv::morphologyEx(binary, joined, cv::MORPH_CLOSE, Disc(options.merge_gap_px));
-    joined |= binary;
+    // Grown by half the gap from both sides, regions that far apart touch.
+    const int r = (options.merge_gap_px + 1) / 2;
+    cv::dilate(binary, joined, cv::getStructuringElement(cv::MORPH_RECT, {2 * r + 1, 2 * r + 1}));
   }
   cv::Mat labels;
   const int n = cv::connectedComponents(joined, labels, 8, CV_32S);

@@ -31,6 +31,9 @@ struct DefectStats {
   // Distance of the centroid to the nearest image border, over half the
   // shorter image side: 0 on the border, 1 at the centre.
   double border_position = 0.0;
+  // Whether the region reaches the image border (clipped: its size and shape
+  // are not the defect's).
+  bool touches_border = false;
   // Distance of the centroid to the part's outline (the edge of the foreground
   // mask), mm; signed: > 0 inside the part. NaN without a foreground mask.
   double outline_distance_mm = 0.0;
@@ -84,7 +87,7 @@ DefectStats ComputeDefectStats(const cv::Mat& image, const cv::Mat& region,
                                const DefectStatsOptions& options, const cv::Mat& exclude = {},
                                const cv::Mat& foreground = {});
 
-// Splits a defect mask into regions (8-connected after closing gaps of
+// Splits a defect mask into regions (8-connected once grown to bridge gaps of
 // merge_gap_px, specks below min_region_px dropped), each a CV_8UC1 mask of
 // the image's size, largest first.
 std::vector<cv::Mat> SplitDefectRegions(const cv::Mat& mask, const DefectStatsOptions& options);

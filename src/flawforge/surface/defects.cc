@@ -62,6 +62,10 @@ DefectEntry ParseDefectEntry(const recipe::Dict& dict) {
               "use one of " + JoinOr(DefectModelNames()));
   }
   e.count = dict.GetDist("count", e.count);
+  e.weight = dict.GetDouble("weight", e.weight);
+  if (dict.Has("weight") && !(e.weight >= 0.0)) {
+    dict.Fail("weight", "weight must be >= 0", "give this entry's share of defective samples");
+  }
   dict.Checked([&] {
     recipe::CheckRange(e.count, "count", 0, true, std::numeric_limits<double>::infinity(),
                        "use a count of 0 or more");

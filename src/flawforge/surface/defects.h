@@ -87,6 +87,10 @@ struct DefectEntry {
   std::string type;
   // Instances per sample (rounded, negative → 0).
   recipe::Distribution count = 1.0;
+  // Share of the defective samples that get this entry, when the list is a
+  // type mix (every entry has `weight`; each sample then takes exactly one
+  // entry, drawn by weight, with at least one instance); < 0 = no mix.
+  double weight = -1.0;
   std::shared_ptr<const DefectModel> model;
 };
 

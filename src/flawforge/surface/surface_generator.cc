@@ -25,6 +25,10 @@ SurfaceOptions ParseSurfaceOptions(const recipe::Dict& section) {
   if (section.Has("defects")) {
     for (const recipe::Dict& item : section.ChildList("defects")) {
       o.defects.push_back(ParseDefectEntry(item));
+      if ((o.defects.back().weight >= 0) != (o.defects.front().weight >= 0)) {
+        item.Fail("weight", "either every entry of surface.defects has a weight or none",
+                  "give each entry a weight (a type mix) or remove them");
+      }
     }
   } else {
     // Without a list the generator still makes what route 1 is for: one patch
@@ -62,10 +66,12 @@ class SurfaceGenerator : public dataset::Generator {
     const Rng placement(seed_, idx, Stream::kPlacement);
     const Rng defect_rng(seed_, idx, Stream::kDefect);
     const Rng tint_rng(seed_, idx, Stream::kNoise);
+    const int64_t chosen = ChooseEntry(placement);
     for (size_t e = 0; e < o_.defects.size(); ++e) {
       const DefectEntry& entry = o_.defects[e];
       Rng prng = placement.Fork(e);
-      const int64_t count = std::max<int64_t>(0, entry.count.SampleInt(prng));
+      int64_t count = std::max<int64_t>(0, entry.count.SampleInt(prng));
+      if (chosen != -1) count = static_cast<int64_t>(e) == chosen ? std::max<int64_t>(1, count) : 0;
       for (int64_t k = 0; k < count; ++k) {
         DefectContext ctx;
         ctx.pixel_size_um = pixel_size_um_;
@@ -102,6 +108,22 @@ class SurfaceGenerator : public dataset::Generator {
   }
 
  private:
+  // In a type mix (entries with weights), the one entry of this sample drawn
+  // by weight; -1 without a mix, -2 for a mix whose weights are all 0.
+  int64_t ChooseEntry(const Rng& placement) const {
+    if (o_.defects.empty() || o_.defects.front().weight < 0) return -1;
+    double total = 0.0;
+    for (const DefectEntry& entry : o_.defects) total += entry.weight;
+    if (total <= 0) return -2;
+    Rng rng = placement.Fork(0xC0FFEEull << 32);
+    double u = rng.Uniform() * total;
+    for (size_t e = 0; e < o_.defects.size(); ++e) {
+      u -= o_.defects[e].weight;
+      if (u < 0) return static_cast<int64_t>(e);
+    }
+    return static_cast<int64_t>(o_.defects.size()) - 1;
+  }
+
   // A defect centre: uniform over the image, or over the ROI when there is
   // one (rejection first; a uniform pick among ROI pixels when it is small).
   static cv::Point2d PlaceCentre(Rng& rng, cv::Size size, const cv::Mat& roi, cv::Mat* roi_points) {
