@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "flawforge/dataset/real_defects.h"
+#include "flawforge/fit/defect_stats.h"
 #include "flawforge/image/io.h"
 #include "flawforge/pipeline/info.h"
 #include "flawforge/recipe/recipe.h"
@@ -28,8 +29,6 @@ using dataset::SampleRecord;
 using report::HtmlEscape;
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-// Connected parts of a real mask smaller than this are stray labelling pixels, not defects.
-constexpr int kMinRealPartPx = 5;
 
 template <typename... Args>
 std::string Fmt(const char* format, Args... args) {
@@ -66,41 +65,28 @@ std::string Css(const cv::Scalar& bgr) {
              static_cast<int>(bgr[0]));
 }
 
-// Contrast of a defect against its surroundings, in linear light: (mean
-// inside the mask - mean of a ring around it) / mean of the ring. The ring
-// starts 2 px outside the mask (soft edges left out), is about half the
-// defect's equivalent radius wide (3..25 px), and leaves out `others`
-// (other defects of the image). NaN where the ring is empty or black.
-// A stand-in until fit/defect_stats.h lands (same definition).
-double DefectContrast(const cv::Mat& grey, const cv::Mat& mask, const cv::Mat& others) {
-  const cv::Rect box = cv::boundingRect(mask);
-  if (box.area() == 0) return kNaN;
-  const double area = cv::countNonZero(mask(box));
-  const int width = std::clamp(static_cast<int>(std::lround(0.5 * std::sqrt(area))), 3, 25);
-  const int pad = width + 3;
+// How a defect looks against its surroundings and its shape, by the same
+// function fit-defects compares real and synthetic defects with
+// (fit/defect_stats.h). Measured on a window around the defect that holds its
+// widest ring, so that a large image costs what a crop does.
+struct Look {
+  double contrast = kNaN, elongation = kNaN;
+};
+
+Look MeasureDefect(const cv::Mat& linear, const cv::Mat& region, const cv::Mat& exclude) {
+  const fit::DefectStatsOptions options;
+  const cv::Rect box = cv::boundingRect(region);
+  if (box.area() == 0) return {};
+  const int pad = options.max_ring_px + options.ring_gap_px + 2;
   const cv::Rect roi =
       cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) &
-      cv::Rect(0, 0, mask.cols, mask.rows);
-  const cv::Mat m = mask(roi) > 0;
-  cv::Mat near, far;
-  cv::dilate(m, near, cv::getStructuringElement(cv::MORPH_ELLIPSE, {5, 5}));
-  cv::dilate(
-      m, far,
-      cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * (width + 2) + 1, 2 * (width + 2) + 1}));
-  cv::Mat ring = far & ~near;
-  if (!others.empty()) ring &= ~(others(roi) > 0);
-  if (cv::countNonZero(ring) < 4) return kNaN;
-  const double inside = cv::mean(grey(roi), m)[0];
-  const double around = cv::mean(grey(roi), ring)[0];
-  if (!(around > 1e-6)) return kNaN;
-  return (inside - around) / around;
-}
-
-cv::Mat Grey(const cv::Mat& linear) {
-  if (linear.channels() == 1) return linear;
-  cv::Mat g;
-  cv::cvtColor(linear, g, linear.channels() == 4 ? cv::COLOR_BGRA2GRAY : cv::COLOR_BGR2GRAY);
-  return g;
+      cv::Rect(0, 0, region.cols, region.rows);
+  const fit::DefectStats st =
+      fit::ComputeDefectStats(linear(roi), region(roi), options, exclude(roi));
+  Look look;
+  look.elongation = st.elongation;
+  if (st.has_ring) look.contrast = st.contrast;
+  return look;
 }
 
 // A sample's pixels as written.
@@ -145,7 +131,8 @@ SamplePixels LoadSample(const fs::path& root, const SampleRecord& r) {
 
 // One defect measured for the histograms.
 struct Measured {
-  double area_px = kNaN, depth_um = kNaN, contrast = kNaN;
+  double area_px = kNaN;
+  Look look;
 };
 
 // One crop shown on the page.
@@ -177,21 +164,16 @@ RealSide ReadReal(const std::string& path, const InfoHtmlOptions& o,
     for (size_t i = 0; i < items.size(); ++i) {
       const dataset::RealDefect& d = *items[i];
       const dataset::RealDefectPixels px = dataset::LoadRealDefect(d);
-      const cv::Mat grey = Grey(px.linear);
-      // A photo's mask may hold several defects: each connected part is one.
-      cv::Mat labels;
-      const int n = cv::connectedComponents(px.mask, labels, 8, CV_32S);
-      double first_contrast = kNaN;
-      int parts = 0;
-      for (int c = 1; c < n; ++c) {
-        const cv::Mat part = labels == c;
+      // A photo's mask may hold several defects: each region is one (as fit-defects splits it).
+      const std::vector<cv::Mat> regions = fit::SplitDefectRegions(px.mask, {});
+      for (const cv::Mat& region : regions) {
         Measured m;
-        m.area_px = cv::countNonZero(part);
-        if (m.area_px < kMinRealPartPx) continue;
-        m.contrast = DefectContrast(grey, part, px.mask);
-        if (parts++ == 0) first_contrast = m.contrast;
+        m.area_px = cv::countNonZero(region);
+        m.look = MeasureDefect(px.linear, region, px.mask);
         side.measured.push_back(m);
       }
+      const size_t parts = regions.size();
+      const double first_contrast = parts == 1 ? side.measured.back().look.contrast : kNaN;
       if (shown.count(i) == 0) continue;
       Crop cr;
       cr.uri = report::ImageDataUri(report::DefectCrop(px.linear, px.mask, crop), ".jpg",
@@ -324,8 +306,7 @@ InfoHtmlResult WriteInfoHtml(const fs::path& root, const std::string& html_path,
 
   // Measurements: area and depth of every defect from the records; contrast
   // from the pixels of the samples read.
-  std::vector<Measured> measured;
-  std::map<std::pair<int64_t, int>, double> contrast_of;  // (sample, instance)
+  std::map<std::pair<int64_t, int>, Look> look_of;  // (sample, instance)
   std::vector<size_t> contrast_rows;
   for (size_t i : Spread(records.size(), static_cast<size_t>(o.contrast_samples))) {
     if (!records[i].defects.empty()) contrast_rows.push_back(i);
@@ -347,22 +328,24 @@ InfoHtmlResult WriteInfoHtml(const fs::path& root, const std::string& html_path,
   for (size_t i : contrast_rows) {
     const SampleRecord& r = records[i];
     const SamplePixels px = LoadSample(root, r);
-    const cv::Mat grey = Grey(image::RawToLinear(px.raw, encoding, r.image_path));
+    const cv::Mat linear = image::RawToLinear(px.raw, encoding, r.image_path);
     cv::Mat all = cv::Mat::zeros(px.raw.size(), CV_8UC1);
     for (const cv::Mat& m : px.masks) all |= m;
     for (size_t k = 0; k < px.masks.size(); ++k) {
-      contrast_of[{r.index, static_cast<int>(k)}] = DefectContrast(grey, px.masks[k], all);
+      look_of[{r.index, static_cast<int>(k)}] = MeasureDefect(linear, px.masks[k], all);
     }
     ++result.contrast_samples;
   }
-  std::vector<double> areas, depths, contrasts;
+  std::vector<double> areas, depths, contrasts, elongations;
   for (const auto& r : records) {
     for (size_t k = 0; k < r.defects.size(); ++k) {
       areas.push_back(static_cast<double>(r.defects[k].area_px));
       depths.push_back(r.defects[k].max_depth_um);
-      const auto it = contrast_of.find({r.index, static_cast<int>(k)});
-      if (it != contrast_of.end() && std::isfinite(it->second)) {
-        contrasts.push_back(it->second);
+      const auto it = look_of.find({r.index, static_cast<int>(k)});
+      if (it == look_of.end()) continue;
+      elongations.push_back(it->second.elongation);
+      if (std::isfinite(it->second.contrast)) {
+        contrasts.push_back(it->second.contrast);
         ++result.contrast_defects;
       }
     }
@@ -389,9 +372,10 @@ InfoHtmlResult WriteInfoHtml(const fs::path& root, const std::string& html_path,
       c.caption = Fmt("#%lld · %lld px<br/>", static_cast<long long>(r.index),
                       static_cast<long long>(d.area_px));
       if (std::isfinite(d.max_depth_um)) c.caption += Fmt("%.3g µm · ", d.max_depth_um);
-      const auto it = contrast_of.find({r.index, static_cast<int>(k)});
-      c.caption += it != contrast_of.end() && std::isfinite(it->second) ? Fmt("c %+.2f", it->second)
-                                                                        : std::string("c —");
+      const auto it = look_of.find({r.index, static_cast<int>(k)});
+      c.caption += it != look_of.end() && std::isfinite(it->second.contrast)
+                       ? Fmt("c %+.2f", it->second.contrast)
+                       : std::string("c —");
       c.title = r.image_path + " defect " + std::to_string(k);
       synthetic_crops[type].push_back(std::move(c));
       ++result.synthetic_crops;
@@ -573,16 +557,12 @@ InfoHtmlResult WriteInfoHtml(const fs::path& root, const std::string& html_path,
   s << "</section>";
 
   // Histograms.
-  const std::vector<double> real_areas = [&] {
-    std::vector<double> v;
-    for (const auto& m : real.measured) v.push_back(m.area_px);
-    return v;
-  }();
-  const std::vector<double> real_contrasts = [&] {
-    std::vector<double> v;
-    for (const auto& m : real.measured) v.push_back(m.contrast);
-    return v;
-  }();
+  std::vector<double> real_areas, real_contrasts, real_elongations;
+  for (const auto& m : real.measured) {
+    real_areas.push_back(m.area_px);
+    real_contrasts.push_back(m.look.contrast);
+    real_elongations.push_back(m.look.elongation);
+  }
   auto series = [&](const std::vector<double>& synthetic, const std::vector<double>* real_values) {
     std::vector<report::HistogramSeries> out = {{"synthetic", synthetic, "bar"}};
     if (with_real && real_values != nullptr) out.push_back({"real", *real_values, "bar-real"});
@@ -595,18 +575,27 @@ InfoHtmlResult WriteInfoHtml(const fs::path& root, const std::string& html_path,
   report::HistogramSpec contrast_spec{"hist-contrast", "Defect contrast",
                                       "contrast (inside − ring) / ring, linear light",
                                       o.histogram_bins, false};
+  report::HistogramSpec elongation_spec{"hist-elongation", "Defect elongation",
+                                        "elongation (1 = round; ~length / width), log scale",
+                                        o.histogram_bins, true};
   s << "<section id=\"histograms\"><h2>Defect statistics</h2><p class=\"note\">Bars are shares "
        "of each series' own count (legend: how many). Area and depth of all "
-    << areas.size() << " defects; contrast of the " << result.contrast_defects << " defects in "
-    << result.contrast_samples << " of " << records.size() << " samples read (spread evenly)";
+    << areas.size() << " defects; contrast and elongation of the " << elongations.size()
+    << " defects in " << result.contrast_samples << " of " << records.size()
+    << " samples read (spread evenly; contrast where the ring around the defect could be "
+       "measured: "
+    << result.contrast_defects
+    << "), as fit-defects measures them (<code>docs/fit-defects.md</code>)";
   if (with_real) {
-    s << "; real: each connected part of a real mask is one defect (" << real.measured.size()
-      << " parts; parts under " << kMinRealPartPx << " px left out as stray labelling)";
+    s << "; real: each region of a real mask is one defect (" << real.measured.size()
+      << " regions: 8-connected after closing 2-px gaps, specks under 4 px left out)";
   }
   s << ".</p><div class=\"row\"><div><h3>Area</h3>"
     << report::HistogramSvg(series(areas, &real_areas), area_spec) << "</div><div><h3>Depth</h3>"
     << report::HistogramSvg(series(depths, nullptr), depth_spec) << "</div><div><h3>Contrast</h3>"
     << report::HistogramSvg(series(contrasts, &real_contrasts), contrast_spec)
+    << "</div><div><h3>Elongation</h3>"
+    << report::HistogramSvg(series(elongations, &real_elongations), elongation_spec)
     << "</div></div></section>";
 
   s << "<section id=\"provenance\"><h2>Provenance</h2><table>"

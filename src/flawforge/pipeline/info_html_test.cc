@@ -147,6 +147,7 @@ TEST(InfoHtml, SelfContainedPageWithTheDatasetsCounts) {
   EXPECT_EQ(r.contrast_samples, ng_samples);
   EXPECT_EQ(r.contrast_defects, defects);
   EXPECT_EQ(HistogramTotal(html, "hist-contrast"), defects);
+  EXPECT_EQ(HistogramTotal(html, "hist-elongation"), defects);
   EXPECT_NE(html.find("synthetic (" + std::to_string(defects) + ")"), std::string::npos);
 
   // Class balance: samples OK / NG per split, and patches.
@@ -277,9 +278,10 @@ TEST(InfoHtml, RendersInHeadlessChromium) {
   const InfoHtmlResult r = WriteInfoHtml(data, html.string(), o);
   testing::ChromiumPage page;
   ASSERT_TRUE(testing::LoadInChromium(html, dir.path(), 1200, 2200, &page));
-  for (const char* part : {"id=\"summary\"", "id=\"balance\"", "id=\"contact-sheet\"",
-                           "id=\"defects\"", "id=\"hist-area\"", "id=\"hist-depth\"",
-                           "id=\"hist-contrast\"", "id=\"type-pit\"", "id=\"type-scratch\""}) {
+  for (const char* part :
+       {"id=\"summary\"", "id=\"balance\"", "id=\"contact-sheet\"", "id=\"defects\"",
+        "id=\"hist-area\"", "id=\"hist-depth\"", "id=\"hist-contrast\"", "id=\"hist-elongation\"",
+        "id=\"type-pit\"", "id=\"type-scratch\""}) {
     EXPECT_NE(page.dom.find(part), std::string::npos) << part;
   }
   EXPECT_EQ(CountOf(page.dom, "class=\"thumb\""), 6u);

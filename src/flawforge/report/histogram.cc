@@ -131,20 +131,36 @@ std::string HistogramSvg(const std::vector<HistogramSeries>& series, const Histo
           << ")</title></rect>";
       }
     }
-    // Round ticks: decades on a log axis, 1-2-5 steps on a linear one.
+    // Round ticks (as binned values): 1-2-5 steps on a linear axis; on a log
+    // axis 1, 2, 5 x 10^k over less than two decades, else the decades.
     const double lo = h.edges.front(), hi = h.edges.back();
-    double step = 1.0;
-    if (!spec.log_x || hi - lo < 2) {
+    std::vector<double> ticks;
+    if (spec.log_x) {
+      const bool fine = hi - lo < 2;
+      for (int k = static_cast<int>(std::floor(lo)) - 1; k <= static_cast<int>(std::ceil(hi));
+           ++k) {
+        for (double m : {1.0, 2.0, 5.0}) {
+          if (m != 1.0 && !fine) continue;
+          const double t = k + std::log10(m);
+          if (t >= lo - 1e-9 && t <= hi + 1e-9) ticks.push_back(t);
+        }
+      }
+    } else {
       const double raw = (hi - lo) / 5.0;
       const double decade = std::pow(10.0, std::floor(std::log10(raw)));
-      step = raw / decade < 1.5 ? decade : raw / decade < 3.5 ? 2 * decade : 5 * decade;
+      const double step = raw / decade < 1.5   ? decade
+                          : raw / decade < 3.5 ? 2 * decade
+                                               : 5 * decade;
+      for (double v = std::ceil(lo / step - 1e-9) * step; v <= hi + 1e-9 * step; v += step) {
+        ticks.push_back(std::fabs(v) < 1e-9 * step ? 0.0 : v);
+      }
     }
-    for (double v = std::ceil(lo / step - 1e-9) * step; v <= hi + 1e-9 * step; v += step) {
+    for (double v : ticks) {
       const double x = left + plot_w * (v - lo) / (hi - lo);
       s << Fmt("<line class=\"axis-line\" x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\"/>", x,
                Y(0), x, Y(0) + 4)
         << Fmt("<text class=\"tick\" x=\"%.1f\" y=\"%.1f\" text-anchor=\"middle\">%s</text>", x,
-               Y(0) + 17, Tick(std::fabs(v) < 1e-9 * step ? 0.0 : v, spec.log_x).c_str());
+               Y(0) + 17, Tick(v, spec.log_x).c_str());
     }
   }
   s << Fmt("<line class=\"axis-line\" x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\"/>", left,

@@ -50,6 +50,11 @@ TEST(Histogram, LogAxisLeavesOutNonPositiveValues) {
   EXPECT_EQ(h.counts[0], (std::vector<int64_t>{1, 1, 2}));
   EXPECT_NE(HistogramSvg({{"area", {1, 10, 100, 1000}, "bar"}}, spec).find(">1000<"),
             std::string::npos);
+  // Under two decades, ticks at 1, 2, 5 x 10^k.
+  const std::string fine = HistogramSvg({{"elongation", {1, 3, 30}, "bar"}}, spec);
+  for (const char* tick : {">1<", ">2<", ">5<", ">10<", ">20<"}) {
+    EXPECT_NE(fine.find(tick), std::string::npos) << tick;
+  }
 }
 
 TEST(Histogram, OneValueAndNoValues) {
