@@ -136,6 +136,13 @@ struct StatSet {
   int Interior() const {
     return static_cast<int>(std::count(clipped.begin(), clipped.end(), false));
   }
+  // Whether shape statistics use only regions clear of the border: when most
+  // real regions are (surface defects); edge defects (chips, frays) touch it
+  // by nature and are compared whole.
+  bool InteriorShapes() const {
+    const int n = Interior();
+    return n >= kMinInteriorRegions && 2 * n >= static_cast<int>(rows.size());
+  }
   std::vector<double> Values(const ObjectiveStat& st, bool interior_only) const {
     return Column(rows, st, has_ring, clipped, interior_only);
   }
@@ -168,7 +175,9 @@ struct Knob {
   // matching scales.
   bool length = false;
   std::string why;
-  int NumVars() const { return kind == KnobKind::kScalar ? 1 : 2; }
+  // Whether the spread (r or w) is fitted; else it stays at start1.
+  bool fit_spread = true;
+  int NumVars() const { return kind == KnobKind::kScalar || !fit_spread ? 1 : 2; }
   std::string Label() const {
     std::string s = entry >= 0 ? "surface.defects[" + std::to_string(entry) + "]" : "surface";
     for (const std::string& p : path) {
@@ -254,7 +263,7 @@ struct Params {
       const Knob& k = knobs[i];
       const auto o = static_cast<size_t>(offset[i]);
       const double v0 = k.lo0 + x[o] * (k.hi0 - k.lo0);
-      const double v1 = k.NumVars() == 2 ? k.lo1 + x[o + 1] * (k.hi1 - k.lo1) : 0.0;
+      const double v1 = k.NumVars() == 2 ? k.lo1 + x[o + 1] * (k.hi1 - k.lo1) : k.start1;
       YAML::Node parent = KnobParent(surface, k);
       YAML::Node value = KnobValue(surface, k, v0, v1);
       if (parent.IsSequence()) {
@@ -333,10 +342,15 @@ std::map<std::string, std::vector<double>> DrawnParams(const YAML::Node& entry,
   const recipe::Dict d = recipe::Dict::Parse(out.c_str(), "<fit-defects probe>");
   const surface::DefectEntry parsed = surface::ParseDefectEntry(d);
   std::map<std::string, std::vector<double>> values;
+  // A plain grey image for models that read the background (edge defects).
+  const cv::Mat image(512, 512, CV_32FC1, cv::Scalar(0.5f));
   for (int i = 0; i < n; ++i) {
     surface::DefectContext ctx;
     ctx.pixel_size_um = pixel_size_um;
     ctx.center_px = {256, 256};
+    ctx.image_size = image.size();
+    ctx.image = &image;
+    ctx.outward = {1.0, 0.0};
     Rng rng(12345, static_cast<uint64_t>(i), Stream::kDefect);
     const surface::DefectInstance inst = parsed.model->Draw(ctx, rng);
     for (auto it = inst.params.begin(); it != inst.params.end(); ++it) {
@@ -463,7 +477,7 @@ class Fitter {
       for (const cv::Mat& m : sample.masks) {
         if (cv::countNonZero(m) < stats_.min_region_px) continue;
         per[static_cast<size_t>(k)].push_back(
-            ComputeDefectStats(sample.image, m, stats_, all & ~m, input_->RoiMask(m.size())));
+            ComputeDefectStats(sample.image, m, stats_, all & ~m));
         if (k < num_crops && crops[static_cast<size_t>(k)].empty()) {
           crops[static_cast<size_t>(k)].push_back(DefectCrop(sample.image, m));
         }
@@ -483,7 +497,7 @@ class Fitter {
     double sum = 0.0, wsum = 0.0;
     ev.per_stat.clear();
     for (size_t j = 0; j < stats.size(); ++j) {
-      const bool interior = ts.real.Interior() >= kMinInteriorRegions;
+      const bool interior = ts.real.InteriorShapes();
       const double d = Wasserstein1(ts.real.Values(stats[j], interior),
                                     ev.synth.Values(stats[j], interior), ts.scale[j]);
       ev.per_stat.push_back(d);
@@ -580,7 +594,7 @@ class Fitter {
     const Evaluation ev = Evaluate(t, *x);
     const ObjectiveStat& area = ObjectiveStats().front();  // log area
     FF_CHECK(std::string(area.name) == "area_mm2" && area.log);
-    const bool interior = ts.real.Interior() >= kMinInteriorRegions;
+    const bool interior = ts.real.InteriorShapes();
     auto median = [&](const StatSet& s) {
       std::vector<double> v = s.Values(area, interior);
       if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
@@ -858,7 +872,7 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
   // Normalisation: the real spread of each statistic, floored.
   for (TypeState& ts : types) {
     for (const ObjectiveStat& st : ObjectiveStats()) {
-      const bool interior = ts.real.Interior() >= kMinInteriorRegions;
+      const bool interior = ts.real.InteriorShapes();
       ts.scale.push_back(std::max(st.floor, Spread(ts.real.Values(st, interior))));
     }
   }
@@ -875,7 +889,12 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
       if (key == "count" || values.empty()) continue;
       const auto [mn, mx] = std::minmax_element(values.begin(), values.end());
       const bool orientation = IsOrientationKey(key);
-      if (!orientation && !IsScaleKey(key) && !IsFractionKey(key)) continue;
+      // Counts (vertices, nuclei, steps) change the kind of shape, not its
+      // size or darkness: left to the user.
+      const bool integral =
+          std::all_of(values.begin(), values.end(), [](double v) { return v == std::round(v); });
+      if (integral && !IsScaleKey(key) && !orientation) continue;
+      if (*mn < 0 && !orientation) continue;  // signed keys (curvature): shape, not size
       if (!AcceptsDist(entry, key, std::max(1e-3, std::fabs(*mn) + 1e-3))) continue;
       if (orientation) {
         // Closed form: real orientations of elongated defects.
@@ -912,22 +931,45 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
       k.entry = ts.entry;
       k.path = {key};
       k.length = EndsWith(key, "_mm");
-      if (IsScaleKey(key) && *mn > 0) {
+      const bool fraction =
+          *mn >= 0 && *mx <= 1 && (IsFractionKey(key) || !AcceptsDist(entry, key, 1.5));
+      if (!fraction && *mn > 0) {
+        // A positive size, depth or ratio: {uniform: [c / r, c r]}; the spread
+        // r is fitted for keys with a length unit, kept for the others.
         k.kind = KnobKind::kScaleDist;
         const double c = std::sqrt(*mn * *mx), r = std::sqrt(*mx / *mn);
         k.start0 = std::log(c);
         k.start1 = std::log(std::max(1.0, r));
-        k.lo0 = k.start0 - std::log(30.0);
-        k.hi0 = k.start0 + std::log(30.0);
+        k.fit_spread = IsScaleKey(key);
+        // As far as the model accepts, up to 30x either way.
+        double up = 1.0, down = 1.0;
+        for (double f : {30.0, 10.0, 4.0, 2.0, 1.25}) {
+          if (AcceptsDist(entry, key, *mx * f / 1.1)) {
+            up = f;
+            break;
+          }
+        }
+        for (double f : {30.0, 10.0, 4.0, 2.0, 1.25}) {
+          if (AcceptsDist(entry, key, *mn / f / 0.9)) {
+            down = f;
+            break;
+          }
+        }
+        k.lo0 = std::log(c / down);
+        k.hi0 = std::log(c * up);
         k.lo1 = 0.0;
         k.hi1 = std::log(4.0);
-        k.why = "size/depth of " + ts.real_type;
-      } else if (IsFractionKey(key) && *mn >= 0 && *mx <= 1) {
+        if (k.hi0 - k.lo0 < 1e-6) continue;
+        k.why = (IsScaleKey(key) ? "size/depth of " : "shape/darkness of ") + ts.real_type;
+      } else if (fraction) {
+        // A fraction in [0, 1] (darkness, occlusion, gain): its centre, the
+        // half-width kept.
         k.kind = KnobKind::kFractionDist;
         k.start0 = 0.5 * (*mn + *mx);
         k.start1 = 0.5 * (*mx - *mn);
+        k.fit_spread = false;
         k.lo0 = 0;
-        k.hi0 = 1;
+        k.hi0 = AcceptsDist(entry, key, 1.0 / 1.1) ? 1.0 : *mx;
         k.lo1 = 0;
         k.hi1 = 0.3;
         k.why = "darkness/contrast of " + ts.real_type;
