@@ -79,6 +79,7 @@ const std::vector<ObjectiveStat>& ObjectiveStats() {
   static const std::vector<ObjectiveStat> stats = {
       {"area_mm2", true, 0.15, 1.0, false, true},
       {"elongation", true, 0.1, 1.0, false, true},
+      {"solidity", false, 0.05, 0.5, false, true},
       {"contrast", false, 0.03, 1.0, true, false},
       {"darkness_q10", false, 0.03, 0.5, true, false},
       {"darkness_q90", false, 0.03, 0.5, true, false},

@@ -62,18 +62,18 @@ std::vector<float> Gather(const cv::Mat& values, const cv::Mat& where) {
 
 const std::vector<std::string>& DefectStatNames() {
   static const std::vector<std::string> names = {
-      "area_px",         "area_mm2",        "elongation",
-      "orientation_deg", "border_position", "outline_distance_mm",
-      "contrast",        "darkness_q10",    "darkness_q50",
-      "darkness_q90",    "edge_sharpness",  "texture"};
+      "area_px",         "area_mm2",        "elongation",          "solidity",
+      "orientation_deg", "border_position", "outline_distance_mm", "contrast",
+      "darkness_q10",    "darkness_q50",    "darkness_q90",        "edge_sharpness",
+      "texture"};
   return names;
 }
 
 std::vector<double> DefectStatValues(const DefectStats& s) {
-  return {s.area_px,         s.area_mm2,        s.elongation,
-          s.orientation_deg, s.border_position, s.outline_distance_mm,
-          s.contrast,        s.darkness_q10,    s.darkness_q50,
-          s.darkness_q90,    s.edge_sharpness,  s.texture};
+  return {s.area_px,         s.area_mm2,        s.elongation,          s.solidity,
+          s.orientation_deg, s.border_position, s.outline_distance_mm, s.contrast,
+          s.darkness_q10,    s.darkness_q50,    s.darkness_q90,        s.edge_sharpness,
+          s.texture};
 }
 
 void DefectStatsOptions::Check() const {
@@ -113,6 +113,16 @@ DefectStats ComputeDefectStats(const cv::Mat& image, const cv::Mat& region,
   if (theta < 0) theta += 180.0;
   if (theta >= 180.0) theta -= 180.0;
   s.orientation_deg = theta;
+  {
+    std::vector<cv::Point> points;
+    cv::findNonZero(inside, points);
+    std::vector<cv::Point> hull;
+    cv::convexHull(points, hull);
+    // Pixel squares, not centres: the hull of the centres misses half a pixel
+    // all round (a one-pixel line would have zero hull area).
+    const double hull_area = cv::contourArea(hull) + 0.5 * cv::arcLength(hull, true) + 1.0;
+    s.solidity = std::min(1.0, m.m00 / hull_area);
+  }
   const cv::Rect box = cv::boundingRect(inside);
   s.touches_border =
       box.x == 0 || box.y == 0 || box.br().x == image.cols || box.br().y == image.rows;

@@ -25,6 +25,9 @@ struct DefectStats {
   // sqrt(λ_max / λ_min) of the mask's second-moment matrix: 1 for a disc,
   // ~length / width for a line (capped at 100).
   double elongation = 1.0;
+  // Area over the area of the convex hull: 1 for a convex blob, low for a
+  // ring or a wiggly line (elongation alone cannot tell a ring from a disc).
+  double solidity = 1.0;
   // Direction of the major axis, degrees in [0, 180), counter-clockwise from
   // the image x axis with y up (the recipes' angle convention).
   double orientation_deg = 0.0;

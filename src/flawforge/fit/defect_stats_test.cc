@@ -25,6 +25,7 @@ TEST(DefectStatsTest, DiscIsRoundDarkAndCrisp) {
   EXPECT_NEAR(s.area_px, 113, 6);  // π 6² ≈ 113
   EXPECT_NEAR(s.area_mm2, s.area_px * 0.01, 1e-9);
   EXPECT_NEAR(s.elongation, 1.0, 0.05);
+  EXPECT_GT(s.solidity, 0.9);
   ASSERT_TRUE(s.has_ring);
   EXPECT_NEAR(s.contrast, -0.5, 1e-6);
   EXPECT_NEAR(s.darkness_q50, 0.5, 1e-6);
@@ -42,6 +43,15 @@ TEST(DefectStatsTest, LineElongationAndOrientationWithYUp) {
   EXPECT_GT(s.elongation, 10.0);
   EXPECT_NEAR(s.orientation_deg, 45.0, 2.0);
   EXPECT_NEAR(s.contrast, 0.0, 1e-6);
+}
+
+TEST(DefectStatsTest, RingShapedMaskHasLowSolidity) {
+  const cv::Mat image(80, 80, CV_32FC1, cv::Scalar(0.5f));
+  cv::Mat ring = cv::Mat::zeros(80, 80, CV_8UC1);
+  cv::circle(ring, {40, 40}, 30, cv::Scalar(255), 2);
+  const DefectStats s = ComputeDefectStats(image, ring, {});
+  EXPECT_LT(s.elongation, 1.2);  // round, like a disc
+  EXPECT_LT(s.solidity, 0.2);    // but hollow
 }
 
 TEST(DefectStatsTest, RingLeavesOtherDefectsOutAndOutlineIsSigned) {
