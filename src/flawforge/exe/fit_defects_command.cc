@@ -10,6 +10,7 @@
 #include "flawforge/exe/commands.h"
 #include "flawforge/fit/defect_fit.h"
 #include "flawforge/image/io.h"
+#include "flawforge/learn/data.h"
 #include "flawforge/learn/train.h"
 #include "flawforge/pipeline/generate.h"
 #include "flawforge/recipe/recipe.h"
@@ -32,6 +33,9 @@ struct VisibilityOptions {
   int epochs = 4;
   // Classifier input side, pixels (the `fast` preset's).
   int input_size = 128;
+  // Judge tiles ("SIZE[:STRIDE]" at the images' own resolution, as
+  // `tstr --tiles`), or "none" for whole images resized to input_size.
+  std::string tiles = "none";
   int threads = 0;
   uint64_t seed = 1;
 };
@@ -53,7 +57,13 @@ double JudgeAuroc(const std::string& fitted_path, const VisibilityOptions& v) {
     const auto write = [](const fs::path& p, const cv::Mat& linear) {
       image::Write(p.string(), image::ToFixed(linear, 8, image::ColorSpace::kSrgb));
     };
-    if (!ng.defects.empty()) write(dir / "NG" / (std::to_string(i) + ".png"), ng.image);
+    if (!ng.defects.empty()) {
+      write(dir / "NG" / (std::to_string(i) + ".png"), ng.image);
+      // The union of its masks, for the tiles' labels (NAME_mask.png).
+      cv::Mat mask = cv::Mat::zeros(ng.image.size(), CV_8UC1);
+      for (const cv::Mat& m : ng.masks) mask.setTo(255, m);
+      image::Write((dir / "NG" / (std::to_string(i) + "_mask.png")).string(), mask);
+    }
     write(dir / "OK" / (std::to_string(i) + ".png"), ok.linear);
   }
   learn::TrainOptions t = learn::ApplyPreset("fast", learn::TrainOptions{});
@@ -61,6 +71,8 @@ double JudgeAuroc(const std::string& fitted_path, const VisibilityOptions& v) {
   t.output_dir = (dir / "model").string();
   t.epochs = v.epochs;
   t.input_size = v.input_size;
+  t.tiles = learn::ParseTiles(v.tiles);
+  if (t.tiles.enabled()) t.input_size = t.tiles.size;
   t.patience = 0;
   t.threads = v.threads;
   t.seed = v.seed;
@@ -107,6 +119,10 @@ void AddFitDefectsCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--visibility-epochs", v->epochs, "Visibility check: training passes")
       ->capture_default_str();
+  cmd->add_option("--visibility-tiles", v->tiles,
+                  "Visibility check: judge tiles SIZE[:STRIDE] at native resolution, as tstr "
+                  "--tiles (none: whole images at 128 px)")
+      ->capture_default_str();
   cmd->add_flag(
       "--keep-shading", [o](int64_t) { o->fit_shading = false; },
       "Keep the recipe's lights, ambient, diffuse and specular (a known rig)");
@@ -137,7 +153,8 @@ void AddFitDefectsCommand(CLI::App& app) {
           "visibility: a small judge trained on the fitted recipe's images reaches "
           "validation AUROC %.3f\n",
           auroc);
-      const std::string warning = fit::VisibilityWarning(auroc, o->output_path);
+      const std::string warning =
+          fit::VisibilityWarning(auroc, o->output_path, learn::ParseTiles(v->tiles).enabled());
       if (!warning.empty()) std::fprintf(stderr, "%s\n", warning.c_str());
     }
   });

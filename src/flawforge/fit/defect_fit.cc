@@ -15,6 +15,7 @@
 #include "flawforge/dataset/generator.h"
 #include "flawforge/dataset/real_defects.h"
 #include "flawforge/fit/defect_fit_report.h"
+#include "flawforge/learn/visibility.h"
 #include "flawforge/pipeline/generate.h"
 #include "flawforge/recipe/recipe.h"
 #include "flawforge/surface/defects.h"
@@ -765,15 +766,9 @@ std::map<std::string, std::string> MapRealTypes(const std::vector<std::string>& 
   return out;
 }
 
-std::string VisibilityWarning(double auroc, const std::string& what) {
-  if (!(auroc < 0.7)) return "";
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.2f", auroc);
-  return "warning: " + what + ": a judge trained on these synthetic images separates defects " +
-         "from good ones with AUROC " + buf +
-         " on its own synthetic validation set (< 0.70): the defects are too faint or too small " +
-         "to learn from; make them bigger or darker (depth, lights.elevation_deg, ambient), or " +
-         "judge at native resolution (--tiles)";
+std::string VisibilityWarning(double auroc, const std::string& what, bool tiled) {
+  const std::optional<std::string> w = learn::VisibilityWarning(auroc, tiled);
+  return w ? "warning: " + what + ": " + *w : std::string();
 }
 
 FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {

@@ -117,9 +117,9 @@ std::map<std::string, std::string> MapRealTypes(const std::vector<std::string>& 
 // real folder without masks or with masks of the wrong size.
 FitDefectsResult RunFitDefects(const FitDefectsOptions& options);
 
-// The warning `fit-defects` (and later `tstr`) prints when a judge cannot
-// tell a recipe's defects from good images on its own synthetic validation
-// set; empty when `auroc` ≥ 0.7.
-std::string VisibilityWarning(double auroc, const std::string& what);
+// The warning `fit-defects` prints when a judge cannot tell a recipe's
+// defects from good images on its own synthetic validation set (the judge's
+// learn::VisibilityWarning, naming the recipe); empty when `auroc` ≥ 0.7.
+std::string VisibilityWarning(double auroc, const std::string& what, bool tiled = false);
 
 }  // namespace flawforge::fit

@@ -229,8 +229,11 @@ TEST(DefectFitTest, WassersteinIsShiftOverScale) {
 TEST(DefectFitTest, WarnsWhenTheJudgeCannotSeeTheDefects) {
   EXPECT_EQ(VisibilityWarning(0.85, "r.yaml"), "");
   const std::string w = VisibilityWarning(0.55, "r.yaml");
-  EXPECT_NE(w.find("0.55"), std::string::npos);
+  EXPECT_NE(w.find("0.550"), std::string::npos);
   EXPECT_NE(w.find("r.yaml"), std::string::npos);
+  EXPECT_NE(w.find("--tiles"), std::string::npos);
+  EXPECT_NE(VisibilityWarning(0.55, "r.yaml", /*tiled=*/true).find("smaller tiles"),
+            std::string::npos);
 }
 
 TEST(DefectFitTest, TypeMixGivesEachDefectiveSampleOneEntryByWeight) {
