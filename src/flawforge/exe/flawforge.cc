@@ -33,6 +33,7 @@ int main(int argc, char** argv) {
   flawforge::exe::AddTrainCommand(app);
   flawforge::exe::AddEvaluateCommand(app);
   flawforge::exe::AddTstrCommand(app);
+  flawforge::exe::AddPretrainCommand(app);
   flawforge::exe::AddMetricsCommand(app);
   flawforge::exe::AddFitTexturesCommand(app);
   flawforge::exe::AddTextureMaterialCommand(app);

@@ -1,8 +1,10 @@
-// `flawforge train`, `evaluate` and `tstr`: the judge's classifier (paper §5).
+// `flawforge train`, `evaluate`, `tstr` and `pretrain`: the judge's classifier (paper §5)
+// and its self-supervised backbone.
 #include <cstdio>
 #include <memory>
 
 #include "flawforge/exe/commands.h"
+#include "flawforge/learn/pretrain.h"
 #include "flawforge/learn/train.h"
 #include "flawforge/util/error.h"
 
@@ -44,6 +46,10 @@ std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
   cmd->add_option("--max-epochs-this-run", o->max_epochs_this_run,
                   "Stop after this many epochs (checkpointed; continue with --resume)");
   cmd->add_option("--preset", *preset, "fast (128 px, width 0.5, 15 epochs) or paper (200 px)");
+  cmd->add_option("--backbone", o->backbone,
+                  "Initialise the feature layers from a folder written by flawforge pretrain");
+  cmd->add_option("--freeze-epochs", o->freeze_epochs,
+                  "With --backbone: train only the head for the first N epochs");
   return [=] {
     if (*seed < 0) throw Error("--seed must be >= 0", {}, "use a non-negative integer");
     o->seed = static_cast<uint64_t>(*seed);
@@ -134,6 +140,54 @@ void AddTstrCommand(CLI::App& app) {
     const learn::TstrResult r = learn::RunTstr(*o);
     PrintTrainResult(r.train, o->output_dir + "/model");
     PrintEvaluateResult(r.evaluate, o->output_dir);
+  });
+}
+
+void AddPretrainCommand(CLI::App& app) {
+  auto* cmd =
+      app.add_subcommand("pretrain",
+                         "Self-supervised pretraining of the classifier's backbone on good images "
+                         "(predict where random local corruptions were painted in)");
+  auto o = std::make_shared<learn::PretrainOptions>();
+  auto preset = std::make_shared<std::string>();
+  auto seed = std::make_shared<int64_t>(0);
+  cmd->add_option("images", o->images, "Folder (recursive) or quoted glob of good images")
+      ->required();
+  cmd->add_option("-o,--output", o->output_dir, "Backbone folder")->required();
+  cmd->add_option("--arch", o->arch, "Backbone: mobilenet_v2 or resnet18 (as train's)");
+  auto* width = cmd->add_option("--width", o->width, "MobileNetV2 width multiplier");
+  auto* input = cmd->add_option("--input-size", o->input_size, "Input side in pixels");
+  cmd->add_option("--channels", o->channels, "Input channels: 1, 3, or 0 = from the images");
+  auto* epochs = cmd->add_option("--epochs", o->epochs, "Passes over the images");
+  cmd->add_option("--batch", o->batch_size, "Views per step");
+  cmd->add_option("--lr", o->lr, "Peak AdamW learning rate");
+  cmd->add_option("--tiles", o->tile_size,
+                  "Train on random SIZE x SIZE crops at the images' resolution (0: whole-image "
+                  "crops resized)");
+  cmd->add_option("--clean-fraction", o->clean_fraction, "Share of views left uncorrupted");
+  cmd->add_option("--seed", *seed, "Seed of weights, crops and corruptions");
+  cmd->add_option("--threads", o->threads,
+                  "Threads (default: all cores; results repeat for one thread count)");
+  cmd->add_option("--cache-mb", o->cache_mb, "Memory for decoded images, MiB");
+  cmd->add_option("--preset", *preset, "fast (128 px, width 0.5, 40 epochs)");
+  cmd->callback([=] {
+    if (*seed < 0) throw Error("--seed must be >= 0", {}, "use a non-negative integer");
+    o->seed = static_cast<uint64_t>(*seed);
+    if (!preset->empty()) {
+      const learn::PretrainOptions p = learn::ApplyPretrainPreset(*preset, *o);
+      if (!width->count()) o->width = p.width;
+      if (!input->count()) o->input_size = p.input_size;
+      if (!epochs->count()) o->epochs = p.epochs;
+    }
+    const learn::PretrainResult r = learn::Pretrain(*o);
+    const learn::PretrainEpoch& last = r.history.back();
+    std::printf(
+        "pretrained on %lld image(s) in %.0f s (%.1f views/s): final loss %.4f, image accuracy "
+        "%.3f\n",
+        static_cast<long long>(r.images), r.seconds, r.views_per_second, last.loss,
+        last.image_accuracy);
+    std::printf("backbone in %s (backbone.json, weights.pt); use it with train --backbone %s\n",
+                o->output_dir.c_str(), o->output_dir.c_str());
   });
 }
 

@@ -152,13 +152,15 @@ ClassifierNetImpl::ClassifierNetImpl(const ModelSpec& spec) : spec_(spec) {
   fc = register_module("fc", torch::nn::Linear(feature_dim_, spec.num_classes));
 }
 
-torch::Tensor ClassifierNetImpl::features(torch::Tensor x) {
+torch::Tensor ClassifierNetImpl::feature_map(torch::Tensor x) {
   for (size_t i = 0; i < blocks.size(); ++i) {
     x = blocks[i](x);
     if (i == 0 && maxpool_after_stem) x = torch::max_pool2d(x, {3, 3}, {2, 2}, {1, 1});
   }
-  return x.mean({2, 3});
+  return x;
 }
+
+torch::Tensor ClassifierNetImpl::features(torch::Tensor x) { return feature_map(x).mean({2, 3}); }
 
 torch::Tensor ClassifierNetImpl::forward(torch::Tensor x) { return fc(dropout(features(x))); }
 

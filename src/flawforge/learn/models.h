@@ -61,6 +61,9 @@ struct ClassifierNetImpl : torch::nn::Module {
   torch::Tensor forward(torch::Tensor x);
   // Penultimate features (after global average pooling), [N, feature_dim()].
   torch::Tensor features(torch::Tensor x);
+  // The last feature map, before the pooling: [N, feature_dim(), H', W'] with
+  // H', W' the input's size / 32 rounded up (for heads that look per location).
+  torch::Tensor feature_map(torch::Tensor x);
   int64_t feature_dim() const { return feature_dim_; }
   const ModelSpec& spec() const { return spec_; }
 

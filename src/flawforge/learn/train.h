@@ -78,6 +78,12 @@ struct TrainOptions {
   // to --resume from: for time-boxed jobs. The model files are written only
   // once training has finished.
   int max_epochs_this_run = 0;
+  // Backbone folder written by `flawforge pretrain` whose feature layers
+  // initialise the classifier (empty: random initialisation).
+  std::string backbone;
+  // Epochs at the start during which the backbone's feature layers stay fixed
+  // and only the new head learns (needs `backbone`; 0 = train everything).
+  int freeze_epochs = 0;
   // Throws flawforge::Error naming the bad field.
   void Check() const;
 };
