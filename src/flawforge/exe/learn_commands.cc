@@ -48,8 +48,6 @@ std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
   cmd->add_option("--preset", *preset, "fast (128 px, width 0.5, 15 epochs) or paper (200 px)");
   cmd->add_option("--backbone", o->backbone,
                   "Initialise the feature layers from a folder written by flawforge pretrain");
-  cmd->add_option("--freeze-epochs", o->freeze_epochs,
-                  "With --backbone: train only the head for the first N epochs");
   return [=] {
     if (*seed < 0) throw Error("--seed must be >= 0", {}, "use a non-negative integer");
     o->seed = static_cast<uint64_t>(*seed);

@@ -149,27 +149,6 @@ TEST(Pretrain, TrainWithBackboneAndMismatchesAreErrors) {
   const auto meta = nlohmann::json::parse(ReadFile(dir / "model/model.json"));
   EXPECT_EQ(meta.at("training").at("options").at("backbone"), t.backbone);
 
-  // --freeze-epochs: the feature layers keep the backbone's parameters while frozen.
-  TrainOptions frozen = t;
-  frozen.output_dir = (dir / "frozen").string();
-  frozen.freeze_epochs = 1;
-  Train(frozen);
-  {
-    ClassifierNet a = toy::LoadNet(dir / "frozen"), b = toy::LoadNet(dir / "model");
-    const auto saved = ReadBackboneWeights(dir / "bb/weights.pt", *a);
-    for (const auto& p : a->named_parameters()) {
-      if (p.key().rfind("block", 0) == 0) {
-        EXPECT_TRUE(torch::equal(p.value(), saved.at(p.key()))) << p.key();
-      }
-    }
-    // Unfrozen, the same training moves them.
-    EXPECT_FALSE(
-        torch::equal(b->blocks[1]->layers[0]->conv->weight, saved.at("block1.0.conv.weight")));
-  }
-  TrainOptions no_backbone = frozen;
-  no_backbone.backbone.clear();
-  EXPECT_THROW(Train(no_backbone), Error);
-
   auto expect_mismatch = [&](TrainOptions bad, const std::string& word) {
     bad.output_dir = (dir / ("bad_" + word)).string();
     try {

@@ -166,8 +166,7 @@ json Fingerprint(const TrainOptions& o, const ModelSpec& spec, const InputSpec& 
           {"val_fraction", o.val_fraction},
           {"patience", o.patience},
           {"precise_bn_batches", o.precise_bn_batches},
-          {"backbone", o.backbone},
-          {"freeze_epochs", o.freeze_epochs}};
+          {"backbone", o.backbone}};
 }
 
 json ToJson(const EpochRecord& e) {
@@ -317,8 +316,6 @@ void TrainOptions::Check() const {
                   "use 0 (keep the running averages) or a number of batches");
   FF_CHECK_OPTION(cache_mb >= 0, "cache-mb", "use a non-negative cache size");
   FF_CHECK_OPTION(max_epochs_this_run >= 0, "max-epochs-this-run", "use 0 (no limit) or more");
-  FF_CHECK_OPTION(freeze_epochs >= 0 && (freeze_epochs == 0 || !backbone.empty()), "freeze-epochs",
-                  "freeze only a pretrained backbone (--backbone), for 0 or more epochs");
   threshold_rule.Check();
 }
 
@@ -462,11 +459,6 @@ TrainResult Train(const TrainOptions& opts) {
       return result;
     }
     ++epochs_this_run;
-    if (o.freeze_epochs > 0) {  // the pretrained feature layers wait while the new head learns
-      for (auto& p : net->named_parameters()) {
-        if (p.key().rfind("block", 0) == 0) p.value().set_requires_grad(epoch > o.freeze_epochs);
-      }
-    }
     const auto t0 = std::chrono::steady_clock::now();
     // Reseeded per epoch, so dropout draws do not depend on where a run resumed.
     torch::manual_seed(MixSeed(o.seed, static_cast<uint64_t>(epoch)));

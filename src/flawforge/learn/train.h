@@ -81,9 +81,6 @@ struct TrainOptions {
   // Backbone folder written by `flawforge pretrain` whose feature layers
   // initialise the classifier (empty: random initialisation).
   std::string backbone;
-  // Epochs at the start during which the backbone's feature layers stay fixed
-  // and only the new head learns (needs `backbone`; 0 = train everything).
-  int freeze_epochs = 0;
   // Throws flawforge::Error naming the bad field.
   void Check() const;
 };
