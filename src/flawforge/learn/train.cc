@@ -17,6 +17,7 @@
 #include "flawforge/learn/data.h"
 #include "flawforge/learn/models.h"
 #include "flawforge/learn/visibility.h"
+#include "flawforge/learn/pretrain.h"
 #include "flawforge/report/report.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
@@ -192,7 +193,8 @@ json Fingerprint(const TrainOptions& o, const ModelSpec& spec, const InputSpec& 
           {"patience", o.patience},
           {"precise_bn_batches", o.precise_bn_batches},
           {"epoch_items", o.epoch_items},
-          {"tiles", ToJson(o.tiles)}};
+          {"tiles", ToJson(o.tiles)},
+          {"backbone", o.backbone}};
 }
 
 json ToJson(const EpochRecord& e) {
@@ -485,6 +487,7 @@ TrainResult Train(const TrainOptions& opts) {
 
   torch::manual_seed(o.seed);
   ClassifierNet net = MakeClassifier(spec);
+  if (!o.backbone.empty()) InitFromBackbone(o.backbone, input.size, input.normal_map, *net);
   ClassifierNet best(spec);
   CopyState(*net, *best);
   auto optimizer = MakeOptimizer(o, net, o.lr);

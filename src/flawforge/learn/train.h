@@ -88,6 +88,9 @@ struct TrainOptions {
   // Training draws per epoch; 0 = the size of the training set. Bounds the
   // cost of an epoch where tiling multiplies the items (--tiles).
   int64_t epoch_items = 0;
+  // Backbone folder written by `flawforge pretrain` whose feature layers
+  // initialise the classifier (empty: random initialisation).
+  std::string backbone;
   // Throws flawforge::Error naming the bad field.
   void Check() const;
 };
