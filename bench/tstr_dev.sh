@@ -112,6 +112,7 @@ for src in $SOURCES; do
       if [ ! -f "$W/fitted.yaml" ]; then
         t0=$(date +%s)
         "$FF" fit-defects "$W/fit_start.yaml" --real "$DATA/few_shot.txt" -o "$W/fitted.yaml" \
+          --visibility-tiles 128:96 \
           --threads "$THREADS" 2>&1 | tee "$W/fit.log" | tail -5
         echo "fit-defects: $(($(date +%s) - t0)) s"
       fi
