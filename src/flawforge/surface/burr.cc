@@ -15,8 +15,6 @@
 namespace flawforge::surface {
 namespace {
 
-constexpr double kDegToRad = M_PI / 180.0;
-
 struct BurrOptions {
   // Extent of the lump along the edge, mm.
   recipe::Distribution width_mm = recipe::Distribution::Uniform(0.5, 3.0);
@@ -59,18 +57,9 @@ class BurrModel : public DefectModel {
     const double blur = o_.edge_blur_px.Sample(rng);
     const double half_along = 0.5 * width_mm * 1000.0 / ctx.pixel_size_um;
     const double half_across = height_ratio * 2.0 * half_along;
-    const double reach = (1.0 + o_.roughness) * 1.3 * std::max(half_along, half_across) + blur * 3;
     DefectInstance inst;
-    cv::Point2d c;
-    inst.window = WindowAround(ctx.center_px, reach, reach, &c);
-    const double t = tilt_deg * kDegToRad;
-    const cv::Point2d n = ctx.outward;
-    const cv::Point2d rotated(n.x * std::cos(t) - n.y * std::sin(t),
-                              n.x * std::sin(t) + n.y * std::cos(t));
-    const cv::Point2d along(-rotated.y, rotated.x);
-    cv::Mat lump = RoughPolygonCoverage(inst.window.size(), c, along, half_along, half_across,
-                                        vertices, o_.roughness, rng);
-    if (blur > 0) cv::GaussianBlur(lump, lump, cv::Size(), blur);
+    const cv::Mat lump = EdgePolygonCoverage(ctx, half_along, half_across, tilt_deg, vertices,
+                                             o_.roughness, blur, rng, &inst);
     const cv::Mat part8 = PartInWindow(ctx, inst.window);
     const cv::Mat off_part8 = part8 == 0;
     cv::Mat off_part;
@@ -82,6 +71,7 @@ class BurrModel : public DefectModel {
     cv::Mat outside_px;
     cv::distanceTransform(off_part8, outside_px, cv::DIST_L2, 3);
     const cv::Mat& image = *ctx.image;
+    const cv::Point2d n = ctx.outward;
     const int channels = image.channels();
     const cv::Rect inside = inst.window & cv::Rect(cv::Point(0, 0), ctx.image_size);
     cv::Scalar part_mean = cv::Scalar::all(0.5);

@@ -13,8 +13,6 @@
 namespace flawforge::surface {
 namespace {
 
-constexpr double kDegToRad = M_PI / 180.0;
-
 struct ChipOptions {
   // Extent of the bite along the edge, mm.
   recipe::Distribution width_mm = recipe::Distribution::Uniform(0.6, 3.0);
@@ -60,19 +58,12 @@ class ChipModel : public DefectModel {
     const double blur = o_.edge_blur_px.Sample(rng);
     const double half_along = 0.5 * width_mm * 1000.0 / ctx.pixel_size_um;
     const double half_across = depth_ratio * 2.0 * half_along;
+    // The background fill samples as far as the polygon reaches (see EdgePolygonCoverage).
     const double reach = (1.0 + o_.roughness) * 1.3 * std::max(half_along, half_across) + blur * 3;
     DefectInstance inst;
-    cv::Point2d c;
-    inst.window = WindowAround(ctx.center_px, reach, reach, &c);
     // The polygon's long axis runs along the edge (across the outward normal).
-    const double t = tilt_deg * kDegToRad;
-    const cv::Point2d n = ctx.outward;
-    const cv::Point2d rotated(n.x * std::cos(t) - n.y * std::sin(t),
-                              n.x * std::sin(t) + n.y * std::cos(t));
-    const cv::Point2d along(-rotated.y, rotated.x);
-    cv::Mat bite = RoughPolygonCoverage(inst.window.size(), c, along, half_along, half_across,
-                                        vertices, o_.roughness, rng);
-    if (blur > 0) cv::GaussianBlur(bite, bite, cv::Size(), blur);
+    const cv::Mat bite = EdgePolygonCoverage(ctx, half_along, half_across, tilt_deg, vertices,
+                                             o_.roughness, blur, rng, &inst);
     // Only the part loses material: the background is already background.
     cv::Mat part;
     RemovableInWindow(ctx, inst.window).convertTo(part, CV_32FC1, 1.0 / 255.0);

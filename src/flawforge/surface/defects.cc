@@ -164,6 +164,24 @@ cv::Mat RemovableInWindow(const DefectContext& ctx, const cv::Rect& window) {
   return part & keep;
 }
 
+cv::Mat EdgePolygonCoverage(const DefectContext& ctx, double half_along_px, double half_across_px,
+                            double tilt_deg, int vertices, double roughness, double blur_px,
+                            Rng& rng, DefectInstance* inst) {
+  const double reach =
+      (1.0 + roughness) * 1.3 * std::max(half_along_px, half_across_px) + blur_px * 3;
+  cv::Point2d c;
+  inst->window = WindowAround(ctx.center_px, reach, reach, &c);
+  const double t = tilt_deg * M_PI / 180.0;
+  const cv::Point2d n = ctx.outward;
+  const cv::Point2d rotated(n.x * std::cos(t) - n.y * std::sin(t),
+                            n.x * std::sin(t) + n.y * std::cos(t));
+  const cv::Point2d along(-rotated.y, rotated.x);
+  cv::Mat coverage = RoughPolygonCoverage(inst->window.size(), c, along, half_along_px,
+                                          half_across_px, vertices, roughness, rng);
+  if (blur_px > 0) cv::GaussianBlur(coverage, coverage, cv::Size(), blur_px);
+  return coverage;
+}
+
 cv::Mat RoughPolygonCoverage(cv::Size size, cv::Point2d center, cv::Point2d along,
                              double half_along_px, double half_across_px, int vertices,
                              double roughness, Rng& rng) {

@@ -169,6 +169,15 @@ cv::Mat RoughPolygonCoverage(cv::Size size, cv::Point2d center, cv::Point2d alon
                              double half_along_px, double half_across_px, int vertices,
                              double roughness, Rng& rng);
 
+// The faceted polygon of an edge defect (chip, burr) at ctx.center_px: its
+// long axis (`half_along_px`) runs along the part's edge, turned by `tilt_deg`
+// from the outward normal's perpendicular; `half_across_px` across it; edges
+// softened by a Gaussian of `blur_px` (0 = none). Sets inst->window (with
+// room for roughness and blur) and returns the coverage (CV_32FC1, window size).
+cv::Mat EdgePolygonCoverage(const DefectContext& ctx, double half_along_px, double half_across_px,
+                            double tilt_deg, int vertices, double roughness, double blur_px,
+                            Rng& rng, DefectInstance* inst);
+
 // What material removed at the part's edge shows (the image's type, window
 // size): the mean and spread of the background pixels (ctx.foreground == 0)
 // within `reach_px` of the window when there are enough of them, else
