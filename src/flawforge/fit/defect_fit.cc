@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <limits>
 #include <nlopt.hpp>
 #include <numbers>
 #include <opencv2/imgproc.hpp>
@@ -19,6 +20,7 @@
 #include "flawforge/pipeline/generate.h"
 #include "flawforge/recipe/recipe.h"
 #include "flawforge/surface/defects.h"
+#include "flawforge/surface/input.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
 #include "flawforge/util/log.h"
@@ -74,13 +76,17 @@ struct ObjectiveStat {
   // Size or shape: measured on regions clear of the image border when there
   // are enough of them (a clipped defect's size is not its size).
   bool shape;
+  // Beyond this many real spreads the distance counts twice (0 = never): a
+  // shape of another class (a thin ring for a blotch: as round, as large,
+  // but hollow) must cost more than what its size gains elsewhere.
+  double gross = 0.0;
 };
 
 const std::vector<ObjectiveStat>& ObjectiveStats() {
   static const std::vector<ObjectiveStat> stats = {
       {"area_mm2", true, 0.15, 1.0, false, true},
-      {"elongation", true, 0.1, 1.0, false, true},
-      {"solidity", false, 0.05, 0.5, false, true},
+      {"elongation", true, 0.1, 1.0, false, true, 2.0},
+      {"solidity", false, 0.05, 1.0, false, true, 2.0},
       {"contrast", false, 0.03, 1.0, true, false},
       {"darkness_q10", false, 0.03, 0.5, true, false},
       {"darkness_q90", false, 0.03, 0.5, true, false},
@@ -176,6 +182,10 @@ struct Knob {
   // Whether the key belongs to length (`_mm`) keys that the size moment
   // matching scales.
   bool length = false;
+  // Largest value the distribution may reach (kScaleDist): a length key's is
+  // the part's size, so that no search makes a defect longer than the part
+  // (a fray longer than the photo's outline runs round it as a ring).
+  double cap = std::numeric_limits<double>::infinity();
   std::string why;
   // Whether the spread (r or w) is fitted; else it stays at start1.
   bool fit_spread = true;
@@ -214,12 +224,12 @@ YAML::Node KnobValue(const YAML::Node& surface, const Knob& k, double v0, double
       value = NumNode(v0);
       break;
     case KnobKind::kScaleDist: {
-      const double c = std::exp(v0), r = std::exp(v1);
+      const double r = std::exp(v1), hi = std::min(std::exp(v0) * r, k.cap);
       if (r < 1.0005) {
-        value = NumNode(c);
+        value = NumNode(hi);
       } else {
-        value["uniform"].push_back(NumNode(c / r));
-        value["uniform"].push_back(NumNode(c * r));
+        value["uniform"].push_back(NumNode(hi / r));
+        value["uniform"].push_back(NumNode(hi));
         value.SetStyle(YAML::EmitterStyle::Flow);
       }
       break;
@@ -503,7 +513,8 @@ class Fitter {
       const double d = Wasserstein1(ts.real.Values(stats[j], interior),
                                     ev.synth.Values(stats[j], interior), ts.scale[j]);
       ev.per_stat.push_back(d);
-      sum += stats[j].weight * d;
+      const double gross = stats[j].gross > 0 ? std::max(0.0, d - stats[j].gross) : 0.0;
+      sum += stats[j].weight * (d + gross);
       wsum += stats[j].weight;
     }
     // Samples whose defect vanished (clipped, too shallow to leave a mask).
@@ -590,9 +601,21 @@ class Fitter {
     return vars;
   }
 
-  // Scales the type's length keys so that its median area matches the real one.
-  void MatchSize(size_t t, std::vector<double>* x) {
+  // Moment matching of size: moves the type's length keys so that its median
+  // area matches the real one, either all together (same shape, scaled) or
+  // one key alone (a fray's depth alone makes it more compact, its length
+  // alone more elongated), and keeps the candidate, or the unmoved start, with
+  // the smallest full distance: a size match that changes the shape class
+  // (a fray run round the outline as a ring) loses on solidity and elongation.
+  // Evaluations: 1 + (1 + length keys) when there are two or more.
+  void MatchSize(size_t t, int max_evals, std::vector<double>* x) {
     const TypeState& ts = types_[t];
+    std::vector<int> lengths;
+    for (int k : ts.knobs) {
+      const Knob& knob = params_.knobs[static_cast<size_t>(k)];
+      if (knob.length && knob.kind == KnobKind::kScaleDist) lengths.push_back(k);
+    }
+    if (lengths.empty() || max_evals < 2) return;
     const Evaluation ev = Evaluate(t, *x);
     const ObjectiveStat& area = ObjectiveStats().front();  // log area
     FF_CHECK(std::string(area.name) == "area_mm2" && area.log);
@@ -605,18 +628,31 @@ class Fitter {
     };
     const double real = median(ts.real), synth = median(ev.synth);
     if (!std::isfinite(real) || !std::isfinite(synth)) return;
-    const double step = 0.5 * (real - synth);  // log area ~ 2 log length
-    std::vector<double> y = *x;
-    bool any = false;
-    for (int k : ts.knobs) {
-      const Knob& knob = params_.knobs[static_cast<size_t>(k)];
-      if (!knob.length || knob.kind != KnobKind::kScaleDist) continue;
-      auto& v = y[static_cast<size_t>(params_.offset[static_cast<size_t>(k)])];
-      v = std::clamp(v + step / (knob.hi0 - knob.lo0), 0.0, 1.0);
-      any = true;
+    const double gap = real - synth;  // log area
+    auto moved = [&](const std::vector<int>& which, double step) {
+      std::vector<double> y = *x;
+      for (int k : which) {
+        const Knob& knob = params_.knobs[static_cast<size_t>(k)];
+        auto& v = y[static_cast<size_t>(params_.offset[static_cast<size_t>(k)])];
+        v = std::clamp(v + step / (knob.hi0 - knob.lo0), 0.0, 1.0);
+      }
+      return y;
+    };
+    // All together: log area ~ 2 log length; one alone: ~ 1 log length.
+    std::vector<std::vector<double>> candidates = {moved(lengths, 0.5 * gap)};
+    if (lengths.size() >= 2) {
+      for (int k : lengths) candidates.push_back(moved({k}, gap));
     }
-    if (!any) return;
-    if (Evaluate(t, y).distance < ev.distance) *x = y;
+    double best = ev.distance;
+    std::vector<double> best_x = *x;
+    for (size_t i = 0; i < candidates.size() && static_cast<int>(i) + 1 < max_evals; ++i) {
+      const double d = Evaluate(t, candidates[i]).distance;
+      if (d < best) {
+        best = d;
+        best_x = candidates[i];
+      }
+    }
+    *x = best_x;
   }
 
   const FitDefectsOptions& o_;
@@ -669,6 +705,26 @@ void Rebase(YAML::Node input, const std::string& key, const fs::path& from, cons
   const fs::path abs = fs::absolute(from / value).lexically_normal();
   const fs::path rel = abs.lexically_relative(fs::absolute(to).lexically_normal());
   input[key] = rel.empty() ? abs.string() : rel.string();
+}
+
+// The part's size, mm: the shorter side of the median photo (of up to 32
+// spread over the input), of its foreground's bounding box where it has one.
+// Length keys are capped by it; the median, not the smallest, so that one odd
+// small photo does not cap the defects of all the others.
+double PartSizeMm(const surface::InputSource& input, double pixel_size_um) {
+  const int64_t n = std::max<int64_t>(1, static_cast<int64_t>(input.files().size()));
+  const int64_t take = std::min<int64_t>(n, 32);
+  std::vector<double> sides;
+  for (int64_t i = 0; i < take; ++i) {
+    const surface::BaseImage b = input.Load(i * n / take);
+    cv::Rect box(0, 0, b.linear.cols, b.linear.rows);
+    if (!b.foreground.empty() && cv::countNonZero(b.foreground) > 0) {
+      box = cv::boundingRect(b.foreground);
+    }
+    sides.push_back(std::min(box.width, box.height) * pixel_size_um / 1000.0);
+  }
+  std::nth_element(sides.begin(), sides.begin() + static_cast<long>(sides.size() / 2), sides.end());
+  return sides[sides.size() / 2];
 }
 
 // Axial (mod 180°) mean and concentration of orientations in degrees.
@@ -876,6 +932,7 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
   // The knobs: each entry's distribution keys, then the shading.
   Params params;
   const int num_images = std::max<int>(1, static_cast<int>(plan.input->files().size()));
+  const double part_mm = PartSizeMm(*plan.input, pixel_size_um);
   for (size_t t = 0; t < types.size(); ++t) {
     TypeState& ts = types[t];
     ts.first_index = static_cast<int64_t>(t) * options.samples_per_type % num_images;
@@ -953,6 +1010,11 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
         }
         k.lo0 = std::log(c / down);
         k.hi0 = std::log(c * up);
+        if (k.length) {
+          k.cap = part_mm;
+          k.hi0 = std::min(k.hi0, std::log(part_mm));
+          k.lo0 = std::min(k.lo0, k.hi0 - std::log(4.0));
+        }
         k.lo1 = 0.0;
         k.hi1 = std::log(4.0);
         if (k.hi0 - k.lo0 < 1e-6) continue;
@@ -1037,10 +1099,13 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
   std::vector<Evaluation> before;
   for (size_t t : all) before.push_back(fitter.Evaluate(t, x0, 8));
   const int num_types = static_cast<int>(all.size());
-  // Moment matching of sizes first (2 evaluations per type), then BOBYQA per
-  // entry, on the shading, per entry again.
+  // Moment matching of sizes first (up to 2 + length keys evaluations per
+  // type, at most an eighth of the budget), then BOBYQA per entry, on the
+  // shading, per entry again.
+  const int match_evals =
+      std::max(2, options.budget / 8 / std::max<int>(1, static_cast<int>(all.size())));
   for (size_t t : all) {
-    if (fitter.evaluations() + 2 <= options.budget) fitter.MatchSize(t, &x);
+    fitter.MatchSize(t, std::min(match_evals, options.budget - fitter.evaluations()), &x);
   }
   const int left = std::max(0, options.budget - fitter.evaluations() - num_types);
   const int shading =

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
@@ -167,6 +168,90 @@ TEST(DefectFitTest, ReportLoadsInChromium) {
   }
   EXPECT_GE(imgs, 3u * 4u);  // real, before and after crops
   EXPECT_NE(page.dom.find("<svg"), std::string::npos);
+}
+
+// Median of one statistic over the rows of a TypeComparison side.
+double MedianStat(const std::vector<std::vector<double>>& rows, const std::string& name) {
+  const auto& names = DefectStatNames();
+  const auto j = static_cast<size_t>(std::find(names.begin(), names.end(), name) - names.begin());
+  std::vector<double> v;
+  for (const auto& r : rows) v.push_back(r[j]);
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+
+// Frays whose real counterparts are compact dark blotches on the image edge
+// (half discs, solidity ~1): a fray stretched along the whole outline as a
+// thin ring matches their area and (a ring being round) their elongation,
+// but not their solidity. The fit must keep the fray a blotch and its length
+// within the part.
+TEST(DefectFitTest, SizeMatchingKeepsACompactFrayCompact) {
+  ScratchDir dir;
+  constexpr int kSize = 128;  // 12.8 mm at 100 um  // 9.6 mm at 100 um
+  WriteGoodPhotos(dir / "good", 24, kSize);
+  fs::create_directories(dir / "real/Fray");
+  for (int i = 0; i < 10; ++i) {
+    Rng rng(11, static_cast<uint64_t>(i), Stream::kNoise);
+    cv::Mat img = cv::imread((dir / ("good/good_" + std::to_string(100 + i) + ".png")).string(),
+                             cv::IMREAD_GRAYSCALE);
+    ASSERT_FALSE(img.empty());
+    const int r = 36 + i % 4 * 2;
+    const int side = i % 4;
+    const int along = 30 + (i * 7) % 36;
+    const cv::Point c = side == 0   ? cv::Point(0, along)
+                        : side == 1 ? cv::Point(kSize - 1, along)
+                        : side == 2 ? cv::Point(along, 0)
+                                    : cv::Point(along, kSize - 1);
+    cv::Mat mask = cv::Mat::zeros(img.size(), CV_8UC1);
+    cv::circle(mask, c, r, 255, cv::FILLED);
+    for (int y = 0; y < kSize; ++y) {
+      for (int x = 0; x < kSize; ++x) {
+        if (mask.at<uint8_t>(y, x)) {
+          img.at<uint8_t>(y, x) =
+              static_cast<uint8_t>(std::clamp(30.0 + rng.Normal(0, 5), 0.0, 255.0));
+        }
+      }
+    }
+    const std::string name = "real_" + std::to_string(i);
+    cv::imwrite((dir / "real/Fray" / (name + ".png")).string(), img);
+    cv::imwrite((dir / "real/Fray" / (name + "_mask.png")).string(), mask);
+  }
+  WriteText(dir / "start.yaml",
+            "version: 1\nseed: 3\ncount: 10\n"
+            "input: {images: good, pixel_size_um: 100, foreground: none}\n"
+            "generator: surface\nsurface:\n  defects:\n"
+            "    - {type: fray, length_mm: {uniform: [3, 12]}, depth_mm: {uniform: [0.5, 2]}}\n");
+  FitDefectsOptions o;
+  o.recipe_path = (dir / "start.yaml").string();
+  o.real_path = (dir / "real").string();
+  o.output_path = (dir / "out/fitted.yaml").string();
+  o.budget = 60;
+  o.samples_per_type = 16;
+  o.fit_shading = false;
+  o.threads = 2;
+  o.progress = false;
+  const FitDefectsResult r = RunFitDefects(o);
+  ASSERT_EQ(r.types.size(), 1u);
+  const TypeComparison& t = r.types[0];
+  const double real_solidity = MedianStat(t.real, "solidity");
+  ASSERT_GT(real_solidity, 0.85);
+  // A ring measures ~0.1-0.2; the fray model's ragged edge costs some.
+  EXPECT_GT(MedianStat(t.after, "solidity"), real_solidity - 0.4)
+      << "the fitted frays are rings or slivers, not blotches";
+  // The shape got closer to the real one, not only the size.
+  const size_t solidity = static_cast<size_t>(
+      std::find(r.objective_stats.begin(), r.objective_stats.end(), "solidity") -
+      r.objective_stats.begin());
+  ASSERT_LT(solidity, t.stat_distance_after.size());
+  EXPECT_LT(t.stat_distance_after[solidity], t.stat_distance_before[solidity]);
+  // No length beyond the part: the longest fitted fray fits in the photo.
+  const YAML::Node fray = YAML::LoadFile(o.output_path)["surface"]["defects"][0];
+  const YAML::Node length = fray["length_mm"];
+  const double longest =
+      length.IsScalar() ? length.as<double>() : length["uniform"][1].as<double>();
+  EXPECT_LE(longest, kSize * 0.1 + 1e-6) << YAML::Dump(fray);
+  EXPECT_LT(r.distance_after, r.distance_before);
 }
 
 std::string ErrorOf(const FitDefectsOptions& o) {
