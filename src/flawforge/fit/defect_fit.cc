@@ -224,11 +224,12 @@ YAML::Node KnobValue(const YAML::Node& surface, const Knob& k, double v0, double
       value = NumNode(v0);
       break;
     case KnobKind::kScaleDist: {
+      // [c / r, c r], slid down below the cap with its ratio r² kept.
       const double r = std::exp(v1), hi = std::min(std::exp(v0) * r, k.cap);
       if (r < 1.0005) {
         value = NumNode(hi);
       } else {
-        value["uniform"].push_back(NumNode(hi / r));
+        value["uniform"].push_back(NumNode(hi / (r * r)));
         value["uniform"].push_back(NumNode(hi));
         value.SetStyle(YAML::EmitterStyle::Flow);
       }
