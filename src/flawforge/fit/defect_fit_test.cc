@@ -185,10 +185,11 @@ double MedianStat(const std::vector<std::vector<double>>& rows, const std::strin
 // (half discs, solidity ~1): a fray stretched along the whole outline as a
 // thin ring matches their area and (a ring being round) their elongation,
 // but not their solidity. The fit must keep the fray a blotch and its length
-// within the part.
+// within the part (without the cap and the shape terms this fit reached a
+// 21 mm fray on 12.8 mm photos, its solidity distance growing).
 TEST(DefectFitTest, SizeMatchingKeepsACompactFrayCompact) {
   ScratchDir dir;
-  constexpr int kSize = 128;  // 12.8 mm at 100 um  // 9.6 mm at 100 um
+  constexpr int kSize = 128;  // 12.8 mm at 100 um
   WriteGoodPhotos(dir / "good", 24, kSize);
   fs::create_directories(dir / "real/Fray");
   for (int i = 0; i < 10; ++i) {
