@@ -1,6 +1,6 @@
 
 
-# DRAEM baseline throughput (surface/draem.h); bench/compare_draem.sh runs it
+# DRAEM baseline throughput (routes/baselines/draem.h); bench/compare_draem.sh runs it
 # beside the numpy peer bench/draem_numpy.py.
 add_executable(draem_bench draem_bench.cc)
 ff_target_defaults(draem_bench)

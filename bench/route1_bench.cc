@@ -10,8 +10,7 @@
 #include <memory>
 #include <vector>
 
-#include "flawforge/dataset/generator.h"
-#include "flawforge/surface/input.h"
+#include "flawforge/photo/route.h"
 #include "flawforge/util/thread_pool.h"
 
 namespace {
@@ -43,9 +42,8 @@ int main(int argc, char** argv) {
   const recipe::Dict root = recipe::Dict::Parse(kRecipe, "<route1_bench>");
   dataset::GeneratorContext ctx;
   ctx.seed = 1;
-  ctx.input = std::make_shared<surface::InputSource>(
-      surface::ParseInputOptions(root.Child("input"), ""), ctx.seed);
-  const auto generator = dataset::MakeGenerator("surface", root.Child("surface"), ctx);
+  const auto generator = photo::MakePhotoGenerator("surface", root.Child("surface"), ctx,
+                                                   photo::InputFromRecipe(root, "", ctx.seed));
   root.ReportUnused();
 
   std::printf("route-1 surface generator, 512x512, 3 corrosion defects, shading + shadows\n");

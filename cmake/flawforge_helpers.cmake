@@ -35,3 +35,56 @@ function(ff_test name)
   set_tests_properties(${name} PROPERTIES
     ENVIRONMENT "FF_SOURCE_DIR=${PROJECT_SOURCE_DIR};FF_CLI=${CMAKE_BINARY_DIR}/bin/flawforge;FF_TEST_TMP=${CMAKE_BINARY_DIR}/test_tmp")
 endfunction()
+
+# ff_module(NAME FOLDER [DEPS module...] [EXTERNAL targets...]): one module of
+# src/flawforge, an OBJECT library of FOLDER/*.cc (tests excepted) whose files
+# may include their own folder and the folders of DEPS and of everything those
+# depend on. DEPS must name modules declared before, so the layers are acyclic
+# by construction; the include rule is checked on every build
+# (cmake/check_layers.cmake). Sets FF_MODULE_<NAME>_FOLDERS (the closure) and
+# appends NAME to FF_MODULES.
+function(ff_module name folder)
+  cmake_parse_arguments(ARG "" "" "DEPS;EXTERNAL" ${ARGN})
+  set(folders ${folder})
+  foreach(dep ${ARG_DEPS})
+    if(NOT DEFINED FF_MODULE_${dep}_FOLDERS)
+      message(FATAL_ERROR "module ${name} depends on ${dep}, which is not declared before it "
+                          "(declare modules bottom-up; a dependency on a later module would be "
+                          "a cycle)")
+    endif()
+    list(APPEND folders ${FF_MODULE_${dep}_FOLDERS})
+  endforeach()
+  list(REMOVE_DUPLICATES folders)
+  set(FF_MODULE_${name}_FOLDERS ${folders} PARENT_SCOPE)
+  set(FF_MODULE_${name}_DEPS ${ARG_DEPS} PARENT_SCOPE)
+  set(FF_MODULES ${FF_MODULES} ${name} PARENT_SCOPE)
+
+  file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.cc)
+  file(GLOB headers CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.h)
+  list(FILTER srcs EXCLUDE REGEX "_test\\.cc$")
+  if(FF_EXCLUDE_SRCS)
+    list(FILTER srcs EXCLUDE REGEX "${FF_EXCLUDE_SRCS}")
+  endif()
+  if(NOT srcs)
+    message(FATAL_ERROR "module ${name}: no sources in ${folder}/")
+  endif()
+  add_library(ff_${name} OBJECT ${srcs})
+  ff_target_defaults(ff_${name})
+  foreach(dep ${ARG_DEPS})
+    target_link_libraries(ff_${name} PUBLIC ff_${dep})
+  endforeach()
+  target_link_libraries(ff_${name} PUBLIC ${ARG_EXTERNAL})
+
+  string(REPLACE ";" "," allowed "${folders}")
+  set(stamp ${CMAKE_CURRENT_BINARY_DIR}/layers/${name}.stamp)
+  add_custom_command(
+    OUTPUT ${stamp}
+    COMMAND ${CMAKE_COMMAND} -DMODULE=${name} -DDIR=${CMAKE_CURRENT_SOURCE_DIR}/${folder}
+            -DALLOWED=${allowed} -DROOT=${PROJECT_SOURCE_DIR} -DSTAMP=${stamp}
+            -P ${PROJECT_SOURCE_DIR}/cmake/check_layers.cmake
+    DEPENDS ${srcs} ${headers} ${PROJECT_SOURCE_DIR}/cmake/check_layers.cmake
+    COMMENT "Checking the layers of ${name}"
+    VERBATIM)
+  add_custom_target(ff_${name}_layers DEPENDS ${stamp})
+  add_dependencies(ff_${name} ff_${name}_layers)
+endfunction()

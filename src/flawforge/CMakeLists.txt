@@ -1,22 +1,34 @@
-# The flawforge library: every module's .cc except tests and the executable.
-file(GLOB_RECURSE FF_LIB_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
-list(FILTER FF_LIB_SRCS EXCLUDE REGEX "_test\\.cc$")
-list(FILTER FF_LIB_SRCS EXCLUDE REGEX "/exe/")
-# learn/ is the only module that includes libtorch; it is a library of its own
-# so that the rest of the code base compiles and links without it.
-list(FILTER FF_LIB_SRCS EXCLUDE REGEX "/learn/")
-# Developer aid: leave out sources matching a regex (e.g. work in progress).
+# The modules, bottom-up: each may use what it names after DEPS and everything
+# below those; an include against that is a build error (ff_module in
+# cmake/flawforge_helpers.cmake; docs/architecture.md draws the layers).
 set(FF_EXCLUDE_SRCS "" CACHE STRING "Regex of sources to leave out of the build")
-if(FF_EXCLUDE_SRCS)
-  list(FILTER FF_LIB_SRCS EXCLUDE REGEX "${FF_EXCLUDE_SRCS}")
-endif()
+set(FF_EXTERNAL ${OpenCV_LIBS} yaml-cpp nlohmann_json::nlohmann_json SQLite::SQLite3
+    OpenSSL::Crypto Threads::Threads ZLIB::ZLIB PkgConfig::MATIO Eigen3::Eigen assimp::assimp
+    embree NLopt::nlopt)
+set(FF_MODULES "")
+ff_module(util             util             EXTERNAL ${FF_EXTERNAL})
+ff_module(image            image            DEPS util)
+ff_module(recipe           recipe           DEPS util)
+ff_module(metrics          metrics          DEPS image)
+ff_module(report           report           DEPS metrics)
+ff_module(geometry         geometry         DEPS image recipe)
+ff_module(render           render           DEPS geometry)
+ff_module(ps               ps               DEPS render)
+ff_module(dataset          dataset          DEPS image recipe)
+ff_module(photo            photo            DEPS dataset)
+ff_module(routes_surface   routes/surface   DEPS photo)
+ff_module(routes_baselines routes/baselines DEPS photo)
+ff_module(routes_optical   routes/optical   DEPS ps dataset)
+ff_module(pipeline         pipeline         DEPS dataset report)
+ff_module(fit              fit              DEPS pipeline routes_surface render)
+# learn/ is the only module that includes libtorch.
+ff_module(learn            learn            DEPS dataset report EXTERNAL ${TORCH_LIBRARIES})
+# Torch's headers are not warning-clean under our flags.
+target_include_directories(ff_learn SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
+target_compile_options(ff_learn PRIVATE -Wno-old-style-cast -Wno-shadow -Wno-pedantic
+                                        -Wno-unused-parameter -Wno-cast-align)
 
 configure_file(version.h.in ${PROJECT_BINARY_DIR}/src/flawforge/version.h @ONLY)
-
-ff_library(flawforge_lib
-  SRCS ${FF_LIB_SRCS}
-  DEPS ${OpenCV_LIBS} yaml-cpp nlohmann_json::nlohmann_json SQLite::SQLite3 OpenSSL::Crypto
-       Threads::Threads ZLIB::ZLIB PkgConfig::MATIO Eigen3::Eigen assimp::assimp embree NLopt::nlopt)
 
 # The SIMD lanes of render/bsdf_lanes.h: without errno, GCC turns its lane
 # loop of __builtin_sqrtf into one vsqrtps of the vector's width (nothing in
@@ -24,31 +36,27 @@ ff_library(flawforge_lib
 set_source_files_properties(render/integrator.cc render/bsdfs.cc render/bsdf_test.cc
                             PROPERTIES COMPILE_OPTIONS -fno-math-errno)
 
-# Generators, defect models and writers register themselves from static
-# initialisers, so the whole archive must be linked.
+# One archive of every module but learn, and one of learn. Generators, defect
+# models and writers register themselves from static initialisers, so both
+# are linked whole.
+# (An OBJECT library linked directly puts its objects into the archive.)
+add_library(flawforge_lib STATIC)
+ff_target_defaults(flawforge_lib)
+foreach(m ${FF_MODULES})
+  if(NOT m STREQUAL "learn")
+    target_link_libraries(flawforge_lib PUBLIC ff_${m})
+  endif()
+endforeach()
 add_library(flawforge::lib INTERFACE IMPORTED GLOBAL)
 target_link_libraries(flawforge::lib INTERFACE "$<LINK_LIBRARY:WHOLE_ARCHIVE,flawforge_lib>")
 
-# libtorch users: learn/ (models, training, feature extraction).
-file(GLOB_RECURSE FF_LEARN_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/learn/*.cc)
-list(FILTER FF_LEARN_SRCS EXCLUDE REGEX "_test\\.cc$")
-if(FF_EXCLUDE_SRCS)
-  list(FILTER FF_LEARN_SRCS EXCLUDE REGEX "${FF_EXCLUDE_SRCS}")
-endif()
-if(FF_LEARN_SRCS)
-  ff_library(flawforge_learn SRCS ${FF_LEARN_SRCS} DEPS flawforge::lib ${TORCH_LIBRARIES})
-  # Torch's headers are not warning-clean under our flags.
-  target_include_directories(flawforge_learn SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
-  target_compile_options(flawforge_learn PRIVATE -Wno-old-style-cast -Wno-shadow -Wno-pedantic
-                                                 -Wno-unused-parameter -Wno-cast-align)
-  add_library(flawforge::learn INTERFACE IMPORTED GLOBAL)
-  target_link_libraries(flawforge::learn INTERFACE "$<LINK_LIBRARY:WHOLE_ARCHIVE,flawforge_learn>"
-                                                   flawforge::lib ${TORCH_LIBRARIES})
-  target_include_directories(flawforge::learn SYSTEM INTERFACE ${TORCH_INCLUDE_DIRS})
-else()
-  add_library(flawforge::learn INTERFACE IMPORTED GLOBAL)
-  target_link_libraries(flawforge::learn INTERFACE flawforge::lib)
-endif()
+add_library(flawforge_learn STATIC)
+ff_target_defaults(flawforge_learn)
+target_link_libraries(flawforge_learn PUBLIC ff_learn flawforge::lib)
+add_library(flawforge::learn INTERFACE IMPORTED GLOBAL)
+target_link_libraries(flawforge::learn INTERFACE "$<LINK_LIBRARY:WHOLE_ARCHIVE,flawforge_learn>"
+                                                 flawforge::lib ${TORCH_LIBRARIES})
+target_include_directories(flawforge::learn SYSTEM INTERFACE ${TORCH_INCLUDE_DIRS})
 
 file(GLOB FF_EXE_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/exe/*.cc)
 list(FILTER FF_EXE_SRCS EXCLUDE REGEX "_test\\.cc$")
@@ -68,7 +76,14 @@ foreach(test_src ${FF_TEST_SRCS})
   else()
     ff_test(${test_name} SRCS ${test_src} DEPS flawforge::lib)
   endif()
-  if(TARGET ${test_name})
+  # Only the tests that run the command line wait for it to be linked.
+  file(STRINGS ${test_src} runs_cli REGEX "cli_runner\\.h|chromium\\.h|FF_CLI")
+  if(TARGET ${test_name} AND runs_cli)
     add_dependencies(${test_name} flawforge)
   endif()
 endforeach()
+
+# The layers, listed and checked whole (includes against them, include cycles).
+if(FF_BUILD_TESTS)
+  add_test(NAME layers COMMAND ${PROJECT_SOURCE_DIR}/scripts/layers --quiet)
+endif()

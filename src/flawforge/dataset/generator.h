@@ -15,7 +15,6 @@
 
 #include "flawforge/dataset/sample.h"
 #include "flawforge/recipe/dict.h"
-#include "flawforge/surface/input.h"
 
 namespace flawforge::dataset {
 
@@ -25,6 +24,9 @@ class Generator {
   // Makes sample `index`. Thread-safe (const) and deterministic. Throws
   // flawforge::Error for bad input (e.g. a corrupt base image).
   virtual Sample Generate(int64_t index) const = 0;
+  // What the generator works from, for `flawforge validate` (e.g. "input 40
+  // image(s)"); empty when there is nothing to say.
+  virtual std::string Describe() const { return {}; }
 };
 
 // What a generator factory gets besides its own recipe section.
@@ -33,8 +35,11 @@ struct GeneratorContext {
   uint64_t seed = 0;
   // Folder of the recipe file (relative paths resolve against it).
   std::string base_dir;
-  // Base images (photos or the built-in surface); shared by all generators.
-  std::shared_ptr<const surface::InputSource> input;
+  // The whole recipe, for sections several routes share (the photo routes'
+  // `input:`, see photo/route.h): a generator reads only what it uses, so a
+  // section no generator reads stays an unknown key. Null when a generator is
+  // built outside a recipe.
+  const recipe::Dict* recipe = nullptr;
 };
 
 // Builds a generator from its recipe section (`surface:`, `draem:`, ...).

@@ -91,13 +91,8 @@ void AddValidateCommand(CLI::App& app) {
     const auto& r = plan.recipe;
     std::string writers;
     for (const auto& w : plan.writers) writers += (writers.empty() ? "" : ", ") + w->name();
-    // Said only when the recipe has an `input:` section (the optical route has none).
-    const std::string input =
-        !r.root.Contains("input")
-            ? std::string()
-            : ", input " + (plan.input->builtin()
-                                ? "built-in " + plan.input->options().builtin.finish + " surface"
-                                : std::to_string(plan.input->files().size()) + " image(s)");
+    const std::string about = plan.generator->Describe();
+    const std::string input = about.empty() ? std::string() : ", " + about;
     std::printf("%s is valid: generator %s, %lld samples, seed %llu%s, writers: %s\n",
                 path->c_str(), r.generator.c_str(), static_cast<long long>(r.count),
                 static_cast<unsigned long long>(r.seed), input.c_str(),

@@ -12,6 +12,7 @@
 #include "flawforge/image/io.h"
 #include "flawforge/learn/data.h"
 #include "flawforge/learn/train.h"
+#include "flawforge/photo/route.h"
 #include "flawforge/pipeline/generate.h"
 #include "flawforge/recipe/recipe.h"
 #include "flawforge/util/error.h"
@@ -43,7 +44,9 @@ struct VisibilityOptions {
 // Trains a small judge on images of the fitted recipe (good photos against
 // the same photos' synthetic defects) and returns its validation AUROC.
 double JudgeAuroc(const std::string& fitted_path, const VisibilityOptions& v) {
-  const pipeline::Plan plan = pipeline::BuildPlan(recipe::LoadRecipe(fitted_path));
+  const recipe::Recipe recipe = recipe::LoadRecipe(fitted_path);
+  const pipeline::Plan plan = pipeline::BuildPlan(recipe);
+  const auto input = photo::InputFromRecipe(recipe.root, recipe.base_dir, recipe.seed);
   const fs::path dir =
       fs::temp_directory_path() / ("flawforge_fit_visibility_" + std::to_string(::getpid()));
   fs::remove_all(dir);
@@ -53,7 +56,7 @@ double JudgeAuroc(const std::string& fitted_path, const VisibilityOptions& v) {
   for (int i = 0; i < n; ++i) {
     const dataset::Sample ng = plan.generator->Generate(i);
     // The good image: a base photo the defective images do not use.
-    const surface::BaseImage ok = plan.input->Load(n + i);
+    const photo::BaseImage ok = input->Load(n + i);
     const auto write = [](const fs::path& p, const cv::Mat& linear) {
       image::Write(p.string(), image::ToFixed(linear, 8, image::ColorSpace::kSrgb));
     };

@@ -16,11 +16,11 @@
 #include "flawforge/dataset/generator.h"
 #include "flawforge/dataset/real_defects.h"
 #include "flawforge/fit/defect_fit_report.h"
-#include "flawforge/learn/visibility.h"
+#include "flawforge/metrics/visibility.h"
+#include "flawforge/photo/route.h"
 #include "flawforge/pipeline/generate.h"
 #include "flawforge/recipe/recipe.h"
-#include "flawforge/surface/defects.h"
-#include "flawforge/surface/input.h"
+#include "flawforge/routes/surface/defects.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
 #include "flawforge/util/log.h"
@@ -97,7 +97,7 @@ const std::vector<ObjectiveStat>& ObjectiveStats() {
 }
 
 int StatIndex(const std::string& name) {
-  const auto& names = DefectStatNames();
+  const auto& names = metrics::DefectStatNames();
   const auto it = std::find(names.begin(), names.end(), name);
   FF_CHECK(it != names.end());
   return static_cast<int>(it - names.begin());
@@ -136,8 +136,8 @@ double Spread(const std::vector<double>& v) {
 struct StatSet {
   std::vector<std::vector<double>> rows;
   std::vector<bool> has_ring, clipped;
-  void Add(const DefectStats& s) {
-    rows.push_back(DefectStatValues(s));
+  void Add(const metrics::DefectStats& s) {
+    rows.push_back(metrics::DefectStatValues(s));
     has_ring.push_back(s.has_ring);
     clipped.push_back(s.touches_border);
   }
@@ -309,17 +309,16 @@ bool IsOrientationKey(const std::string& key) {
          (EndsWith(key, "angle_deg") && key.find("branch") == std::string::npos);
 }
 
-std::unique_ptr<dataset::Generator> MakeSurface(
-    const YAML::Node& surface, uint64_t seed, const std::shared_ptr<const surface::InputSource>& in,
-    const std::string& base_dir) {
+std::unique_ptr<dataset::Generator> MakeSurface(const YAML::Node& surface, uint64_t seed,
+                                                const std::shared_ptr<const photo::InputSource>& in,
+                                                const std::string& base_dir) {
   YAML::Emitter out;
   out << surface;
   const recipe::Dict section = recipe::Dict::Parse(out.c_str(), "<fit-defects candidate surface>");
   dataset::GeneratorContext ctx;
   ctx.seed = seed;
   ctx.base_dir = base_dir;
-  ctx.input = in;
-  auto gen = dataset::MakeGenerator("surface", section, ctx);
+  auto gen = photo::MakePhotoGenerator("surface", section, ctx, in);
   section.ReportUnused();
   return gen;
 }
@@ -432,7 +431,7 @@ struct Evaluation {
 class Fitter {
  public:
   Fitter(const FitDefectsOptions& o, YAML::Node surface, std::vector<TypeState> types,
-         Params params, std::shared_ptr<const surface::InputSource> input, std::string base_dir,
+         Params params, std::shared_ptr<const photo::InputSource> input, std::string base_dir,
          double pixel_size_um)
       : o_(o),
         surface_(std::move(surface)),
@@ -481,7 +480,7 @@ class Fitter {
       return ev;
     }
     const int n = o_.samples_per_type;
-    std::vector<std::vector<DefectStats>> per(static_cast<size_t>(n));
+    std::vector<std::vector<metrics::DefectStats>> per(static_cast<size_t>(n));
     std::vector<std::vector<cv::Mat>> crops(static_cast<size_t>(n));
     ParallelFor(pool_, 0, n, [&](int64_t k) {
       const dataset::Sample sample = gen->Generate(ts.first_index + k);
@@ -490,15 +489,15 @@ class Fitter {
       for (const cv::Mat& m : sample.masks) {
         if (cv::countNonZero(m) < stats_.min_region_px) continue;
         per[static_cast<size_t>(k)].push_back(
-            ComputeDefectStats(sample.image, m, stats_, all & ~m));
+            metrics::ComputeDefectStats(sample.image, m, stats_, all & ~m));
         if (k < num_crops && crops[static_cast<size_t>(k)].empty()) {
-          crops[static_cast<size_t>(k)].push_back(DefectCrop(sample.image, m));
+          crops[static_cast<size_t>(k)].push_back(metrics::DefectCrop(sample.image, m));
         }
       }
     });
     for (size_t k = 0; k < per.size(); ++k) {
       if (per[k].empty()) ++ev.missing;
-      for (const DefectStats& st : per[k]) ev.synth.Add(st);
+      for (const metrics::DefectStats& st : per[k]) ev.synth.Add(st);
       for (cv::Mat& c : crops[k]) ev.crops.push_back(std::move(c));
     }
     ev.distance = Distance(ts, ev);
@@ -660,10 +659,10 @@ class Fitter {
   YAML::Node surface_;
   std::vector<TypeState> types_;
   Params params_;
-  std::shared_ptr<const surface::InputSource> input_;
+  std::shared_ptr<const photo::InputSource> input_;
   std::string base_dir_;
   double pixel_size_um_;
-  DefectStatsOptions stats_;
+  metrics::DefectStatsOptions stats_;
   ThreadPool pool_;
   int evaluations_ = 0;
 };
@@ -712,12 +711,12 @@ void Rebase(YAML::Node input, const std::string& key, const fs::path& from, cons
 // spread over the input), of its foreground's bounding box where it has one.
 // Length keys are capped by it; the median, not the smallest, so that one odd
 // small photo does not cap the defects of all the others.
-double PartSizeMm(const surface::InputSource& input, double pixel_size_um) {
+double PartSizeMm(const photo::InputSource& input, double pixel_size_um) {
   const int64_t n = std::max<int64_t>(1, static_cast<int64_t>(input.files().size()));
   const int64_t take = std::min<int64_t>(n, 32);
   std::vector<double> sides;
   for (int64_t i = 0; i < take; ++i) {
-    const surface::BaseImage b = input.Load(i * n / take);
+    const photo::BaseImage b = input.Load(i * n / take);
     cv::Rect box(0, 0, b.linear.cols, b.linear.rows);
     if (!b.foreground.empty() && cv::countNonZero(b.foreground) > 0) {
       box = cv::boundingRect(b.foreground);
@@ -824,7 +823,7 @@ std::map<std::string, std::string> MapRealTypes(const std::vector<std::string>& 
 }
 
 std::string VisibilityWarning(double auroc, const std::string& what, bool tiled) {
-  const std::optional<std::string> w = learn::VisibilityWarning(auroc, tiled);
+  const std::optional<std::string> w = metrics::VisibilityWarning(auroc, tiled);
   return w ? "warning: " + what + ": " + *w : std::string();
 }
 
@@ -845,7 +844,9 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
   // Builds the plan once: a recipe that does not validate is an error here,
   // not in the middle of the search.
   const pipeline::Plan plan = pipeline::BuildPlan(rc);
-  const double pixel_size_um = plan.input->options().pixel_size_um;
+  const std::shared_ptr<const photo::InputSource> input =
+      photo::InputFromRecipe(rc.root, rc.base_dir, rc.seed);
+  const double pixel_size_um = input->options().pixel_size_um;
   YAML::Node root = YAML::Load(rc.text);
   YAML::Node surface = root["surface"];
   if (!surface || !surface.IsMap()) {
@@ -868,7 +869,7 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
   const std::vector<std::string> registered = surface::DefectModelNames();
   const auto mapping = MapRealTypes(real.types, registered, options.map);
 
-  DefectStatsOptions real_stats = options.stats;
+  metrics::DefectStatsOptions real_stats = options.stats;
   real_stats.pixel_size_um =
       options.real_pixel_size_um > 0 ? options.real_pixel_size_um : pixel_size_um;
   std::vector<TypeState> types;
@@ -908,9 +909,10 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
     for (const dataset::RealDefect* d : real.OfType(rt)) {
       const dataset::RealDefectPixels px = dataset::LoadRealDefect(*d);
       ++ts.photos;
-      for (const cv::Mat& region : SplitDefectRegions(px.mask, real_stats)) {
-        ts.real.Add(ComputeDefectStats(px.linear, region, real_stats, px.mask & ~region));
-        if (ts.real_crops.size() < 8) ts.real_crops.push_back(DefectCrop(px.linear, region));
+      for (const cv::Mat& region : metrics::SplitDefectRegions(px.mask, real_stats)) {
+        ts.real.Add(metrics::ComputeDefectStats(px.linear, region, real_stats, px.mask & ~region));
+        if (ts.real_crops.size() < 8)
+          ts.real_crops.push_back(metrics::DefectCrop(px.linear, region));
       }
     }
     if (ts.real.rows.empty()) continue;
@@ -932,8 +934,8 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
 
   // The knobs: each entry's distribution keys, then the shading.
   Params params;
-  const int num_images = std::max<int>(1, static_cast<int>(plan.input->files().size()));
-  const double part_mm = PartSizeMm(*plan.input, pixel_size_um);
+  const int num_images = std::max<int>(1, static_cast<int>(input->files().size()));
+  const double part_mm = PartSizeMm(*input, pixel_size_um);
   for (size_t t = 0; t < types.size(); ++t) {
     TypeState& ts = types[t];
     ts.first_index = static_cast<int64_t>(t) * options.samples_per_type % num_images;
@@ -1089,7 +1091,7 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
     add({"specular"}, scalar("specular", 0.25), 0.0, 1.5);
   }
 
-  Fitter fitter(options, surface, std::move(types), std::move(params), plan.input, rc.base_dir,
+  Fitter fitter(options, surface, std::move(types), std::move(params), input, rc.base_dir,
                 pixel_size_um);
   std::vector<size_t> all;
   for (size_t t = 0; t < fitter.types().size(); ++t) all.push_back(t);

@@ -2,7 +2,7 @@
 // that its synthetic defects look like a user's few real ones
 // (docs/fit-defects.md).
 //
-// The objective compares, per real type, the distribution of DefectStats
+// The objective compares, per real type, the distribution of metrics::DefectStats
 // (defect_stats.h) of the real defects with that of synthetic defects drawn by
 // the recipe's own generator at fixed sample indices (common random numbers:
 // the same indices, seed and base photos in every evaluation, so the
@@ -15,7 +15,7 @@
 #include <string>
 #include <vector>
 
-#include "flawforge/fit/defect_stats.h"
+#include "flawforge/metrics/defect_stats.h"
 
 namespace flawforge::fit {
 
@@ -49,7 +49,7 @@ struct FitDefectsOptions {
   bool progress = true;
   // Statistics options shared by real and synthetic defects (pixel size is set
   // from the recipe).
-  DefectStatsOptions stats;
+  metrics::DefectStatsOptions stats;
   void Check() const;
 };
 
@@ -72,7 +72,7 @@ struct TypeComparison {
   // Real photos of the type and their share among all real photos.
   int num_photos = 0;
   double share = 0.0;
-  // Rows: regions; columns: DefectStatValues().
+  // Rows: regions; columns: metrics::DefectStatValues().
   std::vector<std::vector<double>> real, before, after;
   // Objective terms of this type before and after.
   double distance_before = 0.0, distance_after = 0.0;
@@ -119,7 +119,7 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options);
 
 // The warning `fit-defects` prints when a judge cannot tell a recipe's
 // defects from good images on its own synthetic validation set (the judge's
-// learn::VisibilityWarning, naming the recipe); empty when `auroc` ≥ 0.7.
+// metrics::VisibilityWarning, naming the recipe); empty when `auroc` ≥ 0.7.
 std::string VisibilityWarning(double auroc, const std::string& what, bool tiled = false);
 
 }  // namespace flawforge::fit

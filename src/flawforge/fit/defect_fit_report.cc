@@ -134,7 +134,7 @@ std::string RenderFitReportHtml(const FitReportInput& in) {
   h << "<p class=\"key\">Histograms: <span style=\"color:#222\">━ real</span>"
        "<span style=\"color:#c33\">━ synthetic before</span>"
        "<span style=\"color:#27c\">━ synthetic after</span></p>";
-  const auto& names = DefectStatNames();
+  const auto& names = metrics::DefectStatNames();
   for (size_t t = 0; t < r.types.size(); ++t) {
     const TypeComparison& c = r.types[t];
     h << "<section class=\"type\"><h2>" << HtmlEscape(c.real_type) << " → "

@@ -13,7 +13,7 @@
 #include "flawforge/image/io.h"
 #include "flawforge/pipeline/generate.h"
 #include "flawforge/recipe/recipe.h"
-#include "flawforge/surface/defects.h"
+#include "flawforge/routes/surface/defects.h"
 #include "flawforge/testing/chromium.h"
 #include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
@@ -172,7 +172,7 @@ TEST(DefectFitTest, ReportLoadsInChromium) {
 
 // Median of one statistic over the rows of a TypeComparison side.
 double MedianStat(const std::vector<std::vector<double>>& rows, const std::string& name) {
-  const auto& names = DefectStatNames();
+  const auto& names = metrics::DefectStatNames();
   const auto j = static_cast<size_t>(std::find(names.begin(), names.end(), name) - names.begin());
   std::vector<double> v;
   for (const auto& r : rows) v.push_back(r[j]);

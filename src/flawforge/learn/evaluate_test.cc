@@ -10,7 +10,7 @@
 #include "flawforge/learn/learn_testing.h"
 #include "flawforge/learn/models.h"
 #include "flawforge/learn/train.h"
-#include "flawforge/learn/visibility.h"
+#include "flawforge/metrics/visibility.h"
 #include "flawforge/testing/cli_runner.h"
 #include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
@@ -254,7 +254,7 @@ TEST(Tstr, WarnsWhenTheJudgeCannotSeeTheDefectsOfItsOwnValidationSet) {
   const auto model = nlohmann::json::parse(ReadFile(dir / "out/model/model.json"));
   EXPECT_DOUBLE_EQ(model.at("validation").at("auroc").get<double>(), 0.5);
   ASSERT_EQ(model.at("warnings").size(), 1u);
-  EXPECT_EQ(model.at("warnings")[0].get<std::string>(), *VisibilityWarning(0.5));
+  EXPECT_EQ(model.at("warnings")[0].get<std::string>(), *metrics::VisibilityWarning(0.5));
   const auto m = nlohmann::json::parse(ReadFile(dir / "out/metrics.json"));
   ASSERT_EQ(m.at("warnings").size(), 1u);
   EXPECT_DOUBLE_EQ(m.at("validation_auroc").get<double>(), 0.5);

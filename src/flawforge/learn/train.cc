@@ -17,7 +17,7 @@
 #include "flawforge/learn/data.h"
 #include "flawforge/learn/models.h"
 #include "flawforge/learn/pretrain.h"
-#include "flawforge/learn/visibility.h"
+#include "flawforge/metrics/visibility.h"
 #include "flawforge/report/report.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
@@ -658,7 +658,7 @@ TrainResult Train(const TrainOptions& opts) {
   const std::vector<metrics::ScoredItem> val_items = ToScored(split.val, val.scores);
   result.threshold = metrics::SelectThreshold(val_items, o.threshold_rule);
   result.val_auroc = metrics::Auroc(val_items);
-  if (auto w = VisibilityWarning(result.val_auroc, o.tiles.enabled())) {
+  if (auto w = metrics::VisibilityWarning(result.val_auroc, o.tiles.enabled())) {
     result.warnings.push_back(*w);
   }
 

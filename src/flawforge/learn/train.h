@@ -121,7 +121,7 @@ struct TrainResult {
   int64_t train_items = 0, val_items = 0;
   // NG training images left out because, without a mask, their tiles cannot be labelled.
   int64_t unlabelled_ng_images = 0;
-  // Warnings for the user (VisibilityWarning), also in model.json; the
+  // Warnings for the user (metrics::VisibilityWarning), also in model.json; the
   // caller prints them (the CLI: on stderr).
   std::vector<std::string> warnings;
 };

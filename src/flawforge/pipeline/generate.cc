@@ -96,12 +96,10 @@ std::string SplitOf(uint64_t seed, int64_t index, const dataset::SplitOptions& o
 Plan BuildPlan(recipe::Recipe recipe) {
   Plan plan;
   const recipe::Dict& root = recipe.root;
-  const auto input_options = surface::ParseInputOptions(root.Child("input"), recipe.base_dir);
-  plan.input = std::make_shared<surface::InputSource>(input_options, recipe.seed);
   dataset::GeneratorContext context;
   context.seed = recipe.seed;
   context.base_dir = recipe.base_dir;
-  context.input = plan.input;
+  context.recipe = &root;
   const auto names = dataset::GeneratorNames();
   if (std::find(names.begin(), names.end(), recipe.generator) == names.end()) {
     const std::string near = NearestWord(recipe.generator, names);

@@ -23,7 +23,6 @@ namespace fs = std::filesystem;
 struct Plan {
   recipe::Recipe recipe;
   dataset::DatasetOptions dataset;
-  std::shared_ptr<const surface::InputSource> input;
   std::unique_ptr<dataset::Generator> generator;
   std::vector<std::unique_ptr<dataset::Writer>> writers;
 };

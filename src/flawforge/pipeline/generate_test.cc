@@ -19,7 +19,7 @@
 namespace flawforge::pipeline {
 namespace {
 
-FF_REGISTER_GENERATOR("test_discs", testing::MakeDiscGenerator);
+FF_REGISTER_PHOTO_GENERATOR("test_discs", testing::MakeDiscGenerator);
 
 using testing::ScratchDir;
 using testing::TreeHashes;

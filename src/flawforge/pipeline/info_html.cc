@@ -10,8 +10,8 @@
 #include <sstream>
 
 #include "flawforge/dataset/real_defects.h"
-#include "flawforge/fit/defect_stats.h"
 #include "flawforge/image/io.h"
+#include "flawforge/metrics/defect_stats.h"
 #include "flawforge/pipeline/info.h"
 #include "flawforge/recipe/recipe.h"
 #include "flawforge/report/defect_crops.h"
@@ -74,15 +74,15 @@ struct Look {
 };
 
 Look MeasureDefect(const cv::Mat& linear, const cv::Mat& region, const cv::Mat& exclude) {
-  const fit::DefectStatsOptions options;
+  const metrics::DefectStatsOptions options;
   const cv::Rect box = cv::boundingRect(region);
   if (box.area() == 0) return {};
   const int pad = options.max_ring_px + options.ring_gap_px + 2;
   const cv::Rect roi =
       cv::Rect(box.x - pad, box.y - pad, box.width + 2 * pad, box.height + 2 * pad) &
       cv::Rect(0, 0, region.cols, region.rows);
-  const fit::DefectStats st =
-      fit::ComputeDefectStats(linear(roi), region(roi), options, exclude(roi));
+  const metrics::DefectStats st =
+      metrics::ComputeDefectStats(linear(roi), region(roi), options, exclude(roi));
   Look look;
   look.elongation = st.elongation;
   if (st.has_ring) look.contrast = st.contrast;
@@ -165,7 +165,7 @@ RealSide ReadReal(const std::string& path, const InfoHtmlOptions& o,
       const dataset::RealDefect& d = *items[i];
       const dataset::RealDefectPixels px = dataset::LoadRealDefect(d);
       // A photo's mask may hold several defects: each region is one (as fit-defects splits it).
-      const std::vector<cv::Mat> regions = fit::SplitDefectRegions(px.mask, {});
+      const std::vector<cv::Mat> regions = metrics::SplitDefectRegions(px.mask, {});
       for (const cv::Mat& region : regions) {
         Measured m;
         m.area_px = cv::countNonZero(region);

@@ -6,14 +6,15 @@
 #include <opencv2/imgproc.hpp>
 #include <thread>
 
-#include "flawforge/dataset/generator.h"
+#include "flawforge/photo/route.h"
 
 namespace flawforge::testing {
 
 class DiscGenerator : public dataset::Generator {
  public:
-  DiscGenerator(const recipe::Dict& d, const dataset::GeneratorContext& ctx)
-      : seed_(ctx.seed), input_(ctx.input) {
+  DiscGenerator(const recipe::Dict& d, const dataset::GeneratorContext& ctx,
+                std::shared_ptr<const photo::InputSource> input)
+      : seed_(ctx.seed), input_(std::move(input)) {
     discs_ = d.GetDist("discs", recipe::Distribution::Choice({0, 1, 2}));
     depth_um_ = d.GetDist("depth_um", recipe::Distribution::Uniform(2, 60));
     radius_px_ = d.GetDist("radius_px", recipe::Distribution::Uniform(5, 30));
@@ -22,7 +23,7 @@ class DiscGenerator : public dataset::Generator {
 
   dataset::Sample Generate(int64_t index) const override {
     if (sleep_ms_ > 0) std::this_thread::sleep_for(std::chrono::milliseconds(sleep_ms_));
-    const surface::BaseImage base = input_->Load(index);
+    const photo::BaseImage base = input_->Load(index);
     dataset::Sample s;
     s.index = index;
     s.image = base.linear.clone();
@@ -53,14 +54,15 @@ class DiscGenerator : public dataset::Generator {
 
  private:
   uint64_t seed_;
-  std::shared_ptr<const surface::InputSource> input_;
+  std::shared_ptr<const photo::InputSource> input_;
   recipe::Distribution discs_, depth_um_, radius_px_;
   int sleep_ms_ = 0;
 };
 
-inline std::unique_ptr<dataset::Generator> MakeDiscGenerator(const recipe::Dict& d,
-                                                             const dataset::GeneratorContext& ctx) {
-  return std::make_unique<DiscGenerator>(d, ctx);
+inline std::unique_ptr<dataset::Generator> MakeDiscGenerator(
+    const recipe::Dict& d, const dataset::GeneratorContext& ctx,
+    std::shared_ptr<const photo::InputSource> input) {
+  return std::make_unique<DiscGenerator>(d, ctx, std::move(input));
 }
 
 }  // namespace flawforge::testing

@@ -1,0 +1,431 @@
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <opencv2/imgproc.hpp>
+
+#include "flawforge/image/io.h"
+#include "flawforge/photo/route.h"
+#include "flawforge/pipeline/generate.h"
+#include "flawforge/recipe/recipe.h"
+#include "flawforge/testing/test_util.h"
+
+namespace flawforge {
+namespace {
+
+constexpr const char* kRecipe = R"(input:
+  builtin: {finish: brushed, width: 160, height: 128, color: true}
+  pixel_size_um: 40
+surface:
+  lights: [{azimuth_deg: 30, elevation_deg: 25, intensity: 1.0}]
+  defects:
+    - type: corrosion
+      count: 1
+      radius_mm: 0.8
+      tint: {strength: 0.6}
+    - type: pit
+      count: {choice: [1, 2]}
+    - type: scratch
+      length_mm: {uniform: [1, 3]}
+    - type: crack
+      length_mm: 2
+)";
+
+struct Built {
+  recipe::Dict root;
+  std::shared_ptr<const photo::InputSource> input;
+  std::unique_ptr<dataset::Generator> generator;
+};
+
+Built Build(const std::string& yaml, uint64_t seed = 3) {
+  Built b{recipe::Dict::Parse(yaml, "recipe.yaml"), nullptr, nullptr};
+  auto in = photo::ParseInputOptions(b.root.Child("input"), "");
+  b.input = std::make_shared<photo::InputSource>(in, seed);
+  dataset::GeneratorContext ctx;
+  ctx.seed = seed;
+  b.generator = photo::MakePhotoGenerator("surface", b.root.Child("surface"), ctx, b.input);
+  b.root.ReportUnused();
+  return b;
+}
+
+bool BitIdentical(const cv::Mat& a, const cv::Mat& b) {
+  return a.size() == b.size() && a.type() == b.type() &&
+         std::memcmp(a.data, b.data, a.total() * a.elemSize()) == 0;
+}
+
+TEST(SurfaceGeneratorTest, DeterministicWithMasksMatchingRecords) {
+  const Built b = Build(kRecipe);
+  for (int64_t index = 0; index < 3; ++index) {
+    const dataset::Sample s = b.generator->Generate(index), again = b.generator->Generate(index);
+    ASSERT_TRUE(BitIdentical(s.image, again.image));
+    ASSERT_TRUE(BitIdentical(s.depth_um, again.depth_um));
+    ASSERT_EQ(s.masks.size(), again.masks.size());
+    ASSERT_EQ(s.masks.size(), s.defects.size());
+    EXPECT_GE(s.defects.size(), 3u);  // a pit or two, a scratch, a crack (corrosion may clip)
+    EXPECT_EQ(s.image.type(), CV_32FC3);
+    EXPECT_EQ(s.depth_um.type(), CV_32FC1);
+    EXPECT_EQ(s.pixel_size_um, 40.0);
+    EXPECT_EQ(s.source, "builtin:brushed");
+    EXPECT_EQ(s.params["lights"].size(), 1u);
+    cv::Mat union_mask = cv::Mat::zeros(s.image.size(), CV_8UC1);
+    for (size_t i = 0; i < s.masks.size(); ++i) {
+      const cv::Mat& m = s.masks[i];
+      const dataset::DefectRecord& r = s.defects[i];
+      ASSERT_EQ(m.type(), CV_8UC1);
+      ASSERT_EQ(m.size(), s.image.size());
+      EXPECT_TRUE(BitIdentical(m, again.masks[i]));
+      EXPECT_EQ(r.instance, static_cast<int>(i));
+      EXPECT_EQ(r.area_px, cv::countNonZero(m));
+      EXPECT_EQ(r.bbox, cv::boundingRect(m));
+      EXPECT_GT(r.max_depth_um, 0.0);
+      // The mask is binary and is where this instance has depth.
+      EXPECT_EQ(cv::countNonZero((m != 0) & (m != 255)), 0);
+      double deepest;
+      cv::minMaxLoc(s.depth_um, nullptr, &deepest, nullptr, nullptr, m);
+      EXPECT_GE(deepest + 1e-4, r.max_depth_um);
+      union_mask |= m;
+    }
+    // The combined depth is non-zero exactly on the union of the masks.
+    EXPECT_EQ(cv::countNonZero((s.depth_um > 0) != union_mask), 0);
+    // Outside the defects the photo is returned bit for bit.
+    const cv::Mat base = b.input->Load(index).linear;
+    for (int y = 0; y < base.rows; ++y)
+      for (int x = 0; x < base.cols; ++x) {
+        if (union_mask.at<uint8_t>(y, x) == 0) {
+          ASSERT_EQ(base.at<cv::Vec3f>(y, x), s.image.at<cv::Vec3f>(y, x));
+        }
+      }
+    EXPECT_GT(cv::norm(base, s.image, cv::NORM_L1), 0.0);
+  }
+  EXPECT_FALSE(BitIdentical(b.generator->Generate(0).depth_um, b.generator->Generate(1).depth_um));
+}
+
+TEST(SurfaceGeneratorTest, ZeroDefectsGivesTheBaseImage) {
+  const Built b = Build(
+      "input: {builtin: {width: 64, height: 64}}\n"
+      "surface:\n  defects:\n    - {type: corrosion, count: 0}\n    - {type: pit, count: 0}\n");
+  const dataset::Sample s = b.generator->Generate(5);
+  EXPECT_TRUE(s.masks.empty());
+  EXPECT_TRUE(s.defects.empty());
+  EXPECT_TRUE(BitIdentical(s.image, b.input->Load(5).linear));
+  EXPECT_EQ(cv::countNonZero(s.depth_um), 0);
+}
+
+TEST(SurfaceGeneratorTest, DefaultsMakeOneCorrosionPatch) {
+  const Built b = Build("input: {builtin: {width: 256, height: 256}}\nsurface: {}\n");
+  const dataset::Sample s = b.generator->Generate(0);
+  ASSERT_EQ(s.defects.size(), 1u);
+  EXPECT_EQ(s.defects[0].type, "corrosion");
+}
+
+TEST(SurfaceGeneratorTest, TintOnlyInsideCorrosion) {
+  // No shading contrast (ambient only): the image changes only by the tint.
+  const Built b = Build(
+      "input: {builtin: {width: 160, height: 160, color: true}}\n"
+      "surface:\n  ambient: 1\n  diffuse: 0\n  specular: 0\n  defects:\n"
+      "    - {type: corrosion, radius_mm: 0.8, tint: {}}\n    - {type: pit, count: 3}\n"
+      "    - {type: scratch}\n");
+  const dataset::Sample s = b.generator->Generate(1);
+  const cv::Mat base = b.input->Load(1).linear;
+  cv::Mat corrosion = cv::Mat::zeros(base.size(), CV_8UC1);
+  for (size_t i = 0; i < s.defects.size(); ++i) {
+    if (s.defects[i].type == "corrosion") corrosion |= s.masks[i];
+  }
+  ASSERT_GT(cv::countNonZero(corrosion), 0);
+  int changed = 0;
+  for (int y = 0; y < base.rows; ++y)
+    for (int x = 0; x < base.cols; ++x) {
+      const bool same = base.at<cv::Vec3f>(y, x) == s.image.at<cv::Vec3f>(y, x);
+      if (corrosion.at<uint8_t>(y, x) == 0) {
+        ASSERT_TRUE(same) << x << "," << y;
+      } else {
+        changed += !same;
+      }
+    }
+  EXPECT_GT(changed, cv::countNonZero(corrosion) / 2);
+}
+
+TEST(SurfaceGeneratorTest, DefectCentresStayInsideTheRoi) {
+  const char* tmp = std::getenv("FF_TEST_TMP");
+  const std::filesystem::path dir =
+      std::filesystem::path(tmp ? tmp : "/tmp") / "surface_generator_test";
+  std::filesystem::create_directories(dir);
+  cv::Mat roi = cv::Mat::zeros(128, 128, CV_8UC1);
+  roi(cv::Rect(0, 0, 40, 128)).setTo(255);  // left strip only
+  const std::string roi_path = (dir / "roi.png").string();
+  image::Write(roi_path, roi);
+  const Built b = Build("input: {builtin: {width: 128, height: 128}, roi_mask: " + roi_path +
+                        "}\nsurface:\n  defects:\n    - {type: pit, count: 6, radius_mm: 0.1}\n");
+  for (int64_t index = 0; index < 4; ++index) {
+    const dataset::Sample s = b.generator->Generate(index);
+    ASSERT_EQ(s.defects.size(), 6u);
+    for (const auto& r : s.defects) {
+      EXPECT_LT(r.bbox.x + 0.5 * r.bbox.width, 41.0);
+    }
+  }
+}
+
+TEST(SurfaceGeneratorTest, BadRecipesAreErrorsWithLocation) {
+  try {
+    Build(
+        "input: {builtin: {width: 64, height: 64}}\nsurface:\n  defects:\n    - type: corosion\n");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("did you mean 'corrosion'"), std::string::npos)
+        << e.Format();
+    EXPECT_EQ(e.where(), "recipe.yaml:4:7");
+  }
+  try {
+    Build(
+        "input: {builtin: {width: 64, height: 64}}\nsurface:\n  defects:\n"
+        "    - type: pit\n      depth_um: -3\n");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.where(), "recipe.yaml:5:7");
+  }
+  try {
+    Build(
+        "input: {builtin: {width: 64, height: 64}}\nsurface:\n  defects:\n"
+        "    - type: scratch\n      widht_mm: 0.1\n");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.where(), "recipe.yaml:5:7");
+    EXPECT_NE(e.fix().find("width_mm"), std::string::npos) << e.Format();
+  }
+  try {
+    Build("input: {builtin: {width: 64, height: 64}}\nsurface:\n  shininesss: 10\n");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.where(), "recipe.yaml:3:3");
+  }
+}
+
+// Pixels where any channel of `out` differs from `base` (CV_8UC1, 0/255).
+cv::Mat Changed(const cv::Mat& base, const cv::Mat& out) {
+  cv::Mat diff;
+  cv::compare(base, out, diff, cv::CMP_NE);
+  if (diff.channels() > 1) {
+    std::vector<cv::Mat> planes;
+    cv::split(diff, planes);
+    cv::Mat any = planes[0];
+    for (size_t i = 1; i < planes.size(); ++i) any |= planes[i];
+    return any;
+  }
+  return diff;
+}
+
+TEST(SurfaceGeneratorTest, NewTypesChangeExactlyTheirMasks) {
+  // chip, break, fray: edge types on the image border (the built-in surface fills
+  // the image); blowhole: depth + occlusion; stain, uneven: albedo only.
+  for (const char* type : {"chip", "break", "fray", "blowhole", "stain", "uneven"}) {
+    SCOPED_TRACE(type);
+    const Built b = Build(std::string("input: {builtin: {width: 160, height: 128, color: true}}\n"
+                                      "surface:\n  defects:\n    - {type: ") +
+                          type + ", count: 2}\n");
+    int instances = 0;
+    for (int64_t index = 0; index < 4; ++index) {
+      const dataset::Sample s = b.generator->Generate(index);
+      const cv::Mat base = b.input->Load(index).linear;
+      const cv::Mat union_mask = dataset::UnionMask(s);
+      EXPECT_EQ(cv::countNonZero(Changed(base, s.image) != union_mask), 0) << "sample " << index;
+      for (size_t i = 0; i < s.defects.size(); ++i) {
+        const dataset::DefectRecord& r = s.defects[i];
+        EXPECT_EQ(r.type, type);
+        EXPECT_EQ(r.area_px, cv::countNonZero(s.masks[i]));
+        EXPECT_EQ(r.bbox, cv::boundingRect(s.masks[i]));
+        // Only the blowhole has a depth; the others are NaN (not modelled).
+        EXPECT_EQ(std::isnan(r.max_depth_um), std::string(type) != "blowhole");
+        ++instances;
+      }
+      if (std::string(type) != "blowhole") {
+        EXPECT_EQ(cv::countNonZero(s.depth_um), 0);
+      }
+    }
+    EXPECT_GE(instances, 6);
+  }
+}
+
+TEST(SurfaceGeneratorTest, BlowholesAreDarkerTheDeeperTheyAre) {
+  auto mean_inside = [](const char* depth) {
+    // Overhead light and no specular: shading alone barely darkens a flat floor.
+    const Built b = Build(std::string("input: {builtin: {width: 96, height: 96}}\n"
+                                      "surface:\n  lights: [{elevation_deg: 90}]\n  specular: 0\n"
+                                      "  defects:\n    - {type: blowhole, radius_mm: 0.4, "
+                                      "elongation: 1, depth_um: ") +
+                          depth + "}\n");
+    const dataset::Sample s = b.generator->Generate(0);
+    const cv::Mat base = b.input->Load(0).linear;
+    EXPECT_EQ(s.defects.size(), 1u);
+    return cv::mean(s.image, s.masks[0])[0] / cv::mean(base, s.masks[0])[0];
+  };
+  const double shallow = mean_inside("100"), deep = mean_inside("1600");
+  EXPECT_LT(deep, 0.45);  // depth / radius = 4 (1.6 mm / 0.4 mm): most of the sky is hidden
+  EXPECT_GT(shallow, 0.8);
+  EXPECT_LT(deep, shallow);
+}
+
+TEST(SurfaceGeneratorTest, ChipsAtTheImageBorderShowTheBackgroundLevel) {
+  const Built b = Build(
+      "input: {builtin: {width: 128, height: 128}}\n"
+      "surface:\n  defects:\n    - {type: chip, count: 3, width_mm: 1.6, background_level: 0.03, "
+      "background_noise: 0}\n");
+  const dataset::Sample s = b.generator->Generate(2);
+  ASSERT_EQ(s.defects.size(), 3u);
+  for (size_t i = 0; i < s.defects.size(); ++i) {
+    const auto& c = s.defects[i].params["center_px"];
+    const double x = c[0].get<double>(), y = c[1].get<double>();
+    // On the outline: the part fills the image, so its outline is the image border.
+    EXPECT_TRUE(x < 1 || y < 1 || x > 127 || y > 127) << x << "," << y;
+    // The bite touches the border it was placed on.
+    const cv::Rect r = s.defects[i].bbox;
+    EXPECT_TRUE(r.x == 0 || r.y == 0 || r.br().x == 128 || r.br().y == 128);
+  }
+  // Fully covered pixels are the background level (the only ones that dark).
+  double lo;
+  cv::minMaxLoc(s.image, &lo);
+  EXPECT_NEAR(lo, 0.03, 1e-6);
+}
+
+// A synthetic part: a bright disc on a grey, slightly noisy background.
+cv::Mat DiscImage(cv::Size size, cv::Point2d centre, double radius, uint64_t seed) {
+  cv::Mat img(size, CV_8UC1);
+  Rng rng(seed, 0, Stream::kUser);
+  for (int y = 0; y < size.height; ++y)
+    for (int x = 0; x < size.width; ++x) {
+      const bool in = std::hypot(x + 0.5 - centre.x, y + 0.5 - centre.y) < radius;
+      img.at<uint8_t>(y, x) = static_cast<uint8_t>((in ? 200 : 90) + rng.Uniform(-12, 12));
+    }
+  return img;
+}
+
+TEST(SurfaceGeneratorTest, ForegroundAutoPutsSurfaceDefectsOnThePartAndEdgeDefectsOnItsOutline) {
+  testing::ScratchDir dir;
+  const std::vector<cv::Point2d> centres = {{70, 60}, {130, 90}, {95, 100}, {60, 115}};
+  const std::vector<double> radii = {45, 40, 55, 35};
+  for (size_t i = 0; i < centres.size(); ++i) {
+    image::Write((dir / ("part" + std::to_string(i) + ".png")).string(),
+                 DiscImage({200, 160}, centres[i], radii[i], i));
+  }
+  const Built b = Build("input: {images: " + (dir / "*.png").string() +
+                        ", foreground: auto, pixel_size_um: 100}\n"
+                        "surface:\n  defects:\n"
+                        "    - {type: pit, count: 3, radius_mm: 0.2}\n"
+                        "    - {type: blowhole, count: 2, radius_mm: 0.2}\n"
+                        "    - {type: chip, count: 2, width_mm: 1.5}\n"
+                        "    - {type: burr, count: 2, width_mm: 1.5}\n"
+                        "    - {type: fray, count: 1, length_mm: 2}\n");
+  int surface = 0, edge = 0;
+  for (int64_t index = 0; index < 8; ++index) {
+    const dataset::Sample s = b.generator->Generate(index);
+    const cv::Point2d centre = centres[static_cast<size_t>(index) % centres.size()];
+    const double radius = radii[static_cast<size_t>(index) % centres.size()];
+    cv::Mat disc = cv::Mat::zeros(s.image.size(), CV_8UC1);
+    cv::circle(disc, cv::Point(cvRound(centre.x - 0.5), cvRound(centre.y - 0.5)), cvRound(radius),
+               255, cv::FILLED);
+    EXPECT_EQ(s.defects.size(), 10u) << "sample " << index;
+    const cv::Mat foreground = b.input->Load(index).foreground;
+    ASSERT_FALSE(foreground.empty());
+    // The part found is the disc, to within a pixel at its rim.
+    EXPECT_LT(cv::countNonZero(foreground != disc), 2 * M_PI * radius);
+    for (size_t i = 0; i < s.defects.size(); ++i) {
+      const dataset::DefectRecord& r = s.defects[i];
+      if (r.type == "pit" || r.type == "blowhole") {
+        const cv::Point2d c(r.bbox.x + 0.5 * r.bbox.width, r.bbox.y + 0.5 * r.bbox.height);
+        EXPECT_LT(cv::norm(c - centre), radius) << r.type << " off the part in sample " << index;
+        ++surface;
+      } else {
+        const auto& p = r.params["center_px"];
+        const cv::Point2d c(p[0].get<double>(), p[1].get<double>());
+        EXPECT_NEAR(cv::norm(c - centre), radius, 2.0) << r.type << " off the outline";
+        // A chip or fray removes only part (and the seam of mixed pixels within
+        // 2 px of the mask found), a burr adds only beyond it.
+        cv::Mat grown;
+        cv::dilate(foreground, grown, cv::Mat(), {-1, -1}, 2);
+        const int on_part = cv::countNonZero(s.masks[i] & (r.type == "burr" ? foreground : grown));
+        EXPECT_EQ(on_part, r.type == "burr" ? 0 : r.area_px) << r.type << " in sample " << index;
+        ++edge;
+      }
+    }
+    const cv::Mat base = b.input->Load(index).linear;
+    EXPECT_EQ(cv::countNonZero(Changed(base, s.image) != dataset::UnionMask(s)), 0);
+  }
+  EXPECT_EQ(surface, 8 * 5);
+  EXPECT_EQ(edge, 8 * 5);
+}
+
+TEST(SurfaceGeneratorTest, DefectFreeFractionIsMetAndDeterministic) {
+  const Built b = Build(
+      "input: {builtin: {width: 48, height: 48}}\n"
+      "surface:\n  defect_free_fraction: 0.3\n  defects:\n    - {type: pit, count: 1}\n");
+  int free = 0;
+  constexpr int kSamples = 400;
+  for (int64_t index = 0; index < kSamples; ++index) {
+    const dataset::Sample s = b.generator->Generate(index);
+    if (s.defects.empty()) {
+      ++free;
+      EXPECT_TRUE(s.params["defect_free"].get<bool>());
+      EXPECT_TRUE(BitIdentical(s.image, b.input->Load(index).linear));
+    }
+    // Decided by the index alone: the same answer again, in any order.
+    EXPECT_EQ(b.generator->Generate(index).defects.size(), s.defects.size());
+  }
+  // A low-discrepancy sequence: within 1 % (4 samples) of 30 %, not ±√N.
+  EXPECT_NEAR(free, 0.3 * kSamples, 4);
+  const Built none = Build(
+      "input: {builtin: {width: 48, height: 48}}\n"
+      "surface:\n  defects:\n    - {type: pit, count: 1}\n");
+  for (int64_t index = 0; index < 50; ++index) {
+    EXPECT_EQ(none.generator->Generate(index).defects.size(), 1u);
+  }
+  EXPECT_THROW(Build("input: {builtin: {width: 48, height: 48}}\n"
+                     "surface:\n  defect_free_fraction: 1.5\n"),
+               Error);
+}
+
+TEST(SurfaceGeneratorTest, MagneticTileExampleValidatesAndRuns) {
+  testing::ScratchDir dir;
+  std::filesystem::create_directories(dir / "photos");
+  const std::string text =
+      ReadFile(testing::SourceDir() / "examples" / "magnetic_tile_surface.yaml");
+  std::ofstream(dir / "tiles.yaml") << text;
+  // Grey "tiles" with vertical streaks, as the example expects (photos/*.jpg).
+  for (int i = 0; i < 3; ++i) {
+    cv::Mat tile(180 + 20 * i, 220, CV_8UC1);
+    Rng rng(9, static_cast<uint64_t>(i), Stream::kUser);
+    for (int x = 0; x < tile.cols; ++x) {
+      const double streak = rng.Uniform(-15, 15);
+      for (int y = 0; y < tile.rows; ++y) {
+        tile.at<uint8_t>(y, x) = static_cast<uint8_t>(110 + streak + rng.Uniform(-8, 8));
+      }
+    }
+    image::Write((dir / "photos" / ("tile" + std::to_string(i) + ".jpg")).string(), tile);
+  }
+  const pipeline::Plan plan =
+      pipeline::BuildPlan(recipe::LoadRecipe((dir / "tiles.yaml").string()));
+  EXPECT_EQ(plan.recipe.generator, "surface");
+  const auto input =
+      photo::InputFromRecipe(plan.recipe.root, plan.recipe.base_dir, plan.recipe.seed);
+  EXPECT_EQ(input->files().size(), 3u);
+  EXPECT_EQ(plan.generator->Describe(), "input 3 image(s)");
+  int ok = 0, ng = 0;
+  for (int64_t index = 0; index < 20; ++index) {
+    const dataset::Sample s = plan.generator->Generate(index);
+    (s.defects.empty() ? ok : ng) += 1;
+    const cv::Mat base = input->Load(index).linear;
+    // Nothing changes outside the masks; every pixel of a new type's mask
+    // changes (a depth-only crack may leave a flat, lit pixel of its floor as it was).
+    const cv::Mat changed = Changed(base, s.image);
+    EXPECT_EQ(cv::countNonZero(changed & ~dataset::UnionMask(s)), 0);
+    for (size_t i = 0; i < s.masks.size(); ++i) {
+      if (s.defects[i].type == "crack") continue;
+      EXPECT_EQ(cv::countNonZero(s.masks[i] & ~changed), 0) << s.defects[i].type << " " << index;
+    }
+  }
+  EXPECT_GE(ok, 6);
+  EXPECT_GE(ng, 6);
+}
+
+}  // namespace
+}  // namespace flawforge
