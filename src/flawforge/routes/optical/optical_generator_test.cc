@@ -17,6 +17,7 @@
 #include "flawforge/image/io.h"
 #include "flawforge/pipeline/generate.h"
 #include "flawforge/pipeline/info.h"
+#include "flawforge/recipe/recipe.h"
 #include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
@@ -206,6 +207,21 @@ TEST(OpticalGeneratorTest, PipelineMakesNgPatches) {
   }
   EXPECT_GT(ng, 0);
   std::printf("NG patches over 3 samples: %lld\n", static_cast<long long>(ng));
+}
+
+TEST(OpticalGeneratorTest, AnInputSectionIsAnUnknownKey) {
+  // Route 2 reads no base images: `input:` is for the photo routes, and here
+  // it is an error like any other unread key, not silently ignored.
+  testing::ScratchDir dir;
+  const pipeline::GenerateOptions o = OpticalRecipe(dir, /*count=*/1, /*stride=*/16);
+  std::ofstream(o.recipe_path, std::ios::app) << "input: {builtin: {width: 64}}\n";
+  try {
+    pipeline::BuildPlan(recipe::LoadRecipe(o.recipe_path));
+    ADD_FAILURE() << "input: accepted in an optical recipe";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("'input"), std::string::npos) << e.what();
+    EXPECT_NE(e.where().find("optical.yaml"), std::string::npos) << e.where();
+  }
 }
 
 TEST(OpticalGeneratorTest, HeightAndCurvatureLayers) {
