@@ -56,4 +56,4 @@ optical:
 
 patches: {size: 200, stride: 28, ng_min_pixels: 20, ng_min_depth_um: 5,
           depth_bins_um: [10, 20, 40, 60, 80]}
-# No `writers:` section: every registered writer (imagefolder, mvtec, coco, ...) with its defaults.
+# No `writers:` section: the default writer set (coco, imagefolder, mvtec) with its defaults.

@@ -10,12 +10,14 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <source_location>
 #include <string>
 #include <vector>
 
 #include "flawforge/dataset/sample.h"
 #include "flawforge/recipe/dict.h"
 #include "flawforge/surface/input.h"
+#include "flawforge/util/error.h"
 
 namespace flawforge::dataset {
 
@@ -42,11 +44,19 @@ struct GeneratorContext {
 using GeneratorFactory =
     std::function<std::unique_ptr<Generator>(const recipe::Dict& section, const GeneratorContext&)>;
 
-bool RegisterGenerator(const std::string& name, GeneratorFactory factory);
+// Registers a generator (from a static initialiser, via FF_REGISTER_GENERATOR;
+// `where` is that line). A name registered twice is an error at first use
+// (util/registry.h).
+bool RegisterGenerator(const std::string& name, GeneratorFactory factory,
+                       const std::source_location& where = std::source_location::current());
 // Throws flawforge::Error (with the nearest known name) for an unknown generator.
 std::unique_ptr<Generator> MakeGenerator(const std::string& name, const recipe::Dict& section,
                                          const GeneratorContext& context);
+// Registered generator names, sorted.
 std::vector<std::string> GeneratorNames();
+// The error for an unregistered generator `name` (what: "unknown generator
+// 'NAME' (did you mean ...?)", fix: the registered names).
+Error UnknownGeneratorError(const std::string& name);
 
 }  // namespace flawforge::dataset
 

@@ -12,15 +12,18 @@ namespace flawforge::dataset {
 namespace {
 
 std::map<std::string, std::string> MetaMap(const DatasetMeta& m) {
-  return {{"flawforge_version", m.flawforge_version},
-          {"recipe_name", m.recipe_name},
-          {"recipe_text", m.recipe_text},
-          {"recipe_sha256", m.recipe_sha256},
-          {"generator", m.generator},
-          {"seed", std::to_string(m.seed)},
-          {"count", std::to_string(m.count)},
-          {"shard_index", std::to_string(m.shard_index)},
-          {"shard_count", std::to_string(m.shard_count)}};
+  std::map<std::string, std::string> kv = {{"flawforge_version", m.flawforge_version},
+                                           {"recipe_name", m.recipe_name},
+                                           {"recipe_text", m.recipe_text},
+                                           {"recipe_sha256", m.recipe_sha256},
+                                           {"generator", m.generator},
+                                           {"seed", std::to_string(m.seed)},
+                                           {"count", std::to_string(m.count)},
+                                           {"shard_index", std::to_string(m.shard_index)},
+                                           {"shard_count", std::to_string(m.shard_count)}};
+  // A JSON array of names, e.g. ["coco","imagefolder","mvtec"].
+  if (m.writers) kv["writers"] = nlohmann::json(*m.writers).dump();
+  return kv;
 }
 
 DatasetMeta MetaFromMap(const std::map<std::string, std::string>& kv, const std::string& where) {
@@ -42,6 +45,16 @@ DatasetMeta MetaFromMap(const std::map<std::string, std::string>& kv, const std:
   m.count = std::stoll(get("count"));
   m.shard_index = std::stoi(get("shard_index"));
   m.shard_count = std::stoi(get("shard_count"));
+  if (const auto it = kv.find("writers"); it != kv.end()) {
+    const nlohmann::json names =
+        nlohmann::json::parse(it->second, nullptr, /*allow_exceptions=*/false);
+    if (!names.is_array() ||
+        !std::all_of(names.begin(), names.end(), [](const auto& n) { return n.is_string(); })) {
+      throw Error("dataset metadata 'writers' is not a list of names", where,
+                  "the manifest is damaged; regenerate the dataset");
+    }
+    m.writers = names.get<std::vector<std::string>>();
+  }
   return m;
 }
 

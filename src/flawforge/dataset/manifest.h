@@ -12,6 +12,7 @@
 #include <filesystem>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <string>
 #include <vector>
@@ -38,6 +39,10 @@ struct DatasetMeta {
   // This part's shard: samples i with i % shard_count == shard_index.
   int shard_index = 0;
   int shard_count = 1;
+  // Names of the writers that ran, in the order they ran (so that `merge`
+  // finalises with those, not with the current build's); nullopt in a
+  // manifest or journal written before flawforge recorded them.
+  std::optional<std::vector<std::string>> writers;
   // Whether `index` belongs to this shard.
   bool Owns(int64_t index) const { return index % shard_count == shard_index; }
   // Number of samples this shard holds when complete.

@@ -1,53 +1,67 @@
 #include "flawforge/dataset/writer.h"
 
 #include <cstdio>
-#include <map>
 
 #include "flawforge/image/io.h"
 #include "flawforge/util/file.h"
-#include "flawforge/util/strings.h"
+#include "flawforge/util/registry.h"
 
 namespace flawforge::dataset {
 namespace {
 
-std::map<std::string, WriterFactory>& Registry() {
-  static std::map<std::string, WriterFactory> registry;
+Registry<WriterFactory>& Writers() {
+  static Registry<WriterFactory> registry("writer");
   return registry;
 }
 
 }  // namespace
 
-bool RegisterWriter(const std::string& name, WriterFactory factory) {
-  Registry()[name] = std::move(factory);
-  return true;
+bool RegisterWriter(const std::string& name, WriterFactory factory,
+                    const std::source_location& where) {
+  return Writers().Add(name, std::move(factory), where);
 }
 
-std::vector<std::string> WriterNames() {
-  std::vector<std::string> names;
-  for (const auto& [name, f] : Registry()) names.push_back(name);
+std::vector<std::string> WriterNames() { return Writers().Names(); }
+
+const std::vector<std::string>& DefaultWriterNames() {
+  static const std::vector<std::string> names = {"coco", "imagefolder", "mvtec"};
   return names;
 }
 
-std::vector<std::unique_ptr<Writer>> MakeWriters(const recipe::Dict& root) {
-  std::vector<std::unique_ptr<Writer>> writers;
-  if (!root.Contains("writers")) {
-    const recipe::Dict defaults = recipe::Dict::Empty(root.file(), "writers");
-    for (const auto& [name, factory] : Registry()) writers.push_back(factory(defaults.Child(name)));
-    return writers;
-  }
+std::vector<std::string> RecipeWriterNames(const recipe::Dict& root) {
+  if (!root.Contains("writers")) return DefaultWriterNames();
   const recipe::Dict section = root.Child("writers");
-  const auto names = WriterNames();
   for (const auto& key : section.Keys()) {
-    if (!Registry().count(key)) {
-      const std::string near = NearestWord(key, names);
-      section.Fail(key, "is not a writer" + (near.empty() ? "" : " (did you mean '" + near + "'?)"),
-                   "use one of " + JoinOr(names));
+    if (!Writers().Contains(key)) {
+      const Error unknown = Writers().UnknownName(key);
+      section.Fail(key, unknown.what_text(), unknown.fix());
     }
   }
-  for (const auto& [name, factory] : Registry()) {
-    if (section.Contains(name)) writers.push_back(factory(section.Child(name)));
+  std::vector<std::string> names;
+  for (const auto& name : Writers().Names()) {
+    if (section.Contains(name)) names.push_back(name);
+  }
+  return names;
+}
+
+std::vector<std::unique_ptr<Writer>> MakeWriters(const recipe::Dict& root,
+                                                 const std::vector<std::string>& names) {
+  const recipe::Dict section = root.Contains("writers")
+                                   ? root.Child("writers")
+                                   : recipe::Dict::Empty(root.file(), "writers");
+  std::vector<std::unique_ptr<Writer>> writers;
+  for (const auto& name : names) {
+    writers.push_back(Writers().Get(name)(section.Child(name)));
+    // The manifest records writers by name() and merge rebuilds them by it.
+    FF_CHECK_MSG(writers.back()->name() == name, "writer registered as '"
+                                                     << name << "' calls itself '"
+                                                     << writers.back()->name() << "'");
   }
   return writers;
+}
+
+std::vector<std::unique_ptr<Writer>> MakeWriters(const recipe::Dict& root) {
+  return MakeWriters(root, RecipeWriterNames(root));
 }
 
 std::string SampleStem(int64_t index) {

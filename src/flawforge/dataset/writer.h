@@ -3,6 +3,10 @@
 //
 //   FF_REGISTER_WRITER("mvtec", MakeMvtecWriter);
 //
+// (a new writer runs where a recipe names it in `writers:`; it joins the
+// default set only by an edit of DefaultWriterNames(), which changes the
+// output of every recipe without `writers:`).
+//
 // Per-sample files are written as each sample finishes (atomically, named by
 // sample and patch index so that threads and shards never collide); aggregate
 // files (COCO's annotations.json) are written once, from all records, sorted
@@ -12,6 +16,7 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <source_location>
 #include <string>
 #include <vector>
 
@@ -102,12 +107,33 @@ class Writer {
   }
 };
 
+// Builds a writer from its item of `writers:` (empty for its defaults).
 using WriterFactory = std::function<std::unique_ptr<Writer>(const recipe::Dict& section)>;
-bool RegisterWriter(const std::string& name, WriterFactory factory);
+// Registers a writer (from a static initialiser, via FF_REGISTER_WRITER;
+// `where` is that line). A name registered twice is an error at first use
+// (util/registry.h).
+bool RegisterWriter(const std::string& name, WriterFactory factory,
+                    const std::source_location& where = std::source_location::current());
+// Registered writer names, sorted.
 std::vector<std::string> WriterNames();
 
-// The writers a recipe names in `writers:` (all registered writers with
-// defaults when the section is absent), in name order.
+// The writers that run when a recipe has no `writers:` section: coco,
+// imagefolder and mvtec (sorted). A fixed list, not "every registered
+// writer", so that adding a writer changes no existing recipe's output; a new
+// writer runs where a recipe names it.
+const std::vector<std::string>& DefaultWriterNames();
+
+// The writers a recipe asks for, sorted: the keys of its `writers:` section
+// (each must be registered, else flawforge::Error at the key naming the
+// nearest writer), or DefaultWriterNames() when the section is absent.
+std::vector<std::string> RecipeWriterNames(const recipe::Dict& root);
+
+// The writers `names`, in that order, each with its options from the recipe's
+// `writers:` item of that name (its defaults where there is none). Throws
+// flawforge::Error for a name no writer is registered as.
+std::vector<std::unique_ptr<Writer>> MakeWriters(const recipe::Dict& root,
+                                                 const std::vector<std::string>& names);
+// The writers the recipe asks for: MakeWriters(root, RecipeWriterNames(root)).
 std::vector<std::unique_ptr<Writer>> MakeWriters(const recipe::Dict& root);
 
 }  // namespace flawforge::dataset

@@ -22,6 +22,7 @@
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
 #include "flawforge/util/log.h"
+#include "flawforge/util/registry.h"
 #include "flawforge/util/strings.h"
 #include "flawforge/util/thread_pool.h"
 
@@ -738,10 +739,9 @@ std::map<std::string, std::string> MapRealTypes(const std::vector<std::string>& 
     }
     const std::string real = o.substr(0, eq), type = o.substr(eq + 1);
     if (type != "none" && !is_registered(type)) {
-      const std::string near = NearestWord(type, registered);
-      throw Error("--map " + o + ": '" + type + "' is not a defect type" +
-                      (near.empty() ? "" : " (did you mean '" + near + "'?)"),
-                  "--map", "use one of " + JoinOr(registered) + ", or none");
+      const Error unknown = UnknownNameError("defect type", type, registered, "--map",
+                                             "use one of " + JoinOr(registered) + ", or none");
+      throw Error("--map " + o + ": " + unknown.what_text(), unknown.where(), unknown.fix());
     }
     forced[Lower(real)] = type;
   }

@@ -7,13 +7,13 @@
 #include <map>
 
 #include "flawforge/util/error.h"
-#include "flawforge/util/strings.h"
+#include "flawforge/util/registry.h"
 
 namespace flawforge::geometry {
 namespace {
 
-std::map<std::string, Defect3dFactory>& Registry() {
-  static std::map<std::string, Defect3dFactory> registry;
+Registry<Defect3dFactory>& Defect3dModels() {
+  static Registry<Defect3dFactory> registry("3-D defect type");
   return registry;
 }
 
@@ -44,16 +44,12 @@ LocalFrame FrameAt(const Vec3d& point, const Vec3d& normal) {
   return f;
 }
 
-bool RegisterDefect3dModel(const std::string& type, Defect3dFactory factory) {
-  Registry()[type] = std::move(factory);
-  return true;
+bool RegisterDefect3dModel(const std::string& type, Defect3dFactory factory,
+                           const std::source_location& where) {
+  return Defect3dModels().Add(type, std::move(factory), where);
 }
 
-std::vector<std::string> Defect3dModelNames() {
-  std::vector<std::string> names;
-  for (const auto& [name, f] : Registry()) names.push_back(name);
-  return names;
-}
+std::vector<std::string> Defect3dModelNames() { return Defect3dModels().Names(); }
 
 double RefineOptions::MaxEdgeMm() const {
   if (max_edge_um > 0) return max_edge_um * 1e-3;
@@ -76,19 +72,16 @@ void RefineOptions::Check() const {
 Defect3dEntry ParseDefect3dEntry(const recipe::Dict& dict) {
   Defect3dEntry e;
   e.type = dict.RequireString("type");
-  const auto it = Registry().find(e.type);
-  if (it == Registry().end()) {
-    const std::string near = NearestWord(e.type, Defect3dModelNames());
-    dict.Fail("type",
-              "unknown 3-D defect type '" + e.type + "'" +
-                  (near.empty() ? "" : " (did you mean '" + near + "'?)"),
-              "use one of " + JoinOr(Defect3dModelNames()));
+  const Defect3dFactory* factory = Defect3dModels().Find(e.type);
+  if (factory == nullptr) {
+    const Error unknown = Defect3dModels().UnknownName(e.type);
+    dict.Fail("type", unknown.what_text(), unknown.fix());
   }
   e.count = dict.GetDist("count", e.count);
   e.region = dict.GetString("region", e.region);
   dict.Checked(
       [&] { recipe::CheckRange(e.count, "count", 0, true, 1000, "use a count in [0, 1000]"); });
-  e.model = it->second(dict);
+  e.model = (*factory)(dict);
   return e;
 }
 

@@ -15,6 +15,7 @@
 #include <functional>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <source_location>
 #include <string>
 #include <vector>
 
@@ -95,8 +96,11 @@ class Defect3dModel {
 
 // Builds a model from its recipe item (reads every key it uses, checks via dict.Checked()).
 using Defect3dFactory = std::function<std::unique_ptr<Defect3dModel>(const recipe::Dict& dict)>;
-// Registers a type (from a static initialiser).
-bool RegisterDefect3dModel(const std::string& type, Defect3dFactory factory);
+// Registers a type (from a static initialiser, via FF_REGISTER_DEFECT3D_MODEL;
+// `where` is that line). A type registered twice is an error at first use
+// (util/registry.h).
+bool RegisterDefect3dModel(const std::string& type, Defect3dFactory factory,
+                           const std::source_location& where = std::source_location::current());
 // Registered type names, sorted.
 std::vector<std::string> Defect3dModelNames();
 

@@ -15,6 +15,7 @@
 #include "flawforge/util/file.h"
 #include "flawforge/util/log.h"
 #include "flawforge/util/progress.h"
+#include "flawforge/util/registry.h"
 #include "flawforge/util/strings.h"
 #include "flawforge/util/thread_pool.h"
 #include "flawforge/version.h"
@@ -81,6 +82,16 @@ void CheckSameRun(const DatasetMeta& have, const DatasetMeta& want, const fs::pa
     mismatch("shard", std::to_string(have.shard_index) + "/" + std::to_string(have.shard_count),
              std::to_string(want.shard_index) + "/" + std::to_string(want.shard_count));
   }
+  // A run from before writers were recorded resumes with this build's.
+  if (have.writers && want.writers && *have.writers != *want.writers) {
+    mismatch("writers", JoinOr(*have.writers), JoinOr(*want.writers));
+  }
+}
+
+std::vector<std::string> NamesOf(const std::vector<std::unique_ptr<dataset::Writer>>& writers) {
+  std::vector<std::string> names;
+  for (const auto& w : writers) names.push_back(w->name());
+  return names;
 }
 
 }  // namespace
@@ -104,11 +115,8 @@ Plan BuildPlan(recipe::Recipe recipe) {
   context.input = plan.input;
   const auto names = dataset::GeneratorNames();
   if (std::find(names.begin(), names.end(), recipe.generator) == names.end()) {
-    const std::string near = NearestWord(recipe.generator, names);
-    root.Fail("generator",
-              "unknown generator '" + recipe.generator + "'" +
-                  (near.empty() ? "" : " (did you mean '" + near + "'?)"),
-              "use one of " + JoinOr(names));
+    const Error unknown = dataset::UnknownGeneratorError(recipe.generator);
+    root.Fail("generator", unknown.what_text(), unknown.fix());
   }
   plan.generator = dataset::MakeGenerator(recipe.generator, root.Child(recipe.generator), context);
   plan.dataset = dataset::ParseDatasetOptions(root);
@@ -204,6 +212,7 @@ GenerateResult RunGenerate(const GenerateOptions& options) {
   meta.count = rc.count;
   meta.shard_index = options.shard_index;
   meta.shard_count = options.shard_count;
+  meta.writers = NamesOf(plan.writers);
 
   const fs::path root(options.output_dir);
   GenerateResult result;
@@ -337,9 +346,11 @@ MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::stri
   for (size_t i = 0; i < metas.size(); ++i) {
     const auto& m = metas[i];
     if (m.recipe_sha256 != merged.recipe_sha256 || m.seed != merged.seed ||
-        m.count != merged.count || m.shard_count != merged.shard_count) {
+        m.count != merged.count || m.shard_count != merged.shard_count ||
+        m.writers != merged.writers) {
       throw Error(
-          "this shard comes from a different run (recipe, seed, count or shard count differ)",
+          "this shard comes from a different run (recipe, seed, count, shard count or writers "
+          "differ)",
           shard_dirs[i], "merge only shards generated with the same recipe and options");
     }
     if (!shard_ids.insert(m.shard_index).second) {
@@ -393,8 +404,21 @@ MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::stri
                     std::to_string(merged.count),
                 {}, "regenerate the incomplete shard with --resume");
   }
+  // The aggregate files are made by the writers that wrote the shards, as
+  // their manifests record, not by whatever this build would run for the
+  // recipe. Shards from before the record ran what the recipe names, or,
+  // without `writers:`, every writer of their build: the default set.
   const recipe::Recipe recipe = recipe::ParseRecipe(merged.recipe_text, merged.recipe_name, "");
-  const auto writers = dataset::MakeWriters(recipe.root);
+  if (!merged.writers) merged.writers = dataset::RecipeWriterNames(recipe.root);
+  const auto known = dataset::WriterNames();
+  for (const auto& name : *merged.writers) {
+    if (std::find(known.begin(), known.end(), name) == known.end()) {
+      throw UnknownNameError("writer", name, known, shard_dirs[0],
+                             "merge with a flawforge build that has the writer '" + name +
+                                 "', as the one that wrote the shards had");
+    }
+  }
+  const auto writers = dataset::MakeWriters(recipe.root, *merged.writers);
   FinalizeDataset(out, merged, records, writers);
   result.samples = static_cast<int64_t>(records.size());
   return result;

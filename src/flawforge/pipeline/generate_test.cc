@@ -7,10 +7,12 @@
 
 #include <chrono>
 #include <fstream>
+#include <optional>
 #include <thread>
 
 #include "flawforge/dataset/manifest.h"
 #include "flawforge/dataset/rle.h"
+#include "flawforge/dataset/sqlite.h"
 #include "flawforge/image/io.h"
 #include "flawforge/pipeline/info.h"
 #include "flawforge/testing/disc_generator.h"
@@ -135,6 +137,95 @@ TEST(Generate, ShardsMergeToTheSameBytes) {
       RunMerge({(dir / "shard1").string(), (dir / "shard0").string()}, (dir / "merged").string());
   EXPECT_EQ(m.samples, 24);
   EXPECT_EQ(TreeHashes(dir / "full"), TreeHashes(dir / "merged"));
+}
+
+// Generates kRecipe as shards 0/2 and 1/2 under dir.
+void GenerateTwoShards(const ScratchDir& dir, const std::string& recipe) {
+  for (int k = 0; k < 2; ++k) {
+    auto o = Options(recipe, dir / ("shard" + std::to_string(k)), 1);
+    o.shard_index = k;
+    o.shard_count = 2;
+    RunGenerate(o);
+  }
+}
+
+// Replaces the writers record of a finished dataset's manifest with
+// `json_names`, or removes it (as in a manifest from before the record).
+void SetRecordedWriters(const fs::path& root, const std::optional<std::string>& json_names) {
+  dataset::SqliteDb db(dataset::ManifestPath(root).string(), /*create=*/false);
+  db.Exec("DELETE FROM meta WHERE key = 'writers'");
+  if (json_names) db.Exec("INSERT INTO meta(key, value) VALUES ('writers', '" + *json_names + "')");
+}
+
+TEST(Generate, ManifestRecordsTheWritersThatRan) {
+  ScratchDir dir;
+  RunGenerate(Options(WriteRecipe(dir, kRecipe), dir / "default"));
+  EXPECT_EQ(dataset::ReadManifestMeta(dir / "default" / "manifest.sqlite").writers,
+            (std::vector<std::string>{"coco", "imagefolder", "mvtec"}));
+  const std::string only_mvtec = std::string(kRecipe) + "writers: {mvtec: {unit: sample}}\n";
+  RunGenerate(Options(WriteRecipe(dir, only_mvtec, "m.yaml"), dir / "mvtec"));
+  EXPECT_EQ(dataset::ReadManifestMeta(dir / "mvtec" / "manifest.sqlite").writers,
+            (std::vector<std::string>{"mvtec"}));
+  EXPECT_FALSE(fs::exists(dir / "mvtec" / "coco"));
+}
+
+TEST(Generate, MergeFinalisesWithTheRecordedWriters) {
+  ScratchDir dir;
+  GenerateTwoShards(dir, WriteRecipe(dir, kRecipe));
+  // The recipe has no `writers:`, so this build would run the default set,
+  // coco included; the shards' record says coco did not run.
+  for (int k = 0; k < 2; ++k) {
+    SetRecordedWriters(dir / ("shard" + std::to_string(k)), R"(["imagefolder","mvtec"])");
+  }
+  RunMerge({(dir / "shard0").string(), (dir / "shard1").string()}, (dir / "merged").string());
+  EXPECT_FALSE(fs::exists(dir / "merged" / "coco" / "annotations.json"));
+  EXPECT_TRUE(fs::exists(dir / "merged" / "mvtec" / "train" / "good"));
+  EXPECT_EQ(dataset::ReadManifestMeta(dir / "merged" / "manifest.sqlite").writers,
+            (std::vector<std::string>{"imagefolder", "mvtec"}));
+}
+
+TEST(Generate, MergeOfShardsWithoutTheRecordUsesTheDefaultSet) {
+  ScratchDir dir;
+  const auto recipe = WriteRecipe(dir, kRecipe);
+  RunGenerate(Options(recipe, dir / "full", 2));
+  GenerateTwoShards(dir, recipe);
+  for (int k = 0; k < 2; ++k) SetRecordedWriters(dir / ("shard" + std::to_string(k)), {});
+  EXPECT_FALSE(dataset::ReadManifestMeta(dir / "shard0" / "manifest.sqlite").writers);
+  RunMerge({(dir / "shard0").string(), (dir / "shard1").string()}, (dir / "merged").string());
+  // Default set: coco's annotations are made, and the merge records the set,
+  // so the result is byte for byte the unsharded run.
+  EXPECT_EQ(TreeHashes(dir / "full"), TreeHashes(dir / "merged"));
+}
+
+TEST(Generate, MergeRefusesARecordedWriterThisBuildLacks) {
+  ScratchDir dir;
+  GenerateTwoShards(dir, WriteRecipe(dir, kRecipe));
+  for (int k = 0; k < 2; ++k) {
+    SetRecordedWriters(dir / ("shard" + std::to_string(k)), R"(["coco","mvtecc"])");
+  }
+  try {
+    RunMerge({(dir / "shard0").string(), (dir / "shard1").string()}, (dir / "merged").string());
+    FAIL() << "a writer this build lacks must be an error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.what_text(), "unknown writer 'mvtecc' (did you mean 'mvtec'?)") << e.Format();
+    EXPECT_NE(e.fix().find("has the writer 'mvtecc'"), std::string::npos) << e.Format();
+  }
+}
+
+TEST(Generate, UnknownGeneratorSuggestsTheClosest) {
+  ScratchDir dir;
+  std::string text = kRecipe;
+  text.replace(text.find("generator: test_discs"), std::string("generator: test_discs").size(),
+               "generator: surfac");
+  try {
+    RunGenerate(Options(WriteRecipe(dir, text), dir / "out"));
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(e.what_text().find("unknown generator 'surfac' (did you mean 'surface'?)"),
+              std::string::npos)
+        << e.Format();
+    EXPECT_NE(e.where().find("r.yaml:7:"), std::string::npos) << e.Format();
+  }
 }
 
 TEST(Generate, SeedChangesOutput) {

@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "flawforge/util/file.h"
+#include "flawforge/util/registry.h"
 #include "flawforge/util/strings.h"
 
 namespace flawforge::recipe {
@@ -175,9 +176,8 @@ std::string Dict::GetEnum(const std::string& key, const std::string& def,
   for (const auto& a : allowed) {
     if (a == s) return s;
   }
-  const std::string near = NearestWord(s, allowed);
-  Fail(key, "unknown value '" + s + "'" + (near.empty() ? "" : " (did you mean '" + near + "'?)"),
-       "use one of " + JoinOr(allowed));
+  const Error unknown = UnknownNameError("value", s, allowed);
+  Fail(key, unknown.what_text(), unknown.fix());
 }
 
 namespace {
@@ -268,12 +268,9 @@ Distribution Dict::GetDist(const std::string& key, const Distribution& def) cons
         }
         dist = Distribution::Choice(nums, weights);
       } else {
-        const std::string near =
-            NearestWord(k, {"uniform", "normal", "lognormal", "choice", "min", "max"});
-        Fail(key,
-             "unknown distribution '" + k + "'" +
-                 (near.empty() ? "" : " (did you mean '" + near + "'?)"),
-             fix);
+        const Error unknown = UnknownNameError(
+            "distribution", k, {"uniform", "normal", "lognormal", "choice", "min", "max"}, {}, fix);
+        Fail(key, unknown.what_text(), unknown.fix());
       }
     }
     if (!dist) Fail(key, "names no distribution", fix);
@@ -297,9 +294,8 @@ Distribution Dict::GetLabelDist(const std::string& key, const std::string& def,
     for (const auto& a : allowed) {
       if (a == s) return;
     }
-    const std::string near = NearestWord(s, allowed);
-    Fail(key, "unknown value '" + s + "'" + (near.empty() ? "" : " (did you mean '" + near + "'?)"),
-         "use one of " + JoinOr(allowed));
+    const Error unknown = UnknownNameError("value", s, allowed);
+    Fail(key, unknown.what_text(), unknown.fix());
   };
   if (!v.IsDefined() || v.IsNull()) return Distribution::Label(def);
   if (v.IsScalar()) {

@@ -2,17 +2,16 @@
 
 #include <algorithm>
 #include <cmath>
-#include <map>
 #include <opencv2/imgproc.hpp>
 
 #include "flawforge/util/error.h"
-#include "flawforge/util/strings.h"
+#include "flawforge/util/registry.h"
 
 namespace flawforge::surface {
 namespace {
 
-std::map<std::string, DefectFactory>& Registry() {
-  static std::map<std::string, DefectFactory> registry;
+Registry<DefectFactory>& DefectModels() {
+  static Registry<DefectFactory> registry("defect type");
   return registry;
 }
 
@@ -40,27 +39,20 @@ std::optional<TintOptions> ParseTint(const recipe::Dict& dict, const std::string
   return o;
 }
 
-bool RegisterDefectModel(const std::string& type, DefectFactory factory) {
-  Registry()[type] = std::move(factory);
-  return true;
+bool RegisterDefectModel(const std::string& type, DefectFactory factory,
+                         const std::source_location& where) {
+  return DefectModels().Add(type, std::move(factory), where);
 }
 
-std::vector<std::string> DefectModelNames() {
-  std::vector<std::string> names;
-  for (const auto& [name, f] : Registry()) names.push_back(name);
-  return names;
-}
+std::vector<std::string> DefectModelNames() { return DefectModels().Names(); }
 
 DefectEntry ParseDefectEntry(const recipe::Dict& dict) {
   DefectEntry e;
   e.type = dict.RequireString("type");
-  const auto it = Registry().find(e.type);
-  if (it == Registry().end()) {
-    const std::string near = NearestWord(e.type, DefectModelNames());
-    dict.Fail("type",
-              "unknown defect type '" + e.type + "'" +
-                  (near.empty() ? "" : " (did you mean '" + near + "'?)"),
-              "use one of " + JoinOr(DefectModelNames()));
+  const DefectFactory* factory = DefectModels().Find(e.type);
+  if (factory == nullptr) {
+    const Error unknown = DefectModels().UnknownName(e.type);
+    dict.Fail("type", unknown.what_text(), unknown.fix());
   }
   e.count = dict.GetDist("count", e.count);
   e.weight = dict.GetDouble("weight", e.weight);
@@ -71,7 +63,7 @@ DefectEntry ParseDefectEntry(const recipe::Dict& dict) {
     recipe::CheckRange(e.count, "count", 0, true, std::numeric_limits<double>::infinity(),
                        "use a count of 0 or more");
   });
-  e.model = it->second(dict);
+  e.model = (*factory)(dict);
   return e;
 }
 

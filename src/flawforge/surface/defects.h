@@ -15,6 +15,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <optional>
+#include <source_location>
 #include <string>
 #include <vector>
 
@@ -107,8 +108,11 @@ class DefectModel {
 // options' Check() through dict.Checked().
 using DefectFactory = std::function<std::unique_ptr<DefectModel>(const recipe::Dict& dict)>;
 
-// Registers a defect type (called from static initialisers).
-bool RegisterDefectModel(const std::string& type, DefectFactory factory);
+// Registers a defect type (from a static initialiser, via
+// FF_REGISTER_DEFECT_MODEL; `where` is that line). A type registered twice is
+// an error at first use (util/registry.h).
+bool RegisterDefectModel(const std::string& type, DefectFactory factory,
+                         const std::source_location& where = std::source_location::current());
 // Names of the registered types, sorted.
 std::vector<std::string> DefectModelNames();
 
