@@ -1,17 +1,15 @@
 #include "flawforge/photo/route.h"
 
-#include <map>
 #include <utility>
-#include <vector>
 
 #include "flawforge/util/error.h"
-#include "flawforge/util/strings.h"
+#include "flawforge/util/registry.h"
 
 namespace flawforge::photo {
 namespace {
 
-std::map<std::string, PhotoGeneratorFactory>& Registry() {
-  static std::map<std::string, PhotoGeneratorFactory> registry;
+Registry<PhotoGeneratorFactory>& PhotoGenerators() {
+  static Registry<PhotoGeneratorFactory> registry("photo generator");
   return registry;
 }
 
@@ -32,30 +30,24 @@ class RecipePhotoGenerator : public dataset::Generator {
 
 }  // namespace
 
-bool RegisterPhotoGenerator(const std::string& name, PhotoGeneratorFactory factory) {
-  Registry()[name] = factory;
+bool RegisterPhotoGenerator(const std::string& name, PhotoGeneratorFactory factory,
+                            const std::source_location& where) {
+  PhotoGenerators().Add(name, factory, where);
   return dataset::RegisterGenerator(
-      name, [factory](const recipe::Dict& section, const dataset::GeneratorContext& context) {
+      name,
+      [factory](const recipe::Dict& section, const dataset::GeneratorContext& context) {
         FF_CHECK_MSG(context.recipe != nullptr, "a photo generator needs the recipe's input:");
         auto input = InputFromRecipe(*context.recipe, context.base_dir, context.seed);
         return std::make_unique<RecipePhotoGenerator>(factory(section, context, input), input);
-      });
+      },
+      where);
 }
 
 std::unique_ptr<dataset::Generator> MakePhotoGenerator(const std::string& name,
                                                        const recipe::Dict& section,
                                                        const dataset::GeneratorContext& context,
                                                        std::shared_ptr<const InputSource> input) {
-  const auto it = Registry().find(name);
-  if (it == Registry().end()) {
-    std::vector<std::string> names;
-    for (const auto& [n, f] : Registry()) names.push_back(n);
-    const std::string near = NearestWord(name, names);
-    throw Error("unknown photo generator '" + name + "'" +
-                    (near.empty() ? "" : " (did you mean '" + near + "'?)"),
-                {}, "use one of " + JoinOr(names));
-  }
-  return it->second(section, context, std::move(input));
+  return PhotoGenerators().Get(name)(section, context, std::move(input));
 }
 
 std::shared_ptr<const InputSource> InputFromRecipe(const recipe::Dict& root,

@@ -11,6 +11,7 @@
 
 #include <functional>
 #include <memory>
+#include <source_location>
 #include <string>
 
 #include "flawforge/dataset/generator.h"
@@ -27,7 +28,10 @@ using PhotoGeneratorFactory = std::function<std::unique_ptr<dataset::Generator>(
 // Registers `factory` under `name` twice: as a dataset generator that reads
 // the base images from the recipe's `input:` section (GeneratorContext::recipe)
 // and describes them (Generator::Describe), and for MakePhotoGenerator.
-bool RegisterPhotoGenerator(const std::string& name, PhotoGeneratorFactory factory);
+// `where` is the registration line (a name registered twice is an error at
+// first use, util/registry.h).
+bool RegisterPhotoGenerator(const std::string& name, PhotoGeneratorFactory factory,
+                            const std::source_location& where = std::source_location::current());
 
 // The photo generator `name` on the given base images. Throws flawforge::Error
 // (with the nearest known name) for an unknown photo generator.
@@ -48,7 +52,7 @@ std::string DescribeInput(const InputSource& input);
 
 #define FF_REGISTER_PHOTO_GENERATOR_CONCAT2(a, b) a##b
 #define FF_REGISTER_PHOTO_GENERATOR_CONCAT(a, b) FF_REGISTER_PHOTO_GENERATOR_CONCAT2(a, b)
-#define FF_REGISTER_PHOTO_GENERATOR(name, factory)                             \
-  [[maybe_unused]] static const bool FF_REGISTER_PHOTO_GENERATOR_CONCAT(       \
-      ff_photo_generator_registered_, __LINE__) =                              \
+#define FF_REGISTER_PHOTO_GENERATOR(name, factory)                       \
+  [[maybe_unused]] static const bool FF_REGISTER_PHOTO_GENERATOR_CONCAT( \
+      ff_photo_generator_registered_, __LINE__) =                        \
       ::flawforge::photo::RegisterPhotoGenerator(name, factory)

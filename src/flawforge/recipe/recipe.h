@@ -3,7 +3,7 @@
 //   version: 1            # recipe format version (required)
 //   seed: 7               # every sample is a pure function of (recipe, seed, index)
 //   count: 300            # number of samples
-//   input: {...}          # base images (see surface/input.h)
+//   input: {...}          # base images (see photo/input.h)
 //   generator: surface    # surface | draem | cutpaste (registered generators)
 //   surface: {...}        # the generator's own section, named after it
 //   patches: {...}  split: {...}  writers: {...}   # dataset output (dataset/options.h)
