@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "flawforge/util/error.h"
+#include "flawforge/util/simd.h"
 #include "flawforge/util/thread_pool.h"
 
 namespace flawforge::metrics {
@@ -34,8 +35,8 @@ std::array<float, kRadius + 1> GaussianHalf() {
 // Sixteen float lanes (GCC vector extension): one AVX-512 register in the
 // avx512f clone, two AVX registers in the avx2 clone, four SSE registers
 // otherwise. Loads and stores through memcpy (no alignment needed).
-typedef float VF __attribute__((vector_size(64)));
-constexpr int kLanes = 16;
+using VF = simd::F16;
+constexpr int kLanes = simd::kLanesOf<VF>;
 
 // One interior output row of the SSIM map: the vertical pass filters the five
 // moments over all columns into `scratch` (5 x width floats), the horizontal
@@ -43,9 +44,9 @@ constexpr int kLanes = 16;
 // xrows[i], yrows[i] (i = 0..10): image rows centre - 5 + i of the centred
 // images. With -ffp-contract=off every clone does the same float operations in
 // the same order, so they agree to the bit.
-__attribute__((target_clones("avx512f", "avx2", "default"))) void SsimRow(
-    const float* const* xrows, const float* const* yrows, int width, const float* g, float c1,
-    float c2, float* scratch, double* ssim_sum, double* cs_sum) {
+FF_CLONES_AVX512_AVX2 void SsimRow(const float* const* xrows, const float* const* yrows, int width,
+                                   const float* g, float c1, float c2, float* scratch,
+                                   double* ssim_sum, double* cs_sum) {
   float* mx = scratch;
   float* my = mx + width;
   float* mxx = my + width;

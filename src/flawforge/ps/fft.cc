@@ -9,23 +9,18 @@
 #include <utility>
 
 #include "flawforge/util/error.h"
-
-// The vector helpers are always inlined, so the ABI note about passing AVX
-// vectors without AVX does not apply.
-#pragma GCC diagnostic ignored "-Wpsabi"
+#include "flawforge/util/simd.h"
 
 namespace flawforge::ps::fft {
 namespace {
 
 // Eight float lanes: one AVX register in the avx2 clones, two SSE registers
 // otherwise. Loads and stores through memcpy (no alignment needed).
-typedef float VF __attribute__((vector_size(32)));
-typedef int VI __attribute__((vector_size(32)));
-constexpr int kV = 8;
+using VF = simd::F8;
+using VI = simd::I8;
+constexpr int kV = simd::kLanesOf<VF>;
 // Real sequences per strip: two lane groups share one complex FFT.
 constexpr int kStrip = 2 * kV;
-
-#define FF_FFT_INLINE inline __attribute__((always_inline))
 
 // Everything one length needs, in float.
 struct Plan {
@@ -81,28 +76,28 @@ Plan MakePlan(int n) {
   return p;
 }
 
-FF_FFT_INLINE VF Load(const float* p) {
+FF_ALWAYS_INLINE VF Load(const float* p) {
   VF v;
   std::memcpy(&v, p, sizeof v);
   return v;
 }
-FF_FFT_INLINE void Store(float* p, VF v) { std::memcpy(p, &v, sizeof v); }
+FF_ALWAYS_INLINE void Store(float* p, VF v) { std::memcpy(p, &v, sizeof v); }
 // The first `count` (< kV allowed) lanes; the others 0 / not written.
-FF_FFT_INLINE VF LoadPartial(const float* p, int count) {
+FF_ALWAYS_INLINE VF LoadPartial(const float* p, int count) {
   if (count >= kV) return Load(p);
   VF v = {};
   if (count > 0) std::memcpy(&v, p, sizeof(float) * static_cast<size_t>(count));
   return v;
 }
-FF_FFT_INLINE void StorePartial(float* p, VF v, int count) {
+FF_ALWAYS_INLINE void StorePartial(float* p, VF v, int count) {
   if (count >= kV) return Store(p, v);
   if (count > 0) std::memcpy(p, &v, sizeof(float) * static_cast<size_t>(count));
 }
 
 // One Stockham stage of radix p on sequences of length `len` at stride s
 // (len * s = n): x -> y, forward (e^{-2 pi i / len}).
-FF_FFT_INLINE void Stage(int p, int len, int s, const float* tw, const VF* xr, const VF* xi, VF* yr,
-                         VF* yi) {
+FF_ALWAYS_INLINE void Stage(int p, int len, int s, const float* tw, const VF* xr, const VF* xi,
+                            VF* yr, VF* yi) {
   const int m = len / p;
   const int sm = s * m;
   if (p == 4) {
@@ -205,7 +200,7 @@ FF_FFT_INLINE void Stage(int p, int len, int s, const float* tw, const VF* xr, c
 
 // Forward complex FFT of the kV sequences in (re, im); wr, wi are scratch of
 // the same size. On return re / im point at the result (one of the buffers).
-FF_FFT_INLINE void Fft(const Plan& plan, VF*& re, VF*& im, VF*& wr, VF*& wi) {
+FF_ALWAYS_INLINE void Fft(const Plan& plan, VF*& re, VF*& im, VF*& wr, VF*& wi) {
   int len = plan.n, s = 1;
   for (size_t st = 0; st < plan.radix.size(); ++st) {
     const int p = plan.radix[st];
@@ -232,7 +227,7 @@ struct Work {
 
 // DCT-II (orthonormal) of the 2 kV sequences in a, b (natural order, n each),
 // in place; w: 4 n vectors of scratch.
-FF_FFT_INLINE void DctForward(const Plan& plan, VF* a, VF* b, VF* w) {
+FF_ALWAYS_INLINE void DctForward(const Plan& plan, VF* a, VF* b, VF* w) {
   const int n = plan.n;
   VF *re = w, *im = w + n, *wr = w + 2 * n, *wi = w + 3 * n;
   for (int i = 0; i < n; ++i) {
@@ -251,7 +246,7 @@ FF_FFT_INLINE void DctForward(const Plan& plan, VF* a, VF* b, VF* w) {
 }
 
 // DCT-III (orthonormal; the inverse of DctForward), in place.
-FF_FFT_INLINE void DctInverse(const Plan& plan, VF* a, VF* b, VF* w) {
+FF_ALWAYS_INLINE void DctInverse(const Plan& plan, VF* a, VF* b, VF* w) {
   const int n = plan.n;
   VF *re = w, *im = w + n, *wr = w + 2 * n, *wi = w + 3 * n;
   const VF zero = {};
@@ -276,7 +271,7 @@ FF_FFT_INLINE void DctInverse(const Plan& plan, VF* a, VF* b, VF* w) {
 }
 
 // Transposes the 8 x 8 block held in r[0..7] (rows) into columns.
-FF_FFT_INLINE void Transpose8(VF r[8]) {
+FF_ALWAYS_INLINE void Transpose8(VF r[8]) {
   const VI lo = {0, 8, 1, 9, 4, 12, 5, 13}, hi = {2, 10, 3, 11, 6, 14, 7, 15};
   const VI lo2 = {0, 1, 8, 9, 4, 5, 12, 13}, hi2 = {2, 3, 10, 11, 6, 7, 14, 15};
   const VI lo4 = {0, 1, 2, 3, 8, 9, 10, 11}, hi4 = {4, 5, 6, 7, 12, 13, 14, 15};
@@ -298,7 +293,7 @@ FF_FFT_INLINE void Transpose8(VF r[8]) {
 }
 
 // Lane v of dst[c] = rows[v][c] for c < n (kV rows; a null row reads as 0).
-FF_FFT_INLINE void LoadRows(const float* const* rows, int n, const float* zeros, VF* dst) {
+FF_ALWAYS_INLINE void LoadRows(const float* const* rows, int n, const float* zeros, VF* dst) {
   const float* p[kV];
   for (int v = 0; v < kV; ++v) p[v] = rows[v] != nullptr ? rows[v] : zeros;
   int c = 0;
@@ -316,7 +311,7 @@ FF_FFT_INLINE void LoadRows(const float* const* rows, int n, const float* zeros,
 }
 
 // rows[v][c] = lane v of src[c] for the non-null rows.
-FF_FFT_INLINE void StoreRows(const VF* src, int n, float* const* rows) {
+FF_ALWAYS_INLINE void StoreRows(const VF* src, int n, float* const* rows) {
   int c = 0;
   for (; c + kV <= n; c += kV) {
     VF r[kV];
@@ -334,9 +329,8 @@ FF_FFT_INLINE void StoreRows(const VF* src, int n, float* const* rows) {
 }
 
 // Columns [c0, c0 + count) (count <= kStrip) of `image` transformed in place.
-__attribute__((target_clones("avx2", "default"))) void ColumnStrip(const Plan& plan, cv::Mat& image,
-                                                                   int c0, int count, bool inverse,
-                                                                   VF* w) {
+FF_CLONES_AVX2 void ColumnStrip(const Plan& plan, cv::Mat& image, int c0, int count, bool inverse,
+                                VF* w) {
   const int n = plan.n;
   VF* a = w;
   VF* b = w + n;
@@ -380,11 +374,9 @@ struct SpectralTables {
 // the inverse DCT (kNone with inverse: only the inverse; kNone without: only
 // the forward). Frankot-Chellappa: `image` is ax and `other` ay (columns
 // already transformed), rows of ay read at H - row.
-__attribute__((target_clones("avx2", "default"))) void RowStrip(const Plan& plan, cv::Mat& image,
-                                                                const cv::Mat* other, int r0,
-                                                                Spectral step, bool inverse,
-                                                                const SpectralTables& tab,
-                                                                const float* zeros, VF* w) {
+FF_CLONES_AVX2 void RowStrip(const Plan& plan, cv::Mat& image, const cv::Mat* other, int r0,
+                             Spectral step, bool inverse, const SpectralTables& tab,
+                             const float* zeros, VF* w) {
   const int n = plan.n, h = image.rows;
   VF* a = w;
   VF* b = w + n;

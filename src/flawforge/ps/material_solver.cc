@@ -50,12 +50,12 @@ constexpr int kMaxDarkDrops = 3;
 
 constexpr float kDegToRad = 3.14159265358979323846f / 180.0f;
 
-inline __attribute__((always_inline)) VF MaxVF(VF a, VF b) { return a > b ? a : b; }
+FF_ALWAYS_INLINE VF MaxVF(VF a, VF b) { return a > b ? a : b; }
 
 // out[p] = bias[p] + sum_i y[i] cols[i * cells + p] over p in [0, cells) (a
 // multiple of kLanes), four lights per step.
-__attribute__((target_clones("avx512f", "avx2", "default"))) void ScoreCells(
-    const float* cols, const float* bias, int cells, const float* y, int m, float* out) {
+FF_CLONES_AVX512_AVX2 void ScoreCells(const float* cols, const float* bias, int cells,
+                                      const float* y, int m, float* out) {
   for (int p = 0; p < cells; p += kLanes) {
     VF acc = LoadVF(bias + p);
     const float* c = cols + p;
@@ -75,8 +75,8 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void ScoreCells(
 // c_i^2 over the kept lights): dot |dot| / norm2 orders the cells as the
 // correlation does, and needs no square root (the coarse scan only compares
 // scores); -infinity where norm2 is 0 (no candidate, or every kept light dark).
-__attribute__((target_clones("avx512f", "avx2", "default"))) void ScoreCellsMasked(
-    const float* cols, int cells, const float* y, const bool* keep, int m, float* out) {
+FF_CLONES_AVX512_AVX2 void ScoreCellsMasked(const float* cols, int cells, const float* y,
+                                            const bool* keep, int m, float* out) {
   const VF zero = {}, one = zero + 1.0f, minus_inf = zero - std::numeric_limits<float>::infinity();
   for (int p = 0; p < cells; p += kLanes) {
     VF dot = {}, norm2 = {};
@@ -96,9 +96,7 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void ScoreCellsMask
 // box[p] = the maximum of c over the 3 x 3 cells around p (rows of `stride`
 // cells), for every p at least one row and one cell from the ends of [0,
 // cells); `row` is scratch. Scalar at the ends, vectors in between.
-__attribute__((target_clones("avx512f", "avx2", "default"))) void BoxMax3(const float* c, int cells,
-                                                                          int stride, float* row,
-                                                                          float* box) {
+FF_CLONES_AVX512_AVX2 void BoxMax3(const float* c, int cells, int stride, float* row, float* box) {
   auto row_at = [&](int p) { row[p] = std::max(std::max(c[p - 1], c[p]), c[p + 1]); };
   int p = 1;
   for (; p < kLanes; ++p) row_at(p);

@@ -13,6 +13,7 @@
 
 #include "flawforge/ps/lanes.h"
 #include "flawforge/ps/material_solver.h"
+#include "flawforge/util/cpu_features.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/huge_pages.h"
 #include "flawforge/util/thread_pool.h"
@@ -132,14 +133,13 @@ constexpr int kLightGroup = 8;
 // The float loads of ps/lanes.h, overloaded here for 16-bit codes.
 using ps::LoadVF;
 // Sixteen 16-bit codes as floats (exact: every uint16 is a float).
-typedef unsigned short VU16 __attribute__((vector_size(32)));
-inline __attribute__((always_inline)) VF LoadVF(const uint16_t* p) {
-  VU16 v;
+FF_ALWAYS_INLINE VF LoadVF(const uint16_t* p) {
+  simd::U16x16 v;
   std::memcpy(&v, p, sizeof v);
   return __builtin_convertvector(v, VF);
 }
-typedef int VI __attribute__((vector_size(64)));
-typedef signed char VB __attribute__((vector_size(16)));
+using VI = simd::I16;
+using VB = simd::S8x16;
 
 // Square roots of 16 floats in place (GCC does not vectorise a lane-wise
 // sqrt at -O2): the widest instruction set this CPU has, chosen once.
@@ -158,8 +158,8 @@ void Sqrt16Sse(float* p) {
 }
 using Sqrt16Fn = void (*)(float*);
 Sqrt16Fn PickSqrt16() {
-  if (__builtin_cpu_supports("avx512f")) return Sqrt16Avx512;
-  if (__builtin_cpu_supports("avx")) return Sqrt16Avx;
+  if (cpu::HasAvx512f()) return Sqrt16Avx512;
+  if (cpu::HasAvx()) return Sqrt16Avx;
   return Sqrt16Sse;
 }
 const Sqrt16Fn kSqrt16 = PickSqrt16();
@@ -169,7 +169,7 @@ void kSqrt16(float* p) {
 }
 #endif
 
-inline __attribute__((always_inline)) VF SqrtVF(VF v) {
+FF_ALWAYS_INLINE VF SqrtVF(VF v) {
   float t[kLanes];
   std::memcpy(t, &v, sizeof t);
   kSqrt16(t);
@@ -181,10 +181,8 @@ inline __attribute__((always_inline)) VF SqrtVF(VF v) {
 // of pixels [0, n) of a tile; rows[i] points at pixel 0 of the tile in image i
 // (T: float, or uint16_t codes). first: the sums start at 0 (they are not read).
 template <typename T>
-inline __attribute__((always_inline)) void AccumulateGreyBody(const LightTable& t,
-                                                              const T* const* rows, int i0, int i1,
-                                                              int n, bool first,
-                                                              const LambertianSums& s) {
+FF_ALWAYS_INLINE void AccumulateGreyBody(const LightTable& t, const T* const* rows, int i0, int i1,
+                                         int n, bool first, const LambertianSums& s) {
   float lc[kLightGroup], p0[kLightGroup], p1[kLightGroup], p2[kLightGroup];
   const T* src[kLightGroup];
   const int g = i1 - i0;
@@ -237,22 +235,20 @@ inline __attribute__((always_inline)) void AccumulateGreyBody(const LightTable& 
 
 // The body for each pixel type, cloned per instruction set (GCC clones
 // functions, not templates).
-__attribute__((target_clones("avx512f", "avx2", "default"))) void AccumulateGrey(
-    const LightTable& t, const float* const* rows, int i0, int i1, int n, bool first,
-    const LambertianSums& s) {
+FF_CLONES_AVX512_AVX2 void AccumulateGrey(const LightTable& t, const float* const* rows, int i0,
+                                          int i1, int n, bool first, const LambertianSums& s) {
   AccumulateGreyBody(t, rows, i0, i1, n, first, s);
 }
-__attribute__((target_clones("avx512f", "avx2", "default"))) void AccumulateGrey(
-    const LightTable& t, const uint16_t* const* rows, int i0, int i1, int n, bool first,
-    const LambertianSums& s) {
+FF_CLONES_AVX512_AVX2 void AccumulateGrey(const LightTable& t, const uint16_t* const* rows, int i0,
+                                          int i1, int n, bool first, const LambertianSums& s) {
   AccumulateGreyBody(t, rows, i0, i1, n, first, s);
 }
 
 // Turns the sums of pixels [0, n) of a tile into normals (in bx, by, bz), the
 // luminance albedo |b| (in ymax) and the residual (in yy); ss (in ysum) is
 // n^T G n, and 0 marks a pixel without a solution.
-__attribute__((target_clones("avx512f", "avx2", "default"))) void FinishSums(
-    const LightTable& t, float min_intensity, int n, const LambertianSums& s) {
+FF_CLONES_AVX512_AVX2 void FinishSums(const LightTable& t, float min_intensity, int n,
+                                      const LambertianSums& s) {
   const float g00 = static_cast<float>(t.gram[0]), g11 = static_cast<float>(t.gram[3]),
               g22 = static_cast<float>(t.gram[5]), g01 = static_cast<float>(2.0 * t.gram[1]),
               g02 = static_cast<float>(2.0 * t.gram[2]), g12 = static_cast<float>(2.0 * t.gram[4]);
@@ -310,8 +306,8 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void FinishSums(
 // Writes the finished sums of a grey-albedo tile (pixels [0, n), at column x0
 // of the row) to the outputs; every output pixel is written (zero where
 // unsolved), so the outputs need no clearing.
-__attribute__((target_clones("avx512f", "avx2", "default"))) void WriteGreyTile(
-    const LambertianSums& s, int n, int x0, const RowOut& out) {
+FF_CLONES_AVX512_AVX2 void WriteGreyTile(const LambertianSums& s, int n, int x0,
+                                         const RowOut& out) {
   const VF zero = {}, one = zero + 1.0f;
   // Interleaving nx, ny, nz into (x, y, z) triples: output vector j holds
   // floats 16 j .. 16 j + 15 of the triples; stage 1 takes x and y, stage 2 z.

@@ -5,7 +5,8 @@
 // same bits as the scalar code at every width (IEEE lanes, fp-contract off;
 // bsdf_test and integrator_test check it). Everything here is always
 // inlined, from one copy per target (bsdf_lanes.inc, below): baseline
-// x86-64, AVX2 and AVX-512. Internal to render/.
+// x86-64, AVX2 and AVX-512. The lane types and the target macros are
+// util/simd.h's. Internal to render/.
 #pragma once
 
 #include <algorithm>
@@ -15,27 +16,11 @@
 #include "flawforge/render/sampling.h"
 
 #if defined(__x86_64__)
-
 #include <cstdint>
 #include <cstring>
 #endif
 
-// The vectors never cross a non-inlined call by value (GCC reports
-// this ABI note at the end of each file that uses them, so it is off there).
-#pragma GCC diagnostic ignored "-Wpsabi"
-
-// FF_TARGET_BEGIN("avx2") ... FF_TARGET_END: the functions defined between
-// them are built for that target (GCC's push_options / target pragmas;
-// clang's attribute push, for clang-tidy).
-#define FF_PRAGMA(x) _Pragma(#x)
-#if defined(__clang__)
-#define FF_TARGET_BEGIN(t) \
-  FF_PRAGMA(clang attribute push(__attribute__((target(t))), apply_to = function))
-#define FF_TARGET_END FF_PRAGMA(clang attribute pop)
-#else
-#define FF_TARGET_BEGIN(t) FF_PRAGMA(GCC push_options) FF_PRAGMA(GCC target(t))
-#define FF_TARGET_END FF_PRAGMA(GCC pop_options)
-#endif
+#include "flawforge/util/simd.h"
 
 namespace flawforge::render {
 
@@ -80,16 +65,12 @@ inline IsoF82View MakeIsoF82View(const GgxF82Lobe& p, float cos_wo_wi) {
 }
 
 #if defined(__x86_64__)
-typedef float F4 __attribute__((vector_size(16)));
-typedef float F8 __attribute__((vector_size(32)));
-typedef int I8 __attribute__((vector_size(32)));
-typedef float F16 __attribute__((vector_size(64)));
-
-// The lanes of a float vector type F, and its mask type (what F < F gives).
-template <class F>
-constexpr int kLanesOf = static_cast<int>(sizeof(F) / sizeof(float));
-template <class F>
-using MaskOf = decltype(F{} < F{});
+using simd::F16;
+using simd::F4;
+using simd::F8;
+using simd::I8;
+using simd::kLanesOf;
+using simd::MaskOf;
 
 #include "flawforge/render/bsdf_lanes.inc"
 

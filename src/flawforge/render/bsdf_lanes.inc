@@ -13,33 +13,33 @@
 // NOLINT(build/header_guard): included more than once on purpose.
 
 template <class F>
-inline __attribute__((always_inline)) F Broadcast(float v) {
+FF_ALWAYS_INLINE F Broadcast(float v) {
   return F{} + v;
 }
 // A vector of floats / ints from p (any alignment), and back.
 template <class V, class T>
-inline __attribute__((always_inline)) V Load(const T* p) {
+FF_ALWAYS_INLINE V Load(const T* p) {
   V v;
   std::memcpy(&v, p, sizeof v);
   return v;
 }
 template <class T, class V>
-inline __attribute__((always_inline)) void Store(T* p, V v) {
+FF_ALWAYS_INLINE void Store(T* p, V v) {
   static_assert(sizeof(T) == 4);
   std::memcpy(p, &v, sizeof v);
 }
 
 // Lane masks of comparisons, -1 where a OP b, else 0.
 template <class F>
-inline __attribute__((always_inline)) MaskOf<F> Gt(F a, F b) {
+FF_ALWAYS_INLINE MaskOf<F> Gt(F a, F b) {
   return a > b ? MaskOf<F>{} - 1 : MaskOf<F>{};
 }
 template <class F>
-inline __attribute__((always_inline)) MaskOf<F> Lt(F a, F b) {
+FF_ALWAYS_INLINE MaskOf<F> Lt(F a, F b) {
   return a < b ? MaskOf<F>{} - 1 : MaskOf<F>{};
 }
 template <class F>
-inline __attribute__((always_inline)) MaskOf<F> Le(F a, F b) {
+FF_ALWAYS_INLINE MaskOf<F> Le(F a, F b) {
   return a <= b ? MaskOf<F>{} - 1 : MaskOf<F>{};
 }
 
@@ -47,7 +47,7 @@ inline __attribute__((always_inline)) MaskOf<F> Le(F a, F b) {
 // (-fno-math-errno on the files that include this: CMakeLists.txt), else a
 // sqrtf per lane; IEEE's correctly rounded root either way.
 template <class F>
-inline __attribute__((always_inline)) F Sqrt(F v) {
+FF_ALWAYS_INLINE F Sqrt(F v) {
   F r;
   for (int i = 0; i < kLanesOf<F>; ++i) r[i] = __builtin_sqrtf(v[i]);
   return r;
@@ -55,7 +55,7 @@ inline __attribute__((always_inline)) F Sqrt(F v) {
 
 // Smith's Λ(w) of GgxDistribution::Lambda, lane-wise (the same operations).
 template <class F>
-inline __attribute__((always_inline)) F Lambda(const GgxDistribution& g, F x, F y, F z) {
+FF_ALWAYS_INLINE F Lambda(const GgxDistribution& g, F x, F y, F z) {
   const float cr = g.cos_rotation, sr = g.sin_rotation;
   const F bx = cr * x + sr * y, by = -sr * x + cr * y;
   const F z2 = z * z;
@@ -66,8 +66,7 @@ inline __attribute__((always_inline)) F Lambda(const GgxDistribution& g, F x, F 
 
 // rgb = FresnelF82Tint(cos_h) · mf per channel where ok, else 0.
 template <class F, class I>
-inline __attribute__((always_inline)) void F82TintTimes(const GgxF82Lobe& p, F cos_h, F mf, I ok,
-                                                        F rgb[3]) {
+FF_ALWAYS_INLINE void F82TintTimes(const GgxF82Lobe& p, F cos_h, F mf, I ok, F rgb[3]) {
   const F zero = Broadcast<F>(0.0f), one = Broadcast<F>(1.0f);
   const F mu = cos_h < zero ? zero : (one < cos_h ? one : cos_h);
   const F m = one - mu;
@@ -84,8 +83,8 @@ inline __attribute__((always_inline)) void F82TintTimes(const GgxF82Lobe& p, F c
 // The lobe's value for (wo, wi) pairs, lane-wise; lanes with wi.z ≤ 0 or a
 // degenerate half vector give 0 (the caller handles wo.z ≤ 0).
 template <class F>
-inline __attribute__((always_inline)) void GgxF82Lanes(const GgxF82Lobe& p, F wox, F woy, F woz,
-                                                       F lambda_o, F x, F y, F z, F rgb[3]) {
+FF_ALWAYS_INLINE void GgxF82Lanes(const GgxF82Lobe& p, F wox, F woy, F woz, F lambda_o, F x, F y,
+                                  F z, F rgb[3]) {
   using I = MaskOf<F>;
   const F zero = Broadcast<F>(0.0f), one = Broadcast<F>(1.0f);
   const GgxDistribution& g = p.ggx;
@@ -117,8 +116,8 @@ inline __attribute__((always_inline)) void GgxF82Lanes(const GgxF82Lobe& p, F wo
 // directional-light blocks only, where each image still depends only on its
 // own light and the pixel, whatever the other lights or the thread count.
 template <class F>
-inline __attribute__((always_inline)) void GgxF82LanesFast(const GgxF82Lobe& p, F wox, F woy, F woz,
-                                                           F lambda_o, F x, F y, F z, F rgb[3]) {
+FF_ALWAYS_INLINE void GgxF82LanesFast(const GgxF82Lobe& p, F wox, F woy, F woz, F lambda_o, F x,
+                                      F y, F z, F rgb[3]) {
   using I = MaskOf<F>;
   const F zero = Broadcast<F>(0.0f);
   const GgxDistribution& g = p.ggx;
@@ -149,9 +148,8 @@ inline __attribute__((always_inline)) void GgxF82LanesFast(const GgxF82Lobe& p, 
 // so callers keep it to α ≥ 0.1 (there within 1e-4 relative of Eval where
 // wo·wi > -0.9, 4.6e-5 the largest measured: bsdf_test).
 template <class F>
-inline __attribute__((always_inline)) void GgxF82LanesIso(const GgxF82Lobe& p,
-                                                          const IsoF82View& view, F woz, F lambda_o,
-                                                          F z, F rgb[3]) {
+FF_ALWAYS_INLINE void GgxF82LanesIso(const GgxF82Lobe& p, const IsoF82View& view, F woz, F lambda_o,
+                                     F z, F rgb[3]) {
   using I = MaskOf<F>;
   const F zero = Broadcast<F>(0.0f);
   const float a = p.ggx.alpha_x, a2 = a * a;

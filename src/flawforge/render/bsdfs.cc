@@ -378,8 +378,7 @@ using lanes::I8;
 using lanes::Lambda;
 
 // f[i] for wi[i], i in [0, 8), all with p.wo.
-__attribute__((target_clones("avx2", "default"))) void EvalGgxF82x8(const GgxF82Lobe& p,
-                                                                    const Vec3f* wi, Rgb* f) {
+FF_CLONES_AVX2 void EvalGgxF82x8(const GgxF82Lobe& p, const Vec3f* wi, Rgb* f) {
   F8 x, y, z;
   for (int i = 0; i < 8; ++i) {
     x[i] = wi[i].x();
@@ -394,9 +393,8 @@ __attribute__((target_clones("avx2", "default"))) void EvalGgxF82x8(const GgxF82
 
 // f[i] for the pair (wo[i], wi[i]), i in [0, 8) (p.wo unused); lanes with
 // wo.z ≤ 0 give 0, as Eval.
-__attribute__((target_clones("avx2", "default"))) void EvalGgxF82Pairs8(const GgxF82Lobe& p,
-                                                                        const Vec3f* wo,
-                                                                        const Vec3f* wi, Rgb* f) {
+FF_CLONES_AVX2 void EvalGgxF82Pairs8(const GgxF82Lobe& p, const Vec3f* wo, const Vec3f* wi,
+                                     Rgb* f) {
   F8 ox, oy, oz, x, y, z;
   for (int i = 0; i < 8; ++i) {
     ox[i] = wo[i].x();

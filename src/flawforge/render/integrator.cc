@@ -9,6 +9,7 @@
 
 #include "flawforge/render/bsdf_lanes.h"
 #include "flawforge/render/texture.h"
+#include "flawforge/util/cpu_features.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/huge_pages.h"
 #include "flawforge/util/rng.h"
@@ -65,8 +66,8 @@ ShadingPoint MakeShadingPoint(const Scene& scene, const Ray& ray, const Hit& hit
 // Sets *r to a ray leaving `sp` toward `dir`, offset to the side `dir` points
 // to (in place: shadow rays go straight into their batch). Always inlined:
 // GCC leaves it a call in the large row loop, once per light and hit.
-inline __attribute__((always_inline)) void SpawnRay(const ShadingPoint& sp, const Vec3f& dir,
-                                                    float offset, float distance, Ray* r) {
+FF_ALWAYS_INLINE void SpawnRay(const ShadingPoint& sp, const Vec3f& dir, float offset,
+                               float distance, Ray* r) {
   const float side = sp.geometric_normal.dot(dir) >= 0.0f ? 1.0f : -1.0f;
   r->origin = sp.position + side * offset * sp.geometric_normal;
   r->direction = dir;
@@ -88,19 +89,9 @@ float PowerHeuristic(float pdf_a, float pdf_b) {
 }  // namespace
 
 SimdWidth CpuSimdWidth() {
-#if defined(__x86_64__)
-  // x86-64-v4 is AVX-512 F, BW, CD, DQ and VL.
-  static const bool avx512 =
-      __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
-      __builtin_cpu_supports("avx512cd") && __builtin_cpu_supports("avx512dq") &&
-      __builtin_cpu_supports("avx512vl");
-  static const SimdWidth width = avx512                           ? SimdWidth::kAvx512
-                                 : __builtin_cpu_supports("avx2") ? SimdWidth::kAvx2
-                                                                  : SimdWidth::kBaseline;
-  return width;
-#else
-  return SimdWidth::kBaseline;
-#endif
+  // The 16-lane kernels are built for arch=x86-64-v4.
+  if (cpu::HasX86_64V4()) return SimdWidth::kAvx512;
+  return cpu::HasAvx2() ? SimdWidth::kAvx2 : SimdWidth::kBaseline;
 }
 
 void IntegratorOptions::Check() const {

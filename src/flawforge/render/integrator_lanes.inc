@@ -12,9 +12,8 @@
 // whose tangent is (nearly) parallel to the normal get fallback[i] = -1 and
 // are left to the scalar code (Frame::FromXZ falls back to FromZ there).
 template <class F>
-inline __attribute__((always_inline)) void ShadeHitsLanes(const HitGather& g, int o,
-                                                          const GgxDistribution& ggx, HitLanes* h,
-                                                          int32_t* fallback) {
+FF_ALWAYS_INLINE void ShadeHitsLanes(const HitGather& g, int o, const GgxDistribution& ggx,
+                                     HitLanes* h, int32_t* fallback) {
   using I = lanes::MaskOf<F>;
   const F zero = L::Broadcast<F>(0.0f);
   const F t = L::Load<F>(g.t + o), u = L::Load<F>(g.u + o), v = L::Load<F>(g.v + o);
@@ -77,10 +76,8 @@ inline __attribute__((always_inline)) void ShadeHitsLanes(const HitGather& g, in
 // one is cast, and packet->valid too unless it surely escapes the scene
 // (then it is lit without tracing).
 template <class F>
-inline __attribute__((always_inline)) void DirectionalF82Lanes(const RenderContext& c, size_t k,
-                                                               const HitLanes& h, int o,
-                                                               Packet* packet,
-                                                               DirectionalLanes* d) {
+FF_ALWAYS_INLINE void DirectionalF82Lanes(const RenderContext& c, size_t k, const HitLanes& h,
+                                          int o, Packet* packet, DirectionalLanes* d) {
   using I = lanes::MaskOf<F>;
   const lanes::GgxF82Lobe& lobe = *c.f82;
   const LightSample& ls = *c.fixed_samples[k];

@@ -5,6 +5,8 @@
 #include <immintrin.h>
 #endif
 
+#include "flawforge/util/cpu_features.h"
+
 namespace flawforge {
 namespace {
 
@@ -170,10 +172,6 @@ __attribute__((target("avx2"))) void Blocks8(uint64_t index0, uint32_t stream, u
   for (int i = 0; i < 8; ++i) out[i] = {words[0][i], words[1][i], words[2][i], words[3][i]};
 }
 
-bool HasAvx2() {
-  static const bool has = __builtin_cpu_supports("avx2");
-  return has;
-}
 #endif
 
 }  // namespace
@@ -182,7 +180,7 @@ void Rng::BlocksForIndices(uint64_t index0, size_t n, uint32_t block,
                            std::array<uint32_t, 4>* out) const {
   size_t i = 0;
 #if defined(__x86_64__)
-  if (HasAvx2()) {
+  if (cpu::HasAvx2()) {
     for (; i + 8 <= n; i += 8) Blocks8(index0 + i, stream_, block, key_, out + i);
   }
 #endif
