@@ -21,7 +21,8 @@ ff_library(flawforge_lib
 # The SIMD lanes of render/bsdf_lanes.h: without errno, GCC turns its lane
 # loop of __builtin_sqrtf into one vsqrtps of the vector's width (nothing in
 # these files reads errno after a math call; the roots are IEEE's either way).
-set_source_files_properties(render/integrator.cc render/bsdfs.cc render/bsdf_test.cc
+set_source_files_properties(render/integrator.cc render/integrator_path.cc render/integrator_simd.cc
+                            render/bsdfs.cc render/bsdf_test.cc
                             PROPERTIES COMPILE_OPTIONS -fno-math-errno)
 
 # Generators, defect models and writers register themselves from static

@@ -1,4 +1,4 @@
-// The integrator's lane kernels, included three times by integrator.cc: 8
+// The integrator's lane kernels, included three times by integrator_simd.cc: 8
 // lanes built for baseline x86-64 (namespace simd8) and for AVX2
 // (simd8_avx2), 16 lanes built for AVX-512 (simd16), each between
 // FF_TARGET_BEGIN / FF_TARGET_END of its target; `L` names the matching lane
