@@ -3,7 +3,10 @@ file(GLOB_RECURSE FF_LIB_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc
 list(FILTER FF_LIB_SRCS EXCLUDE REGEX "_test\\.cc$")
 list(FILTER FF_LIB_SRCS EXCLUDE REGEX "/exe/")
 # learn/ is the only module that includes libtorch; it is a library of its own
-# so that the rest of the code base compiles and links without it.
+# so that no other source compiles against torch's headers and the tests of
+# other modules do not link it. The project as a whole still needs libtorch
+# (find_package(Torch REQUIRED) in the top-level CMakeLists.txt; the
+# executable links flawforge::learn).
 list(FILTER FF_LIB_SRCS EXCLUDE REGEX "/learn/")
 # Developer aid: leave out sources matching a regex (e.g. work in progress).
 set(FF_EXCLUDE_SRCS "" CACHE STRING "Regex of sources to leave out of the build")
@@ -21,8 +24,10 @@ ff_library(flawforge_lib
 # The SIMD lanes of render/bsdf_lanes.h: without errno, GCC turns its lane
 # loop of __builtin_sqrtf into one vsqrtps of the vector's width (nothing in
 # these files reads errno after a math call; the roots are IEEE's either way).
+# The files split out of integrator.cc and bsdfs.cc keep the flag too, so that
+# their code is compiled as it was.
 set_source_files_properties(render/integrator.cc render/integrator_path.cc render/integrator_simd.cc
-                            render/bsdfs.cc render/bsdf_test.cc
+                            render/bsdfs.cc render/material.cc render/bsdf_test.cc
                             PROPERTIES COMPILE_OPTIONS -fno-math-errno)
 
 # Generators, defect models and writers register themselves from static

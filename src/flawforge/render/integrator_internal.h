@@ -141,7 +141,7 @@ struct BlockScratch {
 
 // Lane i of `lanes` from a shaded hit (Λ(wo) of `ggx`, as GgxDistribution::Lambda).
 inline void SetLane(const ShadingPoint& sp, const Vec3f& wo, const GgxDistribution& ggx, int i,
-             HitLanes* lanes) {
+                    HitLanes* lanes) {
   const Vec3f* axes[3] = {&sp.frame.x, &sp.frame.y, &sp.frame.z};
   for (int a = 0; a < 3; ++a) {
     for (int d = 0; d < 3; ++d) lanes->frame[3 * a + d][i] = (*axes[a])[d];
