@@ -4,7 +4,6 @@
 // before/after image per photo beside it.
 #include <cstdio>
 #include <memory>
-#include <optional>
 #include <string>
 #include <vector>
 
@@ -14,16 +13,6 @@
 
 namespace flawforge::exe {
 namespace {
-
-// The flags that override the recipe's `fit:` section (unset: keep it).
-struct FitMaterialFlags {
-  std::vector<std::string> params;
-  std::vector<std::string> bounds;  // NAME=MIN,MAX
-  std::string loss, global_method, local_method, mask;
-  int global_evals = -1, local_evals = -1, spp = -1;
-  double max_shift_px = -1;
-  std::optional<bool> align, exposure;
-};
 
 // "roughness=0.05,0.9" → (name, (min, max)).
 std::pair<std::string, std::pair<double, double>> ParseBound(const std::string& text) {
@@ -38,22 +27,27 @@ std::pair<std::string, std::pair<double, double>> ParseBound(const std::string& 
   return {text.substr(0, eq), {lo, hi}};
 }
 
-void ApplyFlags(const FitMaterialFlags& f, fit::MaterialFitOptions* o) {
-  if (!f.params.empty()) o->params = f.params;
-  for (const std::string& text : f.bounds) {
+// Copies into `o` the values of `cli` whose flag was given on the command
+// line of `cmd` (the others keep the recipe's `fit:` value); `bounds` as typed.
+void ApplyGiven(const CLI::App& cmd, const fit::MaterialFitOptions& cli,
+                const std::vector<std::string>& bounds, fit::MaterialFitOptions* o) {
+  const auto given = [&cmd](const char* flag) { return cmd.count(flag) > 0; };
+  if (given("--param")) o->params = cli.params;
+  for (const std::string& text : bounds) {
     const auto [name, b] = ParseBound(text);
     o->bounds[name] = b;
   }
-  if (!f.loss.empty()) o->loss = f.loss;
-  if (!f.global_method.empty()) o->global_method = f.global_method;
-  if (!f.local_method.empty()) o->local_method = f.local_method;
-  if (!f.mask.empty()) o->mask = f.mask;
-  if (f.global_evals >= 0) o->global_max_evals = f.global_evals;
-  if (f.local_evals >= 0) o->local_max_evals = f.local_evals;
-  if (f.spp >= 0) o->spp = f.spp;
-  if (f.max_shift_px >= 0) o->max_shift_px = f.max_shift_px;
-  if (f.align) o->align = *f.align;
-  if (f.exposure) o->exposure = *f.exposure;
+  if (given("--loss")) o->loss = cli.loss;
+  if (given("--global")) o->global_method = cli.global_method;
+  if (given("--local")) o->local_method = cli.local_method;
+  if (given("--mask")) o->mask = cli.mask;
+  if (given("--global-evals")) o->global_max_evals = cli.global_max_evals;
+  if (given("--local-evals")) o->local_max_evals = cli.local_max_evals;
+  if (given("--spp")) o->spp = cli.spp;
+  if (given("--max-shift")) o->max_shift_px = cli.max_shift_px;
+  // The flag callbacks ran in command-line order: the last one given wins.
+  if (given("--align") || given("--no-align")) o->align = cli.align;
+  if (given("--exposure") || given("--no-exposure")) o->exposure = cli.exposure;
 }
 
 }  // namespace
@@ -62,7 +56,10 @@ void AddFitMaterialCommand(CLI::App& app) {
   auto* cmd = app.add_subcommand(
       "fit-material", "Fit the scene material's parameters to photos taken in the scene");
   auto request = std::make_shared<fit::FitMaterialRequest>();
-  auto flags = std::make_shared<FitMaterialFlags>();
+  // The command line fills the recipe's own options type; what it gives
+  // replaces the recipe's `fit:` values.
+  auto cli = std::make_shared<fit::MaterialFitOptions>();
+  auto bounds = std::make_shared<std::vector<std::string>>();  // NAME=MIN,MAX
   cmd->add_option("scene", request->scene_path, "Scene recipe (YAML, optional fit: section)")
       ->required();
   cmd->add_option("--photo", request->photo_paths,
@@ -70,26 +67,28 @@ void AddFitMaterialCommand(CLI::App& app) {
       ->required();
   cmd->add_option("-o,--output", request->output_path, "Output material file (YAML)")->required();
   cmd->add_option("--threads", request->threads, "Worker threads (default: the recipe's)");
-  cmd->add_option("--param", flags->params, "Parameter to fit (repeat; replaces fit.params)");
-  cmd->add_option("--bound", flags->bounds, "Bounds NAME=MIN,MAX (repeat)");
-  cmd->add_option("--loss", flags->loss, "Loss: ssim, l1, l2 or ms_ssim");
-  cmd->add_option("--global", flags->global_method, "Global method: crs2_lm, direct_l or none");
-  cmd->add_option("--global-evals", flags->global_evals, "Global method's evaluations");
-  cmd->add_option("--local", flags->local_method, "Local method: bobyqa, neldermead or none");
-  cmd->add_option("--local-evals", flags->local_evals, "Local method's evaluations");
-  cmd->add_option("--spp", flags->spp, "Samples per pixel of each render (0: the scene's)");
-  cmd->add_option("--mask", flags->mask, "Pixels compared: all, part or a mask image");
-  cmd->add_option("--max-shift", flags->max_shift_px, "Largest alignment shift, px");
+  cmd->add_option("--param", cli->params, "Parameter to fit (repeat; replaces fit.params)");
+  cmd->add_option("--bound", *bounds, "Bounds NAME=MIN,MAX (repeat)");
+  cmd->add_option("--loss", cli->loss, "Loss: ssim, l1, l2 or ms_ssim");
+  cmd->add_option("--global", cli->global_method, "Global method: crs2_lm, direct_l or none");
+  cmd->add_option("--global-evals", cli->global_max_evals, "Global method's evaluations");
+  cmd->add_option("--local", cli->local_method, "Local method: bobyqa, neldermead or none");
+  cmd->add_option("--local-evals", cli->local_max_evals, "Local method's evaluations");
+  cmd->add_option("--spp", cli->spp, "Samples per pixel of each render (0: the scene's)");
+  cmd->add_option("--mask", cli->mask, "Pixels compared: all, part or a mask image");
+  cmd->add_option("--max-shift", cli->max_shift_px, "Largest alignment shift, px");
   cmd->add_flag_callback(
-      "--align", [flags] { flags->align = true; }, "Align each photo to the start render first");
+      "--align", [cli] { cli->align = true; }, "Align each photo to the start render first");
   cmd->add_flag_callback(
-      "--no-align", [flags] { flags->align = false; }, "Do not align");
+      "--no-align", [cli] { cli->align = false; }, "Do not align");
   cmd->add_flag_callback(
-      "--exposure", [flags] { flags->exposure = true; }, "Fit an exposure gain per photo");
+      "--exposure", [cli] { cli->exposure = true; }, "Fit an exposure gain per photo");
   cmd->add_flag_callback(
-      "--no-exposure", [flags] { flags->exposure = false; }, "No exposure gain");
-  cmd->callback([request, flags] {
-    request->override_options = [flags](fit::MaterialFitOptions* o) { ApplyFlags(*flags, o); };
+      "--no-exposure", [cli] { cli->exposure = false; }, "No exposure gain");
+  cmd->callback([cmd, request, cli, bounds] {
+    request->override_options = [cmd, cli, bounds](fit::MaterialFitOptions* o) {
+      ApplyGiven(*cmd, *cli, *bounds, o);
+    };
     const fit::MaterialFitResult r = fit::RunFitMaterial(*request);
     std::printf(
         "fitted %zu value(s) to %zu photo(s): loss %.6g -> %.6g in %d evaluations, "
