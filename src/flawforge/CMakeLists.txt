@@ -19,9 +19,11 @@ ff_module(photo            photo            DEPS dataset)
 ff_module(routes_surface   routes/surface   DEPS photo)
 ff_module(routes_baselines routes/baselines DEPS photo)
 ff_module(routes_optical   routes/optical   DEPS ps dataset)
-ff_module(pipeline         pipeline         DEPS dataset report)
+ff_module(pipeline         pipeline         DEPS dataset report ps)
 ff_module(fit              fit              DEPS pipeline routes_surface render)
-# learn/ is the only module that includes libtorch.
+# learn/ is the only module that includes libtorch, so that no other source
+# compiles against torch's headers and the tests of other modules do not link
+# it; the project as a whole still needs libtorch (the executable links learn).
 ff_module(learn            learn            DEPS dataset report EXTERNAL ${TORCH_LIBRARIES})
 # Torch's headers are not warning-clean under our flags.
 target_include_directories(ff_learn SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
@@ -33,7 +35,10 @@ configure_file(version.h.in ${PROJECT_BINARY_DIR}/src/flawforge/version.h @ONLY)
 # The SIMD lanes of render/bsdf_lanes.h: without errno, GCC turns its lane
 # loop of __builtin_sqrtf into one vsqrtps of the vector's width (nothing in
 # these files reads errno after a math call; the roots are IEEE's either way).
-set_source_files_properties(render/integrator.cc render/bsdfs.cc render/bsdf_test.cc
+# The files split out of integrator.cc and bsdfs.cc keep the flag too, so that
+# their code is compiled as it was.
+set_source_files_properties(render/integrator.cc render/integrator_path.cc render/integrator_simd.cc
+                            render/bsdfs.cc render/material.cc render/bsdf_test.cc
                             PROPERTIES COMPILE_OPTIONS -fno-math-errno)
 
 # One archive of every module but learn, and one of learn. Generators, defect
