@@ -53,7 +53,8 @@ inline RowOut OutRow(SolverResult& res, const cv::Mat& mask, int r) {
 }
 
 // Writes one solved pixel. `rho_channels` holds the per-channel (or luminance) albedo.
-inline void WritePixel(const RowOut& out, int x, const float n[3], const float* rho, float residual) {
+inline void WritePixel(const RowOut& out, int x, const float n[3], const float* rho,
+                       float residual) {
   for (int k = 0; k < 3; ++k) out.normal[3 * x + k] = n[k];
   for (int c = 0; c < out.albedo_channels; ++c) out.albedo[out.albedo_channels * x + c] = rho[c];
   out.residual[x] = residual;

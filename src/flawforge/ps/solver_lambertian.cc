@@ -399,9 +399,9 @@ void SolveRowLambertian(const Capture& capture, const LightTable& t, const Solve
   }
 }
 
-template void SolveRowLambertian<float>(const Capture& capture, const LightTable& t, const SolverOptions& opt,
-                        int r, const RowOut& out);
-template void SolveRowLambertian<uint16_t>(const Capture& capture, const LightTable& t, const SolverOptions& opt,
-                        int r, const RowOut& out);
+template void SolveRowLambertian<float>(const Capture& capture, const LightTable& t,
+                                        const SolverOptions& opt, int r, const RowOut& out);
+template void SolveRowLambertian<uint16_t>(const Capture& capture, const LightTable& t,
+                                           const SolverOptions& opt, int r, const RowOut& out);
 
 }  // namespace flawforge::ps::solver_internal

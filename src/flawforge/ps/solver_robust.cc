@@ -142,9 +142,11 @@ void SolveRowRobust(const Capture& capture, const LightTable& t, const SolverOpt
   }
 }
 
-template void SolveRowRobust<float>(const Capture& capture, const LightTable& t, const SolverOptions& opt,
-                    int drop_dark, int drop_bright, int r, const RowOut& out);
-template void SolveRowRobust<uint16_t>(const Capture& capture, const LightTable& t, const SolverOptions& opt,
-                    int drop_dark, int drop_bright, int r, const RowOut& out);
+template void SolveRowRobust<float>(const Capture& capture, const LightTable& t,
+                                    const SolverOptions& opt, int drop_dark, int drop_bright, int r,
+                                    const RowOut& out);
+template void SolveRowRobust<uint16_t>(const Capture& capture, const LightTable& t,
+                                       const SolverOptions& opt, int drop_dark, int drop_bright,
+                                       int r, const RowOut& out);
 
 }  // namespace flawforge::ps::solver_internal
