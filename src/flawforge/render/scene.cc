@@ -9,8 +9,7 @@ void RenderOptions::Check() const {
   FF_CHECK_OPTION(width >= 0 && width <= 65536, "width", "use 0 (the camera's) or a pixel count");
   FF_CHECK_OPTION(height >= 0 && height <= 65536, "height",
                   "use 0 (the camera's) or a pixel count");
-  FF_CHECK_OPTION(spp >= 1 && spp <= 65536, "spp", "use 1 to 65536 samples per pixel");
-  FF_CHECK_OPTION(bounces >= 0 && bounces <= 16, "bounces", "use 0 to 16 indirect bounces");
+  integrator.Check();  // spp, bounces
   FF_CHECK_OPTION(threads >= 0, "threads", "use 0 (all cores) or a thread count");
 }
 
@@ -41,8 +40,9 @@ SceneOptions ParseSceneSection(const recipe::Dict& section, uint64_t seed, bool 
   const recipe::Dict r = section.Child("render");
   s.render.width = static_cast<int>(r.GetInt("width", 0));
   s.render.height = static_cast<int>(r.GetInt("height", 0));
-  s.render.spp = static_cast<int>(r.GetInt("spp", s.render.spp));
-  s.render.bounces = static_cast<int>(r.GetInt("bounces", s.render.bounces));
+  IntegratorOptions& integrator = s.render.integrator;
+  integrator.spp = static_cast<int>(r.GetInt("spp", integrator.spp));
+  integrator.bounces = static_cast<int>(r.GetInt("bounces", integrator.bounces));
   if (read_threads) {
     s.render.threads = static_cast<int>(r.GetInt("threads", s.render.threads));
   } else {
@@ -110,9 +110,7 @@ BuiltScene BuildScene(const SceneOptions& options, uint64_t sample_index) {
 }
 
 IntegratorOptions MakeIntegratorOptions(const SceneOptions& options) {
-  IntegratorOptions o;
-  o.spp = options.render.spp;
-  o.bounces = options.render.bounces;
+  IntegratorOptions o = options.render.integrator;
   o.seed = options.seed;
   return o;
 }

@@ -45,12 +45,11 @@ struct RenderOptions {
   int width = 0;
   // Image height, pixels (0: the camera's height_px).
   int height = 0;
-  // Samples per pixel.
-  int spp = 16;
-  // Indirect bounces (0: direct lighting only).
-  int bounces = 0;
   // Worker threads (0: all cores).
   int threads = 0;
+  // How the integrator samples: `spp` and `bounces` are the recipe's keys, the
+  // rest keeps its defaults (its seed is the scene's: MakeIntegratorOptions).
+  IntegratorOptions integrator;
   // Throws flawforge::Error naming the bad field.
   void Check() const;
 };
@@ -108,7 +107,8 @@ struct BuiltScene {
 // Embree scene (on options.render.threads), the camera and the lights.
 BuiltScene BuildScene(const SceneOptions& options, uint64_t sample_index = 0);
 
-// The integrator options a scene asks for.
+// The integrator options a scene asks for: options.render.integrator with the
+// scene's seed.
 IntegratorOptions MakeIntegratorOptions(const SceneOptions& options);
 
 }  // namespace flawforge::render
