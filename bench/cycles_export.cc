@@ -113,7 +113,7 @@ int Run(int argc, char** argv) {
   options.camera.height_px = size;
   options.render.width = size;
   options.render.height = size;
-  options.render.spp = spp;
+  options.render.integrator.spp = spp;
   options.render.threads = threads;
   const render::CameraOptions& cam = options.camera;
   if (cam.type != "orthographic" || !(cam.field_of_view_mm > 0.0) || cam.cx_px || cam.cy_px ||

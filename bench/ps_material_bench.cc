@@ -33,7 +33,7 @@ int main(int argc, char** argv) {
   render::SceneOptions options = render::LoadScene(argv[1]);
   options.camera.width_px = options.camera.height_px = size;
   options.render.width = options.render.height = size;
-  options.render.spp = spp;
+  options.render.integrator.spp = spp;
   options.render.threads = 2;
   const render::BuiltScene built = render::BuildScene(options);
   ThreadPool pool(2);

@@ -48,7 +48,7 @@ int main(int argc, char** argv) {
     options.camera.height_px = size;
     options.render.width = size;
     options.render.height = size;
-    options.render.spp = spp;
+    options.render.integrator.spp = spp;
     options.render.threads = 2;
     const auto b0 = std::chrono::steady_clock::now();
     const render::BuiltScene built = render::BuildScene(options);
