@@ -6,7 +6,17 @@ set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 if(NOT CMAKE_BUILD_TYPE)
-  set(CMAKE_BUILD_TYPE RelWithDebInfo)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+# Release is -O2, the optimisation every output and benchmark was checked
+# with (CMake's default -O3 vectorises differently), without debug
+# information: that makes objects, archives and test executables several
+# times smaller and their links faster. FF_DEBUG_INFO=ON adds -g for gdb;
+# GCC's code does not depend on -g, so the outputs are the same bits.
+set(CMAKE_CXX_FLAGS_RELEASE "-O2 -DNDEBUG")
+option(FF_DEBUG_INFO "Compile with debug information (-g)" OFF)
+if(FF_DEBUG_INFO)
+  add_compile_options(-g)
 endif()
 
 option(FF_WERROR "Treat warnings as errors (on in CI)" OFF)
