@@ -13,7 +13,7 @@ Registry<GeneratorFactory>& Generators() {
 }  // namespace
 
 bool RegisterGenerator(const std::string& name, GeneratorFactory factory,
-                       const std::source_location& where) {
+                       const RegistrationSite& where) {
   return Generators().Add(name, std::move(factory), where);
 }
 

@@ -10,13 +10,13 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
-#include <source_location>
 #include <string>
 #include <vector>
 
 #include "flawforge/dataset/sample.h"
 #include "flawforge/recipe/dict.h"
 #include "flawforge/util/error.h"
+#include "flawforge/util/registry.h"
 
 namespace flawforge::dataset {
 
@@ -53,7 +53,7 @@ using GeneratorFactory =
 // `where` is that line). A name registered twice is an error at first use
 // (util/registry.h).
 bool RegisterGenerator(const std::string& name, GeneratorFactory factory,
-                       const std::source_location& where = std::source_location::current());
+                       const RegistrationSite& where = {});
 // Throws flawforge::Error (with the nearest known name) for an unknown generator.
 std::unique_ptr<Generator> MakeGenerator(const std::string& name, const recipe::Dict& section,
                                          const GeneratorContext& context);
@@ -67,6 +67,7 @@ Error UnknownGeneratorError(const std::string& name);
 
 #define FF_REGISTER_GENERATOR_CONCAT2(a, b) a##b
 #define FF_REGISTER_GENERATOR_CONCAT(a, b) FF_REGISTER_GENERATOR_CONCAT2(a, b)
-#define FF_REGISTER_GENERATOR(name, factory)                       \
-  [[maybe_unused]] static const bool FF_REGISTER_GENERATOR_CONCAT( \
-      ff_generator_registered_, __LINE__) = ::flawforge::dataset::RegisterGenerator(name, factory)
+#define FF_REGISTER_GENERATOR(name, factory)                                                \
+  [[maybe_unused]] static const bool FF_REGISTER_GENERATOR_CONCAT(ff_generator_registered_, \
+                                                                  __LINE__) =               \
+      ::flawforge::dataset::RegisterGenerator(name, factory, FF_REGISTRATION_SITE)

@@ -16,8 +16,7 @@ Registry<WriterFactory>& Writers() {
 
 }  // namespace
 
-bool RegisterWriter(const std::string& name, WriterFactory factory,
-                    const std::source_location& where) {
+bool RegisterWriter(const std::string& name, WriterFactory factory, const RegistrationSite& where) {
   return Writers().Add(name, std::move(factory), where);
 }
 

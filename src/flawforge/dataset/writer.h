@@ -16,7 +16,6 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
-#include <source_location>
 #include <string>
 #include <vector>
 
@@ -24,6 +23,7 @@
 #include "flawforge/dataset/record.h"
 #include "flawforge/dataset/sample.h"
 #include "flawforge/recipe/dict.h"
+#include "flawforge/util/registry.h"
 
 namespace flawforge::dataset {
 
@@ -113,7 +113,7 @@ using WriterFactory = std::function<std::unique_ptr<Writer>(const recipe::Dict& 
 // `where` is that line). A name registered twice is an error at first use
 // (util/registry.h).
 bool RegisterWriter(const std::string& name, WriterFactory factory,
-                    const std::source_location& where = std::source_location::current());
+                    const RegistrationSite& where = {});
 // Registered writer names, sorted.
 std::vector<std::string> WriterNames();
 
@@ -142,4 +142,4 @@ std::vector<std::unique_ptr<Writer>> MakeWriters(const recipe::Dict& root);
 #define FF_REGISTER_WRITER_CONCAT(a, b) FF_REGISTER_WRITER_CONCAT2(a, b)
 #define FF_REGISTER_WRITER(name, factory)                                                         \
   [[maybe_unused]] static const bool FF_REGISTER_WRITER_CONCAT(ff_writer_registered_, __LINE__) = \
-      ::flawforge::dataset::RegisterWriter(name, factory)
+      ::flawforge::dataset::RegisterWriter(name, factory, FF_REGISTRATION_SITE)

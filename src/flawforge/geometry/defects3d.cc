@@ -45,7 +45,7 @@ LocalFrame FrameAt(const Vec3d& point, const Vec3d& normal) {
 }
 
 bool RegisterDefect3dModel(const std::string& type, Defect3dFactory factory,
-                           const std::source_location& where) {
+                           const RegistrationSite& where) {
   return Defect3dModels().Add(type, std::move(factory), where);
 }
 

@@ -15,7 +15,6 @@
 #include <functional>
 #include <memory>
 #include <nlohmann/json.hpp>
-#include <source_location>
 #include <string>
 #include <vector>
 
@@ -23,6 +22,7 @@
 #include "flawforge/geometry/refine.h"
 #include "flawforge/recipe/dict.h"
 #include "flawforge/recipe/distribution.h"
+#include "flawforge/util/registry.h"
 #include "flawforge/util/rng.h"
 
 namespace flawforge::geometry {
@@ -100,7 +100,7 @@ using Defect3dFactory = std::function<std::unique_ptr<Defect3dModel>(const recip
 // `where` is that line). A type registered twice is an error at first use
 // (util/registry.h).
 bool RegisterDefect3dModel(const std::string& type, Defect3dFactory factory,
-                           const std::source_location& where = std::source_location::current());
+                           const RegistrationSite& where = {});
 // Registered type names, sorted.
 std::vector<std::string> Defect3dModelNames();
 
@@ -181,4 +181,4 @@ std::vector<Defect3dRecord> ApplyShapes(TriangleMesh& mesh,
 #define FF_REGISTER_DEFECT3D_MODEL(type, factory)                                         \
   [[maybe_unused]] static const bool FF_REGISTER_DEFECT3D_CONCAT(ff_defect3d_registered_, \
                                                                  __LINE__) =              \
-      ::flawforge::geometry::RegisterDefect3dModel(type, factory)
+      ::flawforge::geometry::RegisterDefect3dModel(type, factory, FF_REGISTRATION_SITE)

@@ -31,7 +31,7 @@ class RecipePhotoGenerator : public dataset::Generator {
 }  // namespace
 
 bool RegisterPhotoGenerator(const std::string& name, PhotoGeneratorFactory factory,
-                            const std::source_location& where) {
+                            const RegistrationSite& where) {
   PhotoGenerators().Add(name, factory, where);
   return dataset::RegisterGenerator(
       name,

@@ -11,12 +11,12 @@
 
 #include <functional>
 #include <memory>
-#include <source_location>
 #include <string>
 
 #include "flawforge/dataset/generator.h"
 #include "flawforge/photo/input.h"
 #include "flawforge/recipe/dict.h"
+#include "flawforge/util/registry.h"
 
 namespace flawforge::photo {
 
@@ -31,7 +31,7 @@ using PhotoGeneratorFactory = std::function<std::unique_ptr<dataset::Generator>(
 // `where` is the registration line (a name registered twice is an error at
 // first use, util/registry.h).
 bool RegisterPhotoGenerator(const std::string& name, PhotoGeneratorFactory factory,
-                            const std::source_location& where = std::source_location::current());
+                            const RegistrationSite& where = {});
 
 // The photo generator `name` on the given base images. Throws flawforge::Error
 // (with the nearest known name) for an unknown photo generator.
@@ -55,4 +55,4 @@ std::string DescribeInput(const InputSource& input);
 #define FF_REGISTER_PHOTO_GENERATOR(name, factory)                       \
   [[maybe_unused]] static const bool FF_REGISTER_PHOTO_GENERATOR_CONCAT( \
       ff_photo_generator_registered_, __LINE__) =                        \
-      ::flawforge::photo::RegisterPhotoGenerator(name, factory)
+      ::flawforge::photo::RegisterPhotoGenerator(name, factory, FF_REGISTRATION_SITE)

@@ -19,14 +19,15 @@ Error UnknownNameError(std::string_view kind, std::string_view name,
 
 namespace internal {
 
-std::string RegistrantOf(const std::source_location& where) {
+std::string RegistrantOf(const RegistrationSite& where) {
   // The compiler's path depends on the build folder; name the file as the
   // source tree does.
   constexpr std::string_view kRoot = "src/flawforge/";
-  std::string file = where.file_name();
+  if (where.file == nullptr || where.file[0] == '\0') return "an unnamed place";
+  std::string file = where.file;
   const auto root = file.rfind(kRoot);
   if (root != std::string::npos) file = file.substr(root + kRoot.size());
-  return file + ":" + std::to_string(where.line());
+  return file + ":" + std::to_string(where.line);
 }
 
 void ThrowDuplicates(const std::string& kind, const std::vector<std::string>& lines) {

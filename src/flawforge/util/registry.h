@@ -22,7 +22,6 @@
 #pragma once
 
 #include <map>
-#include <source_location>
 #include <string>
 #include <string_view>
 #include <utility>
@@ -31,6 +30,14 @@
 #include "flawforge/util/error.h"
 
 namespace flawforge {
+
+// Where a plugin was registered: FF_REGISTRATION_SITE at the registration
+// line. (Not std::source_location: Debian 12's clang-tidy 14 cannot parse
+// libstdc++ 12's, so `scripts/lint --tidy` would fail on every includer.)
+struct RegistrationSite {
+  const char* file = "";
+  int line = 0;
+};
 
 // " (did you mean 'closest'?)" when one of `known` is near `name` by edit
 // distance (NearestWord), else "".
@@ -47,7 +54,7 @@ Error UnknownNameError(std::string_view kind, std::string_view name,
 namespace internal {
 // "dataset/coco_writer.cc:88": a registration site, relative to
 // src/flawforge/ when it lies there.
-std::string RegistrantOf(const std::source_location& where);
+std::string RegistrantOf(const RegistrationSite& where);
 // Throws the InternalError for the duplicates recorded in a table of `kind`.
 [[noreturn]] void ThrowDuplicates(const std::string& kind, const std::vector<std::string>& lines);
 }  // namespace internal
@@ -66,8 +73,7 @@ class Registry {
   // Registers `factory` as `name` (`where`: the registration line). A name
   // registered twice keeps the first factory and poisons the table (see the
   // file comment). Returns true, for `static const bool x = Add(...)`.
-  bool Add(const std::string& name, Factory factory,
-           const std::source_location& where = std::source_location::current()) {
+  bool Add(const std::string& name, Factory factory, const RegistrationSite& where = {}) {
     const std::string registrant = internal::RegistrantOf(where);
     const auto [it, inserted] = entries_.try_emplace(name, Entry{std::move(factory), registrant});
     if (!inserted) {
@@ -125,3 +131,7 @@ class Registry {
 };
 
 }  // namespace flawforge
+
+// The site of the line it is written on, for Registry::Add and the Register* functions.
+#define FF_REGISTRATION_SITE \
+  ::flawforge::RegistrationSite { __FILE__, __LINE__ }

@@ -41,10 +41,12 @@ TEST(Registry, UnknownNameSuggestsTheClosestAndListsAll) {
 
 TEST(Registry, DuplicateNameIsAnErrorNamingBothRegistrants) {
   Registry<IntFactory> registry("widget");
-  registry.Add("gear", [] { return 1; });
+  registry.Add(
+      "gear", [] { return 1; }, FF_REGISTRATION_SITE);
   const int first_line = __LINE__ - 1;
   // Add never throws: it runs in static initialisers.
-  EXPECT_TRUE(registry.Add("gear", [] { return 2; }));
+  EXPECT_TRUE(registry.Add(
+      "gear", [] { return 2; }, FF_REGISTRATION_SITE));
   const int second_line = __LINE__ - 1;
   registry.Add("cog", [] { return 3; });
   // Every use of the table afterwards fails, even of another name.

@@ -40,7 +40,7 @@ std::optional<TintOptions> ParseTint(const recipe::Dict& dict, const std::string
 }
 
 bool RegisterDefectModel(const std::string& type, DefectFactory factory,
-                         const std::source_location& where) {
+                         const RegistrationSite& where) {
   return DefectModels().Add(type, std::move(factory), where);
 }
 

@@ -15,12 +15,12 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <optional>
-#include <source_location>
 #include <string>
 #include <vector>
 
 #include "flawforge/recipe/dict.h"
 #include "flawforge/recipe/distribution.h"
+#include "flawforge/util/registry.h"
 #include "flawforge/util/rng.h"
 
 namespace flawforge::surface {
@@ -112,7 +112,7 @@ using DefectFactory = std::function<std::unique_ptr<DefectModel>(const recipe::D
 // FF_REGISTER_DEFECT_MODEL; `where` is that line). A type registered twice is
 // an error at first use (util/registry.h).
 bool RegisterDefectModel(const std::string& type, DefectFactory factory,
-                         const std::source_location& where = std::source_location::current());
+                         const RegistrationSite& where = {});
 // Names of the registered types, sorted.
 std::vector<std::string> DefectModelNames();
 
@@ -200,4 +200,4 @@ void DropFaint(cv::Mat& coverage);
 #define FF_REGISTER_DEFECT_MODEL(type, factory)                                                   \
   [[maybe_unused]] static const bool FF_REGISTER_DEFECT_MODEL_CONCAT(ff_defect_model_registered_, \
                                                                      __LINE__) =                  \
-      ::flawforge::surface::RegisterDefectModel(type, factory)
+      ::flawforge::surface::RegisterDefectModel(type, factory, FF_REGISTRATION_SITE)
