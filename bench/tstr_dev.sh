@@ -9,7 +9,7 @@
 # Environment (all optional):
 #   DATA      the development data (default ../shared/data/magnetic-tile-dev)
 #   SEEDS     training seeds (default "0 1 2")
-#   SOURCES   training data: fitted example draem cutpaste real50 (default all)
+#   SOURCES   training data: fitted exemplar example draem cutpaste real50 (default all)
 #   JUDGES    fixed (whole image at 128 px) tiles (--tiles 128:96) backbone (tiles + pretrained)
 #   COUNT     synthetic samples per generator (default 1200; half defect-free where the
 #             generator allows)
@@ -28,7 +28,7 @@ FF="$BUILD/bin/flawforge"
 DATA=${DATA:-$ROOT/../shared/data/magnetic-tile-dev}
 OUT=${1:-$ROOT/out/tstr_dev}
 SEEDS=${SEEDS:-0 1 2}
-SOURCES=${SOURCES:-fitted example draem cutpaste real50}
+SOURCES=${SOURCES:-fitted exemplar example draem cutpaste real50}
 JUDGES=${JUDGES:-fixed tiles backbone}
 COUNT=${COUNT:-1200}
 TRAIN=${TRAIN:---preset fast}
@@ -117,6 +117,18 @@ for src in $SOURCES; do
         echo "fit-defects: $(($(date +%s) - t0)) s"
       fi
       make_dataset fitted "$W/fitted.yaml" ;;
+    exemplar)
+      recipe_from_example "$ROOT/examples/magnetic_tile_exemplar.yaml" "$W/exemplar.yaml"
+      # The exemplars are the user's few real defects: few_shot.txt only.
+      "$PY" - "$W/exemplar.yaml" "$DATA/few_shot.txt" <<'PY'
+import sys, yaml
+r = yaml.safe_load(open(sys.argv[1]))
+for d in r["surface"]["defects"]:
+    if d.get("type") == "exemplar":
+        d["real"] = sys.argv[2]
+yaml.safe_dump(r, open(sys.argv[1], "w"), sort_keys=False)
+PY
+      make_dataset exemplar "$W/exemplar.yaml" ;;
     draem)
       recipe_from_example "$ROOT/examples/draem_baseline.yaml" "$W/draem.yaml"
       make_dataset draem "$W/draem.yaml" ;;

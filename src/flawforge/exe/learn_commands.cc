@@ -35,6 +35,10 @@ std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
                   "Threads (default: all cores; results repeat for one thread count)");
   cmd->add_option("--balance", o->balance, "Class imbalance: sampler, loss or none");
   cmd->add_option("--augment", o->augment, "flip_rot, flip or none");
+  cmd->add_option("--shift", o->shift,
+                  "With --tiles: move training tiles by up to this fraction of their side "
+                  "(labels kept by the masks); 0 = fixed grid");
+  cmd->add_option("--jitter", o->jitter, "Brightness / contrast jitter of training draws, 0..1");
   cmd->add_option("--normal-map", o->normal_map,
                   "Images are normal maps (vector-aware flips): auto, yes, no");
   cmd->add_option("--val-fraction", o->val_fraction,

@@ -499,7 +499,8 @@ std::vector<Item> TileItems(const std::vector<Item>& images, const TileOptions& 
 }
 
 std::vector<Item> LabelledTiles(const std::vector<Item>& images, const TileOptions& tiles,
-                                int64_t* unlabelled_ng) {
+                                int64_t* unlabelled_ng, int max_shift) {
+  FF_CHECK(max_shift >= 0);
   std::vector<Item> out;
   for (const auto& image : images) {
     if (image.label == 1 && image.mask_paths.empty()) {
@@ -523,19 +524,42 @@ std::vector<Item> LabelledTiles(const std::vector<Item>& images, const TileOptio
     mask = mask(region & cv::Rect(0, 0, raw.cols, raw.rows));
     const int64_t total = image.label == 1 ? cv::countNonZero(mask) : 0;
     const int64_t need = std::min<int64_t>(tiles.ng_min_pixels, std::max<int64_t>(total, 1));
+    // Defect pixels in a tile by the summed-area table, for its shifts.
+    cv::Mat sums;
+    if (total > 0) cv::integral(mask != 0, sums, CV_32S);
+    const cv::Rect inside(0, 0, mask.cols, mask.rows);
+    auto defect_pixels = [&](const cv::Rect& r) -> int64_t {
+      if (total == 0) return 0;
+      const cv::Rect c = r & inside;
+      if (c.empty()) return 0;
+      return (sums.at<int>(c.y + c.height, c.x + c.width) - sums.at<int>(c.y, c.x + c.width) -
+              sums.at<int>(c.y + c.height, c.x) + sums.at<int>(c.y, c.x)) /
+             255;
+    };
+    // 0 OK, 1 NG, -1 neither (a sliver of a defect: neither clearly OK nor NG).
+    auto label_of = [&](const cv::Rect& r) {
+      const int64_t defect = defect_pixels(r);
+      return defect == 0 ? 0 : defect >= need ? 1 : -1;
+    };
+    const int step = std::max(1, max_shift / 4);
     const auto rects = TileRects(region.width, region.height, tiles);
     for (size_t k = 0; k < rects.size(); ++k) {
       Item t = TileOf(image, region, rects[k], static_cast<int>(k));
-      const int64_t defect =
-          total == 0 ? 0 : cv::countNonZero(mask(rects[k] & cv::Rect(0, 0, mask.cols, mask.rows)));
-      if (defect == 0) {
-        t.label = 0;
+      const int label = label_of(rects[k]);
+      if (label < 0) continue;
+      t.label = label;
+      if (label == 0) {
         t.depth_um = std::numeric_limits<double>::quiet_NaN();
         t.types.clear();
-      } else if (defect >= need) {
-        t.label = 1;
-      } else {
-        continue;  // a sliver of a defect: neither clearly OK nor NG
+      }
+      if (max_shift > 0 && !t.pad) {
+        for (int dy = -max_shift; dy <= max_shift; dy += step) {
+          for (int dx = -max_shift; dx <= max_shift; dx += step) {
+            const cv::Rect moved = rects[k] + cv::Point(dx, dy);
+            if ((moved & inside) != moved || label_of(moved) != label) continue;
+            t.shifts.emplace_back(dx, dy);
+          }
+        }
       }
       out.push_back(std::move(t));
     }
@@ -631,13 +655,19 @@ cv::Mat LoadInput(const Item& item, const InputSpec& spec) {
   return rgb;
 }
 
-Augment DrawAugment(Rng& rng, const std::string& mode) {
+Augment DrawAugment(Rng& rng, const std::string& mode, bool shift, double jitter) {
   Augment a;
-  if (mode == "none") return a;
-  const uint32_t bits = rng.NextU32();
-  a.hflip = (bits & 1u) != 0;
-  a.vflip = (bits & 2u) != 0;
-  if (mode == "flip_rot") a.rot90 = static_cast<int>((bits >> 2) & 3u);
+  if (mode != "none") {
+    const uint32_t bits = rng.NextU32();
+    a.hflip = (bits & 1u) != 0;
+    a.vflip = (bits & 2u) != 0;
+    if (mode == "flip_rot") a.rot90 = static_cast<int>((bits >> 2) & 3u);
+  }
+  if (shift) a.shift = rng.Uniform();
+  if (jitter > 0.0) {
+    a.gain = std::exp((2.0 * rng.Uniform() - 1.0) * std::log1p(jitter));
+    a.offset = (rng.Uniform() - 0.5) * jitter;
+  }
   return a;
 }
 
@@ -710,13 +740,27 @@ void BatchLoader::Fill(const std::vector<int64_t>& indices, const std::vector<Au
   ParallelFor(*state_->pool, 0, static_cast<int64_t>(indices.size()), [&](int64_t i) {
     const int64_t idx = indices[static_cast<size_t>(i)];
     FF_CHECK(idx >= 0 && idx < static_cast<int64_t>(items_.size()));
+    const Item& item = items_[static_cast<size_t>(idx)];
+    const Augment* aug = augments.empty() ? nullptr : &augments[static_cast<size_t>(i)];
     cv::Mat input;
-    {
+    if (aug != nullptr && aug->shift >= 0.0 && !item.shifts.empty()) {
+      // A moved tile: decoded afresh (its crop differs from the cached one).
+      const auto n = static_cast<double>(item.shifts.size());
+      const auto pick = std::min(item.shifts.size() - 1, static_cast<size_t>(aug->shift * n));
+      Item moved = item;
+      moved.crop += item.shifts[pick];
+      input = LoadInput(moved, spec_);
+    }
+    if (input.empty()) {
       std::lock_guard<std::mutex> lock(state_->mu);
       input = state_->cache[static_cast<size_t>(idx)];
     }
     if (input.empty()) {
-      input = LoadInput(items_[static_cast<size_t>(idx)], spec_);
+      std::lock_guard<std::mutex> lock(state_->mu);
+      input = state_->cache[static_cast<size_t>(idx)];
+    }
+    if (input.empty()) {
+      input = LoadInput(item, spec_);
       const int64_t bytes = static_cast<int64_t>(input.total() * input.elemSize());
       std::lock_guard<std::mutex> lock(state_->mu);
       if (state_->cache[static_cast<size_t>(idx)].empty() && state_->cache_left >= bytes) {
@@ -724,9 +768,15 @@ void BatchLoader::Fill(const std::vector<int64_t>& indices, const std::vector<Au
         state_->cache_left -= bytes;
       }
     }
-    if (!augments.empty()) {
-      const Augment& a = augments[static_cast<size_t>(i)];
-      if (a.hflip || a.vflip || a.rot90 != 0) input = ApplyAugment(input, a, spec_.normal_map);
+    if (aug != nullptr) {
+      if (aug->hflip || aug->vflip || aug->rot90 != 0) {
+        input = ApplyAugment(input, *aug, spec_.normal_map);
+      }
+      if (aug->photometric() && !spec_.normal_map) {
+        cv::Mat changed;
+        input.convertTo(changed, CV_32F, aug->gain, 0.5 - 0.5 * aug->gain + aug->offset);
+        input = cv::min(cv::max(changed, 0.0), 1.0);
+      }
     }
     ToChw(input, spec_, dst + i * stride);
   });

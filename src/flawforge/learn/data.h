@@ -47,6 +47,9 @@ struct Item {
   // Files whose union (non-zero pixels) is the defect mask of the whole image,
   // for labelling its tiles; empty when no mask is known.
   std::vector<std::string> mask_paths;
+  // A training tile's other positions (offsets of its crop, pixels) at which
+  // it keeps its label (LabelledTiles with a shift); empty: it stays put.
+  std::vector<cv::Point> shifts;
 };
 
 // A dataset found on disk.
@@ -135,9 +138,12 @@ std::vector<Item> TileItems(const std::vector<Item>& images, const TileOptions& 
 // tiles (no defect pixel); an NG image without masks gives no tile, because
 // nothing says which of its tiles show the defect (its count is added to
 // `unlabelled_ng`). Throws flawforge::Error on a mask whose size differs from
-// its image's.
+// its image's. With `max_shift` > 0 each tile also lists the offsets (a grid
+// of step max(1, max_shift / 4) within +-max_shift, the tile inside its
+// image) at which it keeps its label by the same rule (Item::shifts), so that
+// training can move it: a defect is then seen at many places in the tile.
 std::vector<Item> LabelledTiles(const std::vector<Item>& images, const TileOptions& tiles,
-                                int64_t* unlabelled_ng);
+                                int64_t* unlabelled_ng, int max_shift = 0);
 
 // Per-image scores from tile scores: the maximum over each image's tiles
 // (tiles[i].group == images[k].name). FF_CHECKs that every image has a tile.
@@ -167,15 +173,24 @@ InputSpec MakeInputSpec(int size, int channels, bool normal_map);
 // order. Throws flawforge::Error on an unreadable image or mismatched channels.
 cv::Mat LoadInput(const Item& item, const InputSpec& spec);
 
-// A random flip / 90-degree rotation.
+// A random flip / 90-degree rotation, tile shift and brightness / contrast change.
 struct Augment {
   bool hflip = false, vflip = false;
   // Quarter turns counter-clockwise on screen (0..3).
   int rot90 = 0;
+  // Which of the item's shifts (Item::shifts) to take, as a fraction in
+  // [0, 1); negative: none.
+  double shift = -1.0;
+  // Pixel values v become clamp(gain * (v - 0.5) + 0.5 + offset, 0, 1)
+  // (images only, not normal maps).
+  double gain = 1.0, offset = 0.0;
+  bool photometric() const { return gain != 1.0 || offset != 0.0; }
 };
 // Draws one augmentation: mode "none", "flip" (h and v flips) or "flip_rot" (flips and quarter
-// turns).
-Augment DrawAugment(Rng& rng, const std::string& mode);
+// turns); with `shift` a shift to pick; with `jitter` > 0 a gain log-uniform in
+// [1 / (1 + jitter), 1 + jitter] and an offset uniform in +-jitter / 2. Draws the
+// same random numbers as before for shift false and jitter 0.
+Augment DrawAugment(Rng& rng, const std::string& mode, bool shift = false, double jitter = 0.0);
 // Applies `aug` to a float HWC RGB image in [0, 1]. For normal maps the
 // vectors (RGB = (x, y, z), x right, y up, encoded (n + 1) / 2) turn with the
 // image: a horizontal flip negates x, a vertical flip negates y, a quarter

@@ -315,6 +315,99 @@ TEST(Tiles, TrainingLabelsComeFromMasks) {
   }
 }
 
+TEST(Tiles, ShiftsKeepEachTilesLabel) {
+  ScratchDir dir;
+  // 64 x 32, tiles of 16 on a grid of 16; a 4 x 4 defect at (20, 10).
+  cv::Mat img = Solid(100, 64, CV_8UC1)(cv::Rect(0, 0, 64, 32)).clone();
+  cv::Mat mask = cv::Mat::zeros(32, 64, CV_8UC1);
+  mask(cv::Rect(20, 10, 4, 4)).setTo(255);
+  img.setTo(200, mask);
+  WritePng(dir / "ng.png", img);
+  WritePng(dir / "ng_mask.png", mask);
+  Item it;
+  it.path = (dir / "ng.png").string();
+  it.name = "ng.png";
+  it.label = 1;
+  it.mask_paths = {(dir / "ng_mask.png").string()};
+  TileOptions opt = ParseTiles("16");
+  const auto still = LabelledTiles({it}, opt, nullptr);
+  for (const auto& t : still) EXPECT_TRUE(t.shifts.empty()) << t.name;
+  const auto moved = LabelledTiles({it}, opt, nullptr, /*max_shift=*/8);
+  ASSERT_EQ(moved.size(), still.size());
+  int ng_shifts = 0;
+  for (const auto& t : moved) {
+    for (const cv::Point& d : t.shifts) {
+      const cv::Rect r = t.crop + d;
+      // Inside the image, and the label the same by the masks' rule (16 px: all of it).
+      ASSERT_EQ(r & cv::Rect(0, 0, 64, 32), r) << t.name << " " << d;
+      const int defect = cv::countNonZero(mask(r));
+      EXPECT_EQ(t.label == 1 ? defect == 16 : defect == 0, true) << t.name << " " << d;
+      EXPECT_LE(std::abs(d.x), 8);
+      EXPECT_LE(std::abs(d.y), 8);
+    }
+    if (t.label == 1) ng_shifts = static_cast<int>(t.shifts.size());
+  }
+  // The NG tile (x 16..32, y 0..16) keeps the whole defect (x 20..24, y 10..14)
+  // for dx in [-8, 4] and dy in [0, 8] (not above the image), on a grid of 2:
+  // 7 x 5 offsets.
+  EXPECT_EQ(ng_shifts, 35);
+  // A loader draws the shifted tile: an OK tile moved onto nothing new is
+  // the same surface; the NG tile moved keeps its defect pixels.
+  const InputSpec spec = MakeInputSpec(16, 1, false);
+  BatchLoader loader(moved, spec, 1, 0);
+  std::vector<float> a(static_cast<size_t>(loader.item_floats())), b(a.size());
+  Augment shift;
+  shift.shift = 0.999;
+  for (size_t i = 0; i < moved.size(); ++i) {
+    if (moved[i].label != 1) continue;
+    loader.Fill({static_cast<int64_t>(i)}, {}, a.data());
+    loader.Fill({static_cast<int64_t>(i)}, {shift}, b.data());
+    EXPECT_NE(a, b);  // the last offset, (4, 8): the defect moved within the tile
+  }
+}
+
+TEST(Augment, ShiftAndJitterDrawOnlyWhenAsked) {
+  Rng r1(5, 1, Stream::kInput), r2(5, 1, Stream::kInput);
+  for (int i = 0; i < 50; ++i) {
+    const Augment a = DrawAugment(r1, "flip_rot"), b = DrawAugment(r2, "flip_rot", false, 0.0);
+    EXPECT_EQ(a.hflip, b.hflip);
+    EXPECT_EQ(a.vflip, b.vflip);
+    EXPECT_EQ(a.rot90, b.rot90);
+    EXPECT_LT(b.shift, 0.0);
+    EXPECT_FALSE(b.photometric());
+  }
+  Rng r3(5, 2, Stream::kInput);
+  double lo = 10, hi = 0;
+  for (int i = 0; i < 400; ++i) {
+    const Augment a = DrawAugment(r3, "none", true, 0.25);
+    EXPECT_GE(a.shift, 0.0);
+    EXPECT_LT(a.shift, 1.0);
+    EXPECT_GE(a.gain, 1.0 / 1.25 - 1e-12);
+    EXPECT_LE(a.gain, 1.25 + 1e-12);
+    EXPECT_LE(std::abs(a.offset), 0.125);
+    lo = std::min(lo, a.gain);
+    hi = std::max(hi, a.gain);
+  }
+  EXPECT_LT(lo, 0.85);
+  EXPECT_GT(hi, 1.15);
+  // Applied by the loader: values scaled about mid-grey and clamped to [0, 1].
+  ScratchDir dir;
+  WritePng(dir / "g.png", Solid(51, 8, CV_8UC1));  // 0.2
+  Item it;
+  it.path = (dir / "g.png").string();
+  it.name = "g";
+  const InputSpec spec = MakeInputSpec(8, 1, false);
+  BatchLoader loader({it}, spec, 1, 0);
+  std::vector<float> x(static_cast<size_t>(loader.item_floats()));
+  Augment j;
+  j.gain = 2.0;
+  j.offset = 0.1;
+  loader.Fill({0}, {j}, x.data());
+  const float want =
+      (std::clamp(2.0f * (0.2f - 0.5f) + 0.5f + 0.1f, 0.0f, 1.0f) - spec.mean[0]) / spec.std[0];
+  EXPECT_NEAR(x[0], want, 1e-5);
+}
+
 TEST(OpenDataset, BadFoldersAreErrors) {
   ScratchDir dir;
   EXPECT_THROW(OpenDataset((dir / "missing").string()), Error);

@@ -177,24 +177,28 @@ std::string RuleText(const metrics::ThresholdRule& r) {
 
 // The options that must match for --resume.
 json Fingerprint(const TrainOptions& o, const ModelSpec& spec, const InputSpec& in) {
-  return {{"model", ToJson(spec)},
-          {"input_size", in.size},
-          {"normal_map", in.normal_map},
-          {"epochs", o.epochs},
-          {"batch_size", o.batch_size},
-          {"lr", o.lr},
-          {"optimizer", o.optimizer},
-          {"weight_decay", o.weight_decay},
-          {"warmup_epochs", o.warmup_epochs},
-          {"seed", o.seed},
-          {"balance", o.balance},
-          {"augment", o.augment},
-          {"val_fraction", o.val_fraction},
-          {"patience", o.patience},
-          {"precise_bn_batches", o.precise_bn_batches},
-          {"epoch_items", o.epoch_items},
-          {"tiles", ToJson(o.tiles)},
-          {"backbone", o.backbone}};
+  json f = {{"model", ToJson(spec)},
+            {"input_size", in.size},
+            {"normal_map", in.normal_map},
+            {"epochs", o.epochs},
+            {"batch_size", o.batch_size},
+            {"lr", o.lr},
+            {"optimizer", o.optimizer},
+            {"weight_decay", o.weight_decay},
+            {"warmup_epochs", o.warmup_epochs},
+            {"seed", o.seed},
+            {"balance", o.balance},
+            {"augment", o.augment},
+            {"val_fraction", o.val_fraction},
+            {"patience", o.patience},
+            {"precise_bn_batches", o.precise_bn_batches},
+            {"epoch_items", o.epoch_items},
+            {"tiles", ToJson(o.tiles)},
+            {"backbone", o.backbone}};
+  // Only when set, so that checkpoints from before these options still resume.
+  if (o.shift > 0.0) f["shift"] = o.shift;
+  if (o.jitter > 0.0) f["jitter"] = o.jitter;
+  return f;
 }
 
 json ToJson(const EpochRecord& e) {
@@ -275,7 +279,9 @@ void EpochDraws(const TrainOptions& o, const std::vector<Item>& train, int epoch
   }
   Rng aug_rng(o.seed, static_cast<uint64_t>(epoch), Stream::kInput);
   augments->clear();
-  for (int64_t k = 0; k < draws; ++k) augments->push_back(DrawAugment(aug_rng, o.augment));
+  for (int64_t k = 0; k < draws; ++k) {
+    augments->push_back(DrawAugment(aug_rng, o.augment, o.shift > 0.0, o.jitter));
+  }
 }
 
 struct LoadedModel {
@@ -363,6 +369,11 @@ void TrainOptions::Check() const {
                   "use sampler, loss or none");
   FF_CHECK_OPTION(augment == "flip_rot" || augment == "flip" || augment == "none", "augment",
                   "use flip_rot, flip or none");
+  FF_CHECK_OPTION(shift >= 0.0 && shift <= 0.5, "shift",
+                  "use a fraction of the tile's side in [0, 0.5], 0 = no shift");
+  FF_CHECK_OPTION(shift == 0.0 || tiles.enabled(), "shift",
+                  "--shift moves training tiles: give --tiles too, or leave --shift out");
+  FF_CHECK_OPTION(jitter >= 0.0 && jitter < 1.0, "jitter", "use [0, 1), 0 = none");
   FF_CHECK_OPTION(normal_map == "auto" || normal_map == "yes" || normal_map == "no", "normal-map",
                   "use auto, yes or no");
   FF_CHECK_OPTION(val_fraction > 0.0 && val_fraction < 1.0, "val-fraction", "use (0, 1)");
@@ -440,7 +451,9 @@ TrainResult Train(const TrainOptions& opts) {
   // by their tiles; the split is by image, so no image straddles the two.
   int64_t unlabelled_ng = 0;
   const std::vector<Item> train_items =
-      o.tiles.enabled() ? LabelledTiles(split.train, o.tiles, &unlabelled_ng) : split.train;
+      o.tiles.enabled() ? LabelledTiles(split.train, o.tiles, &unlabelled_ng,
+                                        static_cast<int>(std::lround(o.shift * o.tiles.size)))
+                        : split.train;
   const std::vector<Item> val_tiles =
       o.tiles.enabled() ? TileItems(split.val, o.tiles) : std::vector<Item>();
   if (o.tiles.enabled()) {

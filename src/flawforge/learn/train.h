@@ -65,6 +65,13 @@ struct TrainOptions {
   std::string balance = "sampler";
   // "flip_rot" (flips and quarter turns), "flip", or "none".
   std::string augment = "flip_rot";
+  // With tiles: each training draw moves its tile by up to this fraction of
+  // the tile's side, to a place where it keeps its label (LabelledTiles'
+  // max_shift); 0 = tiles stay on their grid.
+  double shift = 0.0;
+  // Brightness and contrast jitter per training draw (Augment: gain log-uniform in
+  // [1 / (1 + jitter), 1 + jitter], offset in +-jitter / 2); 0 = none.
+  double jitter = 0.0;
   // Whether images are normal maps: "auto" (from the manifest: generator optical), "yes", "no".
   std::string normal_map = "auto";
   // Fraction of each class held out for validation when the dataset has no val split.

@@ -64,6 +64,10 @@ DefectEntry ParseDefectEntry(const recipe::Dict& dict) {
                        "use a count of 0 or more");
   });
   e.model = (*factory)(dict);
+  // The type the records say: `name` where the model is generic (an exemplar of real
+  // blowholes is a "blowhole"), else the model's type.
+  e.type = dict.GetString("name", e.type);
+  if (e.type.empty()) dict.Fail("name", "an empty defect name", "name the type, e.g. blowhole");
   return e;
 }
 

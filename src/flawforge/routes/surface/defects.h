@@ -119,6 +119,7 @@ std::vector<std::string> DefectModelNames();
 // One entry of `surface.defects`: its type, how many instances a sample gets,
 // and the model that draws them.
 struct DefectEntry {
+  // The type in the records: the item's `name`, else its `type`.
   std::string type;
   // Instances per sample (rounded, negative → 0).
   recipe::Distribution count = 1.0;
@@ -130,7 +131,8 @@ struct DefectEntry {
 };
 
 // Reads one `surface.defects[]` item: `type` (required, must be registered;
-// otherwise an Error naming the nearest type), `count`, and the model's keys.
+// otherwise an Error naming the nearest type), `count`, `weight`, `name` (the
+// type its records carry; default `type`) and the model's keys.
 DefectEntry ParseDefectEntry(const recipe::Dict& dict);
 
 // Profile of a stamped stroke across its width, t = distance / half-width in [0, 1].

@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <fstream>
 #include <opencv2/imgproc.hpp>
+#include <set>
 
 #include "flawforge/image/io.h"
 #include "flawforge/photo/route.h"
@@ -425,6 +426,110 @@ TEST(SurfaceGeneratorTest, MagneticTileExampleValidatesAndRuns) {
   }
   EXPECT_GE(ok, 6);
   EXPECT_GE(ng, 6);
+}
+
+// Grey "tiles" with vertical streaks, `n` of them, written to `dir` as JPEG.
+void WriteStreakyTiles(const std::filesystem::path& dir, int n, uint64_t seed) {
+  std::filesystem::create_directories(dir);
+  for (int i = 0; i < n; ++i) {
+    cv::Mat tile(180 + 20 * i, 220, CV_8UC1);
+    Rng rng(seed, static_cast<uint64_t>(i), Stream::kUser);
+    for (int x = 0; x < tile.cols; ++x) {
+      const double streak = rng.Uniform(-15, 15);
+      for (int y = 0; y < tile.rows; ++y) {
+        tile.at<uint8_t>(y, x) = static_cast<uint8_t>(110 + streak + rng.Uniform(-8, 8));
+      }
+    }
+    image::Write((dir / ("tile" + std::to_string(i) + ".jpg")).string(), tile);
+  }
+}
+
+TEST(SurfaceGeneratorTest, ExemplarExampleMovesRealDefectsWithTheirMasks) {
+  testing::ScratchDir dir;
+  WriteStreakyTiles(dir / "photos", 3, 9);
+  // The user's real defects: a dark spot inside a tile (a blowhole) and a
+  // dark bite out of a tile's bottom border (a break), with masks.
+  for (const char* type : {"Blowhole", "Break", "Crack", "Fray", "Uneven"}) {
+    const auto folder = dir / "real" / type;
+    std::filesystem::create_directories(folder);
+    cv::Mat img(120, 150, CV_8UC1, cv::Scalar(150)), mask(120, 150, CV_8UC1, cv::Scalar(0));
+    const bool edge = std::string(type) == "Break" || std::string(type) == "Fray";
+    const cv::Point c = edge ? cv::Point(70, 119) : cv::Point(60, 50);
+    cv::circle(img, c, 9, cv::Scalar(30), cv::FILLED);
+    cv::circle(mask, c, 9, cv::Scalar(255), cv::FILLED);
+    image::Write((folder / "a.jpg").string(), img);
+    image::Write((folder / "a.png").string(), mask);
+  }
+  std::ofstream(dir / "tiles.yaml")
+      << ReadFile(testing::SourceDir() / "examples" / "magnetic_tile_exemplar.yaml");
+  const pipeline::Plan plan =
+      pipeline::BuildPlan(recipe::LoadRecipe((dir / "tiles.yaml").string()));
+  const auto input =
+      photo::InputFromRecipe(plan.recipe.root, plan.recipe.base_dir, plan.recipe.seed);
+  int ng = 0, edges = 0;
+  std::set<std::string> types;
+  for (int64_t index = 0; index < 30; ++index) {
+    const dataset::Sample s = plan.generator->Generate(index);
+    const cv::Mat base = input->Load(index).linear;
+    const cv::Mat changed = Changed(base, s.image);
+    // Nothing changes outside the masks, and the masks are where it changed
+    // (a seam pixel whose blend happens to equal the photo may stay: 2 % allowed).
+    EXPECT_EQ(cv::countNonZero(changed & ~dataset::UnionMask(s)), 0) << index;
+    ng += s.defects.empty() ? 0 : 1;
+    for (size_t i = 0; i < s.masks.size(); ++i) {
+      types.insert(s.defects[i].type);
+      const int area = cv::countNonZero(s.masks[i]);
+      EXPECT_LE(cv::countNonZero(s.masks[i] & ~changed), area / 50) << index;
+      // The spot is dark wherever it lands: its pixels scaled to the surface
+      // around it (150 there, ~110 here), ~30 * 110 / 150 in sRGB terms.
+      cv::Mat core;
+      cv::erode(s.masks[i], core, cv::Mat(), cv::Point(-1, -1), 4);
+      if (cv::countNonZero(core) > 0) {
+        EXPECT_LT(cv::mean(s.image, core)[0], 0.5 * cv::mean(base, core)[0]) << index;
+      }
+      // A break was at its photo's bottom border: it lands on a border.
+      if (s.defects[i].type == "break" || s.defects[i].type == "fray") {
+        cv::Rect box = cv::boundingRect(s.masks[i]);
+        const bool on_border = box.y == 0 || box.br().y == s.image.rows;
+        EXPECT_TRUE(on_border) << index << " " << box;
+        edges += on_border ? 1 : 0;
+      }
+    }
+  }
+  EXPECT_GE(ng, 8);
+  EXPECT_GE(edges, 1);
+  EXPECT_EQ(types.size(), 5u);  // the records carry each entry's `name`
+}
+
+TEST(SurfaceGeneratorTest, ExemplarErrorsNameTheKey) {
+  testing::ScratchDir dir;
+  WriteStreakyTiles(dir / "photos", 1, 3);
+  auto build = [&](const std::string& defects) {
+    std::ofstream(dir / "r.yaml") << "version: 1\ncount: 2\ninput: {images: photos}\n"
+                                     "generator: surface\nsurface:\n  defects:\n"
+                                  << defects;
+    return pipeline::BuildPlan(recipe::LoadRecipe((dir / "r.yaml").string()));
+  };
+  auto message = [&](const std::string& defects) {
+    try {
+      build(defects);
+    } catch (const Error& e) {
+      return e.Format();
+    }
+    return std::string("no error");
+  };
+  // No `real`, a folder that is not there, a type it does not hold.
+  EXPECT_NE(message("    - {type: exemplar}\n").find("real"), std::string::npos);
+  EXPECT_NE(message("    - {type: exemplar, real: nowhere}\n").find("nowhere"), std::string::npos);
+  std::filesystem::create_directories(dir / "real" / "Spot");
+  cv::Mat img(20, 20, CV_8UC1, cv::Scalar(100)), mask(20, 20, CV_8UC1, cv::Scalar(0));
+  mask(cv::Rect(5, 5, 4, 4)).setTo(255);
+  image::Write((dir / "real" / "Spot" / "a.jpg").string(), img);
+  image::Write((dir / "real" / "Spot" / "a.png").string(), mask);
+  const std::string wrong = message("    - {type: exemplar, real: real, real_types: [Hole]}\n");
+  EXPECT_NE(wrong.find("Hole"), std::string::npos) << wrong;
+  EXPECT_NE(wrong.find("Spot"), std::string::npos) << wrong;
+  EXPECT_NO_THROW(build("    - {type: exemplar, real: real, name: spot}\n"));
 }
 
 }  // namespace

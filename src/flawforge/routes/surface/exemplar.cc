@@ -1,0 +1,261 @@
+// Exemplar defects: the user's own real defects, cut out along their masks and
+// set into the good photos. A factory has a few real defect photos with masks;
+// rather than painting something like them, this model moves them: each
+// instance takes one real defect with the pixels around it, flips and scales
+// it, matches its brightness to the place it goes (the ratio of the surface
+// around it there and in its own photo), and blends it in over a soft seam.
+// A defect that touches its photo's border (a chip, a ragged edge of a part
+// that fills the photo) is set against the same border of the new photo, so
+// that what is missing at the edge stays at the edge.
+//
+// Albedo only (no depth): the pixels already hold the real light's shading.
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <opencv2/imgproc.hpp>
+
+#include "flawforge/dataset/real_defects.h"
+#include "flawforge/routes/surface/defects.h"
+#include "flawforge/util/error.h"
+
+namespace flawforge::surface {
+namespace {
+
+struct ExemplarOptions {
+  // Real defect photos with masks: a folder or list as `fit-defects --real`
+  // reads (dataset/real_defects.h), relative to the recipe's folder.
+  std::string real;
+  // Which of its types to take (the <type> folder names); empty = every type.
+  std::vector<std::string> real_types;
+  // Size factor of an instance (1 = as photographed).
+  recipe::Distribution scale = recipe::Distribution::Uniform(0.85, 1.2);
+  // Mirror instances left-right and top-bottom at random (half of each).
+  bool flip = true;
+  // Width of the seam over which the exemplar blends into the photo, pixels.
+  double feather_px = 2.0;
+  // Pixels of the exemplar's own photo kept around its mask (context that
+  // blends across the seam), pixels.
+  int margin_px = 4;
+  // Brightness matching: "ratio" (scale by the ratio of the surrounding
+  // surface here and in its photo) or "none".
+  std::string match = "ratio";
+  // A mask within this many pixels of its photo's border makes an edge
+  // exemplar (set against the same border).
+  int border_px = 2;
+
+  void Check() const {
+    recipe::CheckRange(scale, "scale", 0.05, true, 20, "use a size factor, e.g. [0.85, 1.2]");
+    FF_CHECK_OPTION(feather_px >= 0 && feather_px <= 50, "feather_px", "use 0..50 pixels");
+    FF_CHECK_OPTION(margin_px >= 0 && margin_px <= 100, "margin_px", "use 0..100 pixels");
+    FF_CHECK_OPTION(match == "ratio" || match == "none", "match", "use ratio or none");
+    FF_CHECK_OPTION(border_px >= 0 && border_px <= 50, "border_px", "use 0..50 pixels");
+  }
+};
+
+// One real defect, cut out: its pixels (linear grey or BGR) and mask around
+// the mask's bounding box plus a margin, which borders of its photo it
+// touches, and the mean of the surface just around it.
+struct Exemplar {
+  std::string name;
+  cv::Mat pixels;  // CV_32FC1 or CV_32FC3
+  cv::Mat mask;    // CV_8UC1 0/255
+  bool left = false, right = false, top = false, bottom = false;
+  double ring_mean = 0.0;
+};
+
+// Mean (over channels) of `image` where `where` is set; `fallback` when it is nowhere.
+double MeanWhere(const cv::Mat& image, const cv::Mat& where, double fallback) {
+  if (cv::countNonZero(where) == 0) return fallback;
+  const cv::Scalar m = cv::mean(image, where);
+  double sum = 0.0;
+  for (int c = 0; c < image.channels(); ++c) sum += m[c];
+  return sum / image.channels();
+}
+
+// The ring of `mask` grown by `reach` pixels, minus the mask (CV_8UC1).
+cv::Mat Ring(const cv::Mat& mask, int reach) {
+  cv::Mat grown;
+  const cv::Mat k =
+      cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * reach + 1, 2 * reach + 1));
+  cv::dilate(mask, grown, k);
+  return grown & ~mask;
+}
+
+Exemplar CutOut(const dataset::RealDefect& d, const ExemplarOptions& o) {
+  const dataset::RealDefectPixels px = dataset::LoadRealDefect(d);
+  cv::Rect box = cv::boundingRect(px.mask);
+  const cv::Rect whole(0, 0, px.mask.cols, px.mask.rows);
+  Exemplar e;
+  e.name = std::filesystem::path(d.image_path).filename().string();
+  e.left = box.x <= o.border_px;
+  e.top = box.y <= o.border_px;
+  e.right = box.x + box.width >= whole.width - o.border_px;
+  e.bottom = box.y + box.height >= whole.height - o.border_px;
+  box = cv::Rect(box.x - o.margin_px, box.y - o.margin_px, box.width + 2 * o.margin_px,
+                 box.height + 2 * o.margin_px) &
+        whole;
+  // An edge exemplar runs to its photo's border on the touching side.
+  if (e.left) box = cv::Rect(0, box.y, box.x + box.width, box.height);
+  if (e.top) box = cv::Rect(box.x, 0, box.width, box.y + box.height);
+  if (e.right) box.width = whole.width - box.x;
+  if (e.bottom) box.height = whole.height - box.y;
+  e.pixels = px.linear(box).clone();
+  e.mask = px.mask(box).clone();
+  const cv::Mat ring = Ring(px.mask, 6);
+  e.ring_mean = MeanWhere(px.linear, ring, MeanWhere(px.linear, ~px.mask, 0.5));
+  return e;
+}
+
+class ExemplarModel : public DefectModel {
+ public:
+  ExemplarModel(ExemplarOptions options, std::vector<Exemplar> exemplars)
+      : o_(std::move(options)), exemplars_(std::move(exemplars)) {}
+
+  DefectInstance Draw(const DefectContext& ctx, Rng& rng) const override {
+    const size_t pick = rng.UniformInt(exemplars_.size());
+    const Exemplar& ex = exemplars_[pick];
+    const double scale = o_.scale.Sample(rng);
+    const uint32_t bits = rng.NextU32();
+    const bool hflip = o_.flip && (bits & 1u) != 0;
+    const bool vflip = o_.flip && (bits & 2u) != 0;
+    const double along = rng.Uniform();
+
+    cv::Mat pixels = ex.pixels, mask = ex.mask;
+    if (scale != 1.0) {
+      const cv::Size size(std::max(1, static_cast<int>(std::lround(pixels.cols * scale))),
+                          std::max(1, static_cast<int>(std::lround(pixels.rows * scale))));
+      cv::resize(ex.pixels, pixels, size, 0, 0, scale < 1.0 ? cv::INTER_AREA : cv::INTER_LINEAR);
+      cv::resize(ex.mask, mask, size, 0, 0, cv::INTER_LINEAR);
+      mask = mask > 127;
+    }
+    bool left = ex.left, right = ex.right, top = ex.top, bottom = ex.bottom;
+    if (hflip) {
+      cv::flip(pixels, pixels, 1);
+      cv::flip(mask, mask, 1);
+      std::swap(left, right);
+    }
+    if (vflip) {
+      cv::flip(pixels, pixels, 0);
+      cv::flip(mask, mask, 0);
+      std::swap(top, bottom);
+    }
+
+    // Where it goes: centred on ctx.center_px, or against the borders it touched.
+    const cv::Size img = ctx.image_size;
+    cv::Point tl(static_cast<int>(std::lround(ctx.center_px.x - 0.5 * pixels.cols)),
+                 static_cast<int>(std::lround(ctx.center_px.y - 0.5 * pixels.rows)));
+    const bool edge_x = left || right, edge_y = top || bottom;
+    if (edge_x || edge_y) {
+      // Along a border the position is free: drawn here, not from the centre,
+      // so that an edge exemplar is placed like the others along its border.
+      if (edge_x && !edge_y) {
+        tl.y = static_cast<int>(std::lround(along * std::max(0, img.height - pixels.rows)));
+      }
+      if (edge_y && !edge_x) {
+        tl.x = static_cast<int>(std::lround(along * std::max(0, img.width - pixels.cols)));
+      }
+      if (left) tl.x = 0;
+      if (right) tl.x = img.width - pixels.cols;
+      if (top) tl.y = 0;
+      if (bottom) tl.y = img.height - pixels.rows;
+    }
+
+    DefectInstance inst;
+    inst.window = cv::Rect(tl, pixels.size());
+    // Coverage: 1 on the mask, falling to 0 over the seam outside it.
+    cv::Mat cover;
+    mask.convertTo(cover, CV_32F, 1.0 / 255.0);
+    if (o_.feather_px > 0) {
+      const int reach = static_cast<int>(std::ceil(o_.feather_px));
+      cv::Mat dist;
+      cv::distanceTransform(~mask, dist, cv::DIST_L2, 3);
+      cv::Mat seam = 1.0 - dist / static_cast<float>(o_.feather_px + 1.0);
+      seam = cv::max(seam, 0.0);
+      seam.setTo(0.0f, dist > static_cast<float>(reach));
+      cover = cv::max(cover, seam);
+    }
+    DropFaint(cover);
+    inst.coverage = cover;
+
+    // Brightness: the surface around the window here against around the defect there.
+    double gain = 1.0;
+    if (o_.match == "ratio" && ctx.image != nullptr && ex.ring_mean > 1e-4) {
+      const cv::Rect inside = inst.window & cv::Rect(cv::Point(0, 0), img);
+      if (!inside.empty()) {
+        const cv::Mat here = (*ctx.image)(inside);
+        const cv::Mat covered = cover(inside - inst.window.tl()) > 0.0f;
+        const double around = MeanWhere(here, ~covered, MeanWhere(here, covered, ex.ring_mean));
+        gain = std::clamp(around / ex.ring_mean, 0.5, 2.0);
+      }
+    }
+    cv::Mat replacement;
+    pixels.convertTo(replacement, pixels.type(), gain);
+    replacement = cv::min(cv::max(replacement, 0.0), 1.0);
+    if (ctx.image != nullptr && replacement.channels() != ctx.image->channels()) {
+      cv::cvtColor(replacement, replacement,
+                   replacement.channels() == 1 ? cv::COLOR_GRAY2BGR : cv::COLOR_BGR2GRAY);
+    }
+    if (ctx.image != nullptr && replacement.type() != ctx.image->type()) {
+      replacement.convertTo(replacement, ctx.image->type());
+    }
+    inst.replacement = replacement;
+    inst.params = {{"exemplar", ex.name}, {"scale", scale}, {"hflip", hflip},
+                   {"vflip", vflip},      {"gain", gain},   {"edge", edge_x || edge_y}};
+    return inst;
+  }
+
+ private:
+  ExemplarOptions o_;
+  std::vector<Exemplar> exemplars_;
+};
+
+std::unique_ptr<DefectModel> MakeExemplarModel(const recipe::Dict& dict) {
+  ExemplarOptions o;
+  o.real = dict.RequireString("real");
+  o.real_types = dict.GetStrings("real_types", o.real_types);
+  o.scale = dict.GetDist("scale", o.scale);
+  o.flip = dict.GetBool("flip", o.flip);
+  o.feather_px = dict.GetDouble("feather_px", o.feather_px);
+  o.margin_px = static_cast<int>(dict.GetInt("margin_px", o.margin_px));
+  o.match = dict.GetString("match", o.match);
+  o.border_px = static_cast<int>(dict.GetInt("border_px", o.border_px));
+  dict.Checked([&] { o.Check(); });
+  // Relative to the recipe's folder, as the recipe's other paths.
+  std::filesystem::path path(o.real);
+  if (path.is_relative() && std::filesystem::exists(dict.file())) {
+    path = std::filesystem::path(dict.file()).parent_path() / path;
+  }
+  dataset::RealDefectSet set;
+  try {
+    set = dataset::ReadRealDefects(path.lexically_normal().string());
+  } catch (const Error& e) {
+    dict.Fail("real", e.what_text() + " (" + e.where() + ")", e.fix());
+  }
+  std::vector<Exemplar> exemplars;
+  for (const std::string& t : o.real_types) {
+    if (std::find(set.types.begin(), set.types.end(), t) == set.types.end()) {
+      std::string have;
+      for (const auto& s : set.types) have += (have.empty() ? "" : ", ") + s;
+      dict.Fail("real_types", "no real defects of type '" + t + "' in " + o.real,
+                "use the names of its type folders: " + have);
+    }
+  }
+  for (const dataset::RealDefect& d : set.items) {
+    if (!o.real_types.empty() &&
+        std::find(o.real_types.begin(), o.real_types.end(), d.type) == o.real_types.end()) {
+      continue;
+    }
+    exemplars.push_back(CutOut(d, o));
+  }
+  if (exemplars.empty()) {
+    dict.Fail("real", "no real defect with a mask in " + o.real,
+              "give a folder of <type>/NAME.jpg with NAME.png masks (or a list of them)");
+  }
+  return std::make_unique<ExemplarModel>(std::move(o), std::move(exemplars));
+}
+
+}  // namespace
+
+FF_REGISTER_DEFECT_MODEL("exemplar", MakeExemplarModel);
+
+}  // namespace flawforge::surface
