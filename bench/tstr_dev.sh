@@ -11,6 +11,7 @@
 #   SEEDS     training seeds (default "0 1 2")
 #   SOURCES   training data: fitted exemplar example draem cutpaste real50 (default all)
 #   JUDGES    fixed (whole image at 128 px) tiles (--tiles 128:96) backbone (tiles + pretrained)
+#             shift (tiles, training tiles moved and brightness-jittered: --shift 0.25 --jitter 0.2)
 #   COUNT     synthetic samples per generator (default 1200; half defect-free where the
 #             generator allows)
 #   TRAIN     extra flags for every tstr run (default "--preset fast")
@@ -156,6 +157,7 @@ for src in $SOURCES; do
     case $judge in
       fixed) jflags=() ;;
       tiles) jflags=(--tiles 128:96) ;;
+      shift) jflags=(--tiles 128:96 --shift 0.25 --jitter 0.2) ;;
       backbone) jflags=(--tiles 128:96 --backbone "$W/backbone") ;;
       *) echo "tstr_dev: unknown judge $judge" >&2; exit 2 ;;
     esac

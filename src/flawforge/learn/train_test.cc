@@ -124,6 +124,15 @@ TEST(Train, BadInputsAreErrors) {
   bad = TinyOptions(dir / "colour", dir / "m3");
   bad.optimizer = "adam";
   EXPECT_THROW(Train(bad), Error);
+  bad = TinyOptions(dir / "colour", dir / "m4");
+  bad.shift = 0.25;  // moves tiles: needs --tiles
+  EXPECT_THROW(Train(bad), Error);
+  bad.tiles = ParseTiles("16");
+  bad.shift = 0.75;  // more than half a tile
+  EXPECT_THROW(Train(bad), Error);
+  bad.shift = 0.0;
+  bad.jitter = 1.5;
+  EXPECT_THROW(Train(bad), Error);
   EXPECT_THROW(ApplyPreset("slow", TrainOptions()), Error);
   EXPECT_EQ(ApplyPreset("fast", TrainOptions()).input_size, 128);
   EXPECT_THROW(ParseThresholdRule("target_tpr"), Error);
