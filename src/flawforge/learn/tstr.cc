@@ -1,0 +1,41 @@
+// The TSTR / TRTS protocols: train on one dataset, evaluate on the other.
+#include <string>
+
+#include "flawforge/learn/train.h"
+#include "flawforge/learn/train_internal.h"
+#include "flawforge/util/error.h"
+
+namespace flawforge::learn {
+
+void TstrOptions::Check() const {
+  FF_CHECK_OPTION(!synthetic.empty(), "synthetic", "name the synthetic dataset (--synthetic)");
+  FF_CHECK_OPTION(!real.empty(), "real", "name the real dataset (--real)");
+  FF_CHECK_OPTION(!output_dir.empty(), "output", "name the output folder (-o)");
+  FF_CHECK_OPTION(protocol == "tstr" || protocol == "trts", "protocol", "use tstr or trts");
+}
+
+TstrResult RunTstr(const TstrOptions& o) {
+  o.Check();
+  const bool tstr = o.protocol == "tstr";
+  TrainOptions t = o.train;
+  t.dataset = tstr ? o.synthetic : o.real;
+  t.output_dir = (fs::path(o.output_dir) / "model").string();
+  TstrResult r;
+  r.train = Train(t);
+  if (!r.train.finished) return r;
+  EvaluateOptions e;
+  e.model_dir = t.output_dir;
+  e.dataset = tstr ? o.real : o.synthetic;
+  e.output_dir = o.output_dir;
+  e.threads = t.threads;
+  e.title = tstr ? "TSTR: trained on synthetic, tested on real"
+                 : "TRTS: trained on real, tested on synthetic";
+  e.provenance = {{"protocol", o.protocol},
+                  {"trained on", t.dataset},
+                  {"threshold", train_internal::RuleText(t.threshold_rule) +
+                                    " on the training set's validation"}};
+  r.evaluate = Evaluate(e);
+  return r;
+}
+
+}  // namespace flawforge::learn
