@@ -1,5 +1,5 @@
 // Measured BRDF values as scattered samples: the common currency between the
-// readers of measured data (MERL tables, CSV files; measured_brdf.cc) and the
+// readers of measured data (MERL tables, CSV files; measured_brdf_io.cc) and the
 // fitters of analytic models to them (fit/brdf_fit.h).
 #pragma once
 

@@ -62,7 +62,7 @@ struct CsvResampleOptions {
   // Samples averaged per cell (inverse squared distance weights).
   int k_nearest = 8;
   // Cells whose nearest sample is farther than this (radians, in the
-  // embedding of measured_brdf.cc) stay invalid: the BRDF is 0 there.
+  // embedding of measured_brdf_resample.cc) stay invalid: the BRDF is 0 there.
   float max_distance = 0.35f;
   // Fewer samples than this is an error.
   int min_samples = 20;
