@@ -156,9 +156,10 @@ for src in $SOURCES; do
   for judge in $JUDGES; do
     case $judge in
       fixed) jflags=() ;;
-      tiles) jflags=(--tiles 128:96) ;;
-      shift) jflags=(--tiles 128:96 --shift 0.25 --jitter 0.2) ;;
-      backbone) jflags=(--tiles 128:96 --backbone "$W/backbone") ;;
+      # 15 epochs of 1000 balanced draws: as many images seen as the fixed judge.
+      tiles) jflags=(--tiles 128:96 --epoch-items 1000) ;;
+      shift) jflags=(--tiles 128:96 --epoch-items 1000 --shift 0.25 --jitter 0.2) ;;
+      backbone) jflags=(--tiles 128:96 --epoch-items 1000 --backbone "$W/backbone") ;;
       *) echo "tstr_dev: unknown judge $judge" >&2; exit 2 ;;
     esac
     for seed in $SEEDS; do
