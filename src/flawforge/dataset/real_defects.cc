@@ -55,10 +55,10 @@ std::vector<fs::path> ImageFiles(const fs::path& dir) {
 fs::path FindMask(const fs::path& image, const fs::path& mask_dir) {
   const std::string stem = image.stem().string();
   for (const char* ext : {".png", ".bmp", ".tif", ".tiff", ".jpg"}) {
-    const fs::path m = mask_dir / (stem + "_mask" + ext);
+    fs::path m = mask_dir / (stem + "_mask" + ext);
     if (IsImageFile(m)) return m;
   }
-  const fs::path png = mask_dir / (stem + ".png");
+  fs::path png = mask_dir / (stem + ".png");
   if (png != image && IsImageFile(png)) return png;
   return {};
 }

@@ -119,7 +119,8 @@ void WriteLayerFiles(const fs::path& root, const std::string& prefix, const std:
                      SampleRecord* record) {
   for (size_t k = 0; k < view.sample.layers.size(); ++k) {
     const Layer& layer = view.sample.layers[k];
-    const std::string path = prefix + "layers/" + layer.name + "/" + item + layer.Extension();
+    std::string path = prefix;
+    path.append("layers/").append(layer.name).append("/").append(item).append(layer.Extension());
     WriteEncodedFile(
         root, path,
         patch < 0 ? view.LayerBytes(k) : view.LayerPatchBytes(k, static_cast<size_t>(patch), rect),

@@ -146,7 +146,7 @@ std::vector<BrdfMeasurement> SampleMaterialBrdf(const Material& material, int nu
   const float min_cos = std::cos(87.0f * render::kPi / 180.0f);
   Rng rng(0x6272646669740001ull, 0, Stream::kUser);  // fixed: conversion is a pure function
   std::vector<BrdfMeasurement> out;
-  out.reserve(static_cast<size_t>(n_wo * n_wo * 2 * half));
+  out.reserve(static_cast<size_t>(n_wo) * n_wo * 2 * half);
   for (int io = 0; io < n_wo * n_wo; ++io) {
     const Vec2f uo = render::StratifiedSample2D(io, n_wo, n_wo, Vec2f(0.5f, 0.5f));
     const float z = min_cos + (1.0f - min_cos) * uo.x();

@@ -272,7 +272,9 @@ struct Params {
     for (double& v : x) v = std::clamp(v, 0.0, 1.0);
     return x;
   }
-  void Apply(YAML::Node surface, const std::vector<double>& x) const {
+  // `surface` is a handle: Apply writes into the tree it shares with the caller.
+  void Apply(YAML::Node surface,  // NOLINT(performance-unnecessary-value-param)
+             const std::vector<double>& x) const {
     for (size_t i = 0; i < knobs.size(); ++i) {
       const Knob& k = knobs[i];
       const auto o = static_cast<size_t>(offset[i]);
@@ -431,11 +433,11 @@ struct Evaluation {
 
 class Fitter {
  public:
-  Fitter(const FitDefectsOptions& o, YAML::Node surface, std::vector<TypeState> types,
+  Fitter(const FitDefectsOptions& o, const YAML::Node& surface, std::vector<TypeState> types,
          Params params, std::shared_ptr<const photo::InputSource> input, std::string base_dir,
          double pixel_size_um)
       : o_(o),
-        surface_(std::move(surface)),
+        surface_(surface),
         types_(std::move(types)),
         params_(std::move(params)),
         input_(std::move(input)),
@@ -577,6 +579,7 @@ class Fitter {
         },
         &ctx);
     std::vector<double> v;
+    v.reserve(vars.size());
     for (int i : vars) v.push_back((*x)[static_cast<size_t>(i)]);
     double f = 0;
     try {
@@ -680,7 +683,9 @@ void EmitWithComments(YAML::Emitter& out, const YAML::Node& node, const std::str
     out << YAML::BeginMap;
     for (auto it = node.begin(); it != node.end(); ++it) {
       const std::string key = it->first.as<std::string>();
-      const std::string p = path.empty() ? key : path + "." + key;
+      std::string p = path;
+      if (!p.empty()) p += ".";
+      p += key;
       out << YAML::Key << key << YAML::Value;
       EmitWithComments(out, it->second, p, comments);
     }
@@ -877,7 +882,7 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
   std::map<std::string, std::string> comments;
   const int total_photos = static_cast<int>(real.items.size());
   for (const std::string& rt : real.types) {
-    const std::string model = mapping.at(rt);
+    const std::string& model = mapping.at(rt);
     if (model.empty()) {
       result.unmodelled.push_back(rt);
       std::fprintf(stderr,
@@ -1094,12 +1099,14 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
   Fitter fitter(options, surface, std::move(types), std::move(params), input, rc.base_dir,
                 pixel_size_um);
   std::vector<size_t> all;
+  all.reserve(fitter.types().size());
   for (size_t t = 0; t < fitter.types().size(); ++t) all.push_back(t);
   const std::vector<double> x0 = fitter.params().Start();
   std::vector<double> x = x0;
 
   // Before: the recipe as given.
   std::vector<Evaluation> before;
+  before.reserve(all.size());
   for (size_t t : all) before.push_back(fitter.Evaluate(t, x0, 8));
   const int num_types = static_cast<int>(all.size());
   // Moment matching of sizes first (up to 2 + length keys evaluations per
@@ -1126,6 +1133,7 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
 
   // After.
   std::vector<Evaluation> after;
+  after.reserve(all.size());
   for (size_t t : all) after.push_back(fitter.Evaluate(t, x, 8));
 
   // The fitted recipe: values, type mix, comments.
@@ -1152,10 +1160,11 @@ FitDefectsResult RunFitDefects(const FitDefectsOptions& options) {
     std::string why =
         weight[e] > 0 ? "share of the real photos of this type" : "no real photos of this type";
     result.fitted.push_back({label, b, Num(weight[e]), "type mix: " + why});
-    comments[label] = "fitted type mix: " + why +
-                      " (each defective sample takes one entry by "
-                      "weight); was " +
-                      b;
+    std::string& comment = comments[label];
+    comment = "fitted type mix: ";
+    comment.append(why)
+        .append(" (each defective sample takes one entry by weight); was ")
+        .append(b);
   }
   root["surface"] = fitted_surface;
   const fs::path out_path(options.output_path);

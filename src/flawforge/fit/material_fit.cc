@@ -378,6 +378,7 @@ void MaterialFitOptions::Check(render::Material material) const {
   }
   const std::vector<render::MaterialParam> all = material.Params();
   std::vector<std::string> names;
+  names.reserve(all.size());
   for (const auto& p : all) names.push_back(p.name);
   std::set<std::string> seen;
   for (const std::string& name : params) {
@@ -392,8 +393,10 @@ void MaterialFitOptions::Check(render::Material material) const {
     }
   }
   for (const auto& [name, b] : bounds) {
+    // (clang before 16 cannot capture a structured binding, so via a reference.)
+    const std::string& bound = name;
     const auto it =
-        std::find_if(all.begin(), all.end(), [&](const auto& p) { return p.name == name; });
+        std::find_if(all.begin(), all.end(), [&](const auto& p) { return p.name == bound; });
     if (!seen.count(name) || it == all.end()) {
       throw Error("bounds given for '" + name + "', which is not fitted", {},
                   "add it to fit.params or remove its bounds")

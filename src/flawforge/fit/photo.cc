@@ -98,7 +98,7 @@ cv::Mat LoadPhoto(const std::string& path) {
 
 cv::Mat MatchChannels(const cv::Mat& image, int channels) {
   FF_CHECK(channels == 1 || channels == 3);
-  const cv::Mat f = ToFloat(image);
+  cv::Mat f = ToFloat(image);
   if (f.channels() == channels) return f;
   FF_CHECK_MSG(f.channels() == 1 || f.channels() == 3, "channels: " << f.channels());
   cv::Mat out;
@@ -183,7 +183,7 @@ double ImageLoss(Loss loss, const cv::Mat& render, const cv::Mat& photo, const c
 double ExposureGain(const cv::Mat& render, const cv::Mat& photo, const cv::Mat& mask) {
   FF_CHECK(render.size() == photo.size() && render.channels() == photo.channels());
   const cv::Mat r = ToFloat(render), p = ToFloat(photo);
-  const cv::InputArray m = mask.empty() ? cv::noArray() : cv::InputArray(mask);
+  cv::InputArray m = mask.empty() ? cv::noArray() : cv::InputArray(mask);
   const cv::Scalar rp = cv::mean(r.mul(p), m), rr = cv::mean(r.mul(r), m);
   double num = 0.0, den = 0.0;
   for (int c = 0; c < r.channels(); ++c) {

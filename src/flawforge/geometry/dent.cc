@@ -28,7 +28,8 @@ struct DentOptions {
 
 class DentShape : public DefectShape3d {
  public:
-  DentShape(LocalFrame frame, std::string profile, double depth_um, double radius_mm, double aspect)
+  DentShape(const LocalFrame& frame, std::string profile, double depth_um, double radius_mm,
+            double aspect)
       : frame_(frame),
         profile_(std::move(profile)),
         depth_um_(depth_um),

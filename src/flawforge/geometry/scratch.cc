@@ -39,7 +39,7 @@ constexpr int kPathSegments = 64;
 
 class ScratchShape : public DefectShape3d {
  public:
-  ScratchShape(LocalFrame frame, bool v_section, double depth0_um, double depth1_um,
+  ScratchShape(const LocalFrame& frame, bool v_section, double depth0_um, double depth1_um,
                double width_mm, double length_mm, double bow, double taper)
       : frame_(frame),
         v_(v_section),

@@ -29,7 +29,7 @@ struct StampOptions {
 
 class StampShape : public DefectShape3d {
  public:
-  StampShape(LocalFrame frame, std::shared_ptr<const cv::Mat> map, double w, double h,
+  StampShape(const LocalFrame& frame, std::shared_ptr<const cv::Mat> map, double w, double h,
              double depth_um)
       : frame_(frame), map_(std::move(map)), w_(w), h_(h), depth_um_(depth_um) {}
 

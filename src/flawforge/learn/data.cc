@@ -169,6 +169,7 @@ std::vector<double> DepthEdgesFromRecipe(const std::string& recipe_text) {
 // The sorted, distinct defect types of a sample.
 std::vector<std::string> TypesOf(const std::vector<dataset::DefectRecord>& defects) {
   std::vector<std::string> types;
+  types.reserve(defects.size());
   for (const auto& d : defects) types.push_back(d.type);
   std::sort(types.begin(), types.end());
   types.erase(std::unique(types.begin(), types.end()), types.end());

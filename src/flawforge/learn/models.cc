@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <sstream>
+#include <utility>
 
 #include "flawforge/util/error.h"
 
@@ -35,7 +36,7 @@ constexpr IrSetting kMobileNetV2Table[] = {{1, 16, 1, 1}, {6, 24, 2, 2}, {6, 32,
                                            {6, 320, 1, 1}};
 
 Block Single(ConvBnAct layer) {
-  return Block(std::vector<ConvBnAct>{layer}, false, nullptr, Act::kNone);
+  return Block(std::vector<ConvBnAct>{std::move(layer)}, false, nullptr, Act::kNone);
 }
 
 void BuildMobileNetV2(const ModelSpec& spec, ClassifierNetImpl* net, int64_t* feature_dim) {
@@ -97,7 +98,7 @@ ConvBnActImpl::ConvBnActImpl(int in, int out, int kernel, int the_stride, int th
   bn = register_module("bn", torch::nn::BatchNorm2d(out));
 }
 
-torch::Tensor ConvBnActImpl::forward(torch::Tensor x) {
+torch::Tensor ConvBnActImpl::forward(const torch::Tensor& x) {
   if (folded_weight.defined() && !is_training()) {
     return Activate(torch::conv2d(x, folded_weight, folded_bias, stride, padding, 1, groups), act);
   }
@@ -124,14 +125,14 @@ FoldedBatchNorm::~FoldedBatchNorm() {
   }
 }
 
-BlockImpl::BlockImpl(std::vector<ConvBnAct> the_layers, bool the_residual, ConvBnAct the_shortcut,
-                     Act the_post)
+BlockImpl::BlockImpl(std::vector<ConvBnAct> the_layers, bool the_residual,
+                     const ConvBnAct& the_shortcut, Act the_post)
     : layers(std::move(the_layers)), residual(the_residual), post(the_post) {
   for (size_t i = 0; i < layers.size(); ++i) register_module(std::to_string(i), layers[i]);
   if (the_shortcut) shortcut = register_module("shortcut", the_shortcut);
 }
 
-torch::Tensor BlockImpl::forward(torch::Tensor x) {
+torch::Tensor BlockImpl::forward(const torch::Tensor& x) {
   torch::Tensor y = x;
   for (auto& layer : layers) y = layer(y);
   // In place, as torchvision: y is a BatchNorm output, which its backward does not need.
@@ -160,9 +161,13 @@ torch::Tensor ClassifierNetImpl::feature_map(torch::Tensor x) {
   return x;
 }
 
-torch::Tensor ClassifierNetImpl::features(torch::Tensor x) { return feature_map(x).mean({2, 3}); }
+torch::Tensor ClassifierNetImpl::features(torch::Tensor x) {
+  return feature_map(std::move(x)).mean({2, 3});
+}
 
-torch::Tensor ClassifierNetImpl::forward(torch::Tensor x) { return fc(dropout(features(x))); }
+torch::Tensor ClassifierNetImpl::forward(torch::Tensor x) {
+  return fc(dropout(features(std::move(x))));
+}
 
 ClassifierNet MakeClassifier(const ModelSpec& spec) {
   ClassifierNet net(spec);

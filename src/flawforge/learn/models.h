@@ -25,7 +25,7 @@ enum class Act { kNone, kRelu, kRelu6 };
 // Convolution (no bias) + BatchNorm2d + activation.
 struct ConvBnActImpl : torch::nn::Module {
   ConvBnActImpl(int in, int out, int kernel, int stride, int groups, Act act);
-  torch::Tensor forward(torch::Tensor x);
+  torch::Tensor forward(const torch::Tensor& x);
 
   torch::nn::Conv2d conv{nullptr};
   torch::nn::BatchNorm2d bn{nullptr};
@@ -43,8 +43,8 @@ TORCH_MODULE(ConvBnAct);
 // the identity added when stride 1 and in == out; ResNet's BasicBlock is
 // (3x3, 3x3) + shortcut, then ReLU.
 struct BlockImpl : torch::nn::Module {
-  BlockImpl(std::vector<ConvBnAct> layers, bool residual, ConvBnAct shortcut, Act post);
-  torch::Tensor forward(torch::Tensor x);
+  BlockImpl(std::vector<ConvBnAct> layers, bool residual, const ConvBnAct& shortcut, Act post);
+  torch::Tensor forward(const torch::Tensor& x);
 
   std::vector<ConvBnAct> layers;
   bool residual = false;

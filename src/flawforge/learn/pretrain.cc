@@ -138,8 +138,8 @@ void NoisePatch(cv::Mat& img, Rng& rng) {
   const int s = img.cols;
   const int w = std::max(2, static_cast<int>(s * rng.Uniform(0.05, 0.25)));
   const int h = std::max(2, static_cast<int>(s * rng.Uniform(0.05, 0.25)));
-  const int x0 = static_cast<int>(rng.UniformInt(static_cast<uint64_t>(s - w + 1)));
-  const int y0 = static_cast<int>(rng.UniformInt(static_cast<uint64_t>(s - h + 1)));
+  const int x0 = rng.UniformIndex(s - w + 1);
+  const int y0 = rng.UniformIndex(s - h + 1);
   const double sd = rng.Uniform(0.06, 0.2);
   const int c = img.channels();
   for (int y = y0; y < y0 + h; ++y) {
@@ -156,9 +156,7 @@ void CutPaste(cv::Mat& img, Rng& rng) {
   const int s = img.cols;
   const int w = std::max(2, static_cast<int>(s * rng.Uniform(0.08, 0.3)));
   const int h = std::max(2, static_cast<int>(s * rng.Uniform(0.08, 0.3)));
-  auto corner = [&](int len) {
-    return static_cast<int>(rng.UniformInt(static_cast<uint64_t>(s - len + 1)));
-  };
+  auto corner = [&](int len) { return rng.UniformIndex(s - len + 1); };
   const cv::Rect from(corner(w), corner(h), w, h);
   const cv::Rect to(corner(w), corner(h), w, h);
   cv::Mat patch = img(from).clone();
@@ -182,14 +180,14 @@ View MakeView(const cv::Mat& full, const PretrainOptions& o, Rng rng) {
   if (o.tile_size > 0) {
     const int t = o.tile_size;
     const int w = full.cols, h = full.rows;  // enlarged to >= t at decoding
-    const int x0 = static_cast<int>(rng.UniformInt(static_cast<uint64_t>(w - t + 1)));
-    const int y0 = static_cast<int>(rng.UniformInt(static_cast<uint64_t>(h - t + 1)));
+    const int x0 = rng.UniformIndex(w - t + 1);
+    const int y0 = rng.UniformIndex(h - t + 1);
     crop = ResizeTo(full(cv::Rect(x0, y0, t, t)), s, s);
   } else {
     const int w = std::max(1, static_cast<int>(std::lround(full.cols * rng.Uniform(0.5, 1.0))));
     const int h = std::max(1, static_cast<int>(std::lround(full.rows * rng.Uniform(0.5, 1.0))));
-    const int x0 = static_cast<int>(rng.UniformInt(static_cast<uint64_t>(full.cols - w + 1)));
-    const int y0 = static_cast<int>(rng.UniformInt(static_cast<uint64_t>(full.rows - h + 1)));
+    const int x0 = rng.UniformIndex(full.cols - w + 1);
+    const int y0 = rng.UniformIndex(full.rows - h + 1);
     crop = ResizeTo(full(cv::Rect(x0, y0, w, h)), s, s);
   }
   View v;

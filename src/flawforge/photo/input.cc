@@ -150,9 +150,11 @@ std::vector<std::string> MatchMasks(const std::vector<std::string>& images,
       }
     }
     if (found.empty()) {
+      std::string fix = "add " + stem;
+      fix.append("_mask.png (or ").append(stem).append("_roi.png, ").append(stem);
+      fix.append(".png) to the masks, or remove the image from input.images");
       throw Error("no region-of-interest mask matches this image in '" + mask_spec + "'", image,
-                  "add " + stem + "_mask.png (or " + stem + "_roi.png, " + stem +
-                      ".png) to the masks, or remove the image from input.images");
+                  fix);
     }
     out.push_back(found);
   }

@@ -30,7 +30,7 @@ class RecipePhotoGenerator : public dataset::Generator {
 
 }  // namespace
 
-bool RegisterPhotoGenerator(const std::string& name, PhotoGeneratorFactory factory,
+bool RegisterPhotoGenerator(const std::string& name, const PhotoGeneratorFactory& factory,
                             const RegistrationSite& where) {
   PhotoGenerators().Add(name, factory, where);
   return dataset::RegisterGenerator(

@@ -30,7 +30,7 @@ using PhotoGeneratorFactory = std::function<std::unique_ptr<dataset::Generator>(
 // and describes them (Generator::Describe), and for MakePhotoGenerator.
 // `where` is the registration line (a name registered twice is an error at
 // first use, util/registry.h).
-bool RegisterPhotoGenerator(const std::string& name, PhotoGeneratorFactory factory,
+bool RegisterPhotoGenerator(const std::string& name, const PhotoGeneratorFactory& factory,
                             const RegistrationSite& where = {});
 
 // The photo generator `name` on the given base images. Throws flawforge::Error

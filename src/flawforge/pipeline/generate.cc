@@ -90,6 +90,7 @@ void CheckSameRun(const DatasetMeta& have, const DatasetMeta& want, const fs::pa
 
 std::vector<std::string> NamesOf(const std::vector<std::unique_ptr<dataset::Writer>>& writers) {
   std::vector<std::string> names;
+  names.reserve(writers.size());
   for (const auto& w : writers) names.push_back(w->name());
   return names;
 }

@@ -277,18 +277,18 @@ FF_ALWAYS_INLINE void Transpose8(VF r[8]) {
   const VI lo4 = {0, 1, 2, 3, 8, 9, 10, 11}, hi4 = {4, 5, 6, 7, 12, 13, 14, 15};
   VF t[8], u[8];
   for (int i = 0; i < 4; ++i) {
-    t[2 * i] = __builtin_shuffle(r[2 * i], r[2 * i + 1], lo);
-    t[2 * i + 1] = __builtin_shuffle(r[2 * i], r[2 * i + 1], hi);
+    t[2 * i] = FF_SHUFFLE(r[2 * i], r[2 * i + 1], lo);
+    t[2 * i + 1] = FF_SHUFFLE(r[2 * i], r[2 * i + 1], hi);
   }
   for (int i = 0; i < 2; ++i) {
-    u[4 * i] = __builtin_shuffle(t[4 * i], t[4 * i + 2], lo2);
-    u[4 * i + 1] = __builtin_shuffle(t[4 * i], t[4 * i + 2], hi2);
-    u[4 * i + 2] = __builtin_shuffle(t[4 * i + 1], t[4 * i + 3], lo2);
-    u[4 * i + 3] = __builtin_shuffle(t[4 * i + 1], t[4 * i + 3], hi2);
+    u[4 * i] = FF_SHUFFLE(t[4 * i], t[4 * i + 2], lo2);
+    u[4 * i + 1] = FF_SHUFFLE(t[4 * i], t[4 * i + 2], hi2);
+    u[4 * i + 2] = FF_SHUFFLE(t[4 * i + 1], t[4 * i + 3], lo2);
+    u[4 * i + 3] = FF_SHUFFLE(t[4 * i + 1], t[4 * i + 3], hi2);
   }
   for (int i = 0; i < 4; ++i) {
-    r[i] = __builtin_shuffle(u[i], u[i + 4], lo4);
-    r[i + 4] = __builtin_shuffle(u[i], u[i + 4], hi4);
+    r[i] = FF_SHUFFLE(u[i], u[i + 4], lo4);
+    r[i + 4] = FF_SHUFFLE(u[i], u[i + 4], hi4);
   }
 }
 

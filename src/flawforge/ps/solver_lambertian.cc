@@ -238,8 +238,7 @@ FF_CLONES_AVX512_AVX2 void WriteGreyTile(const LambertianSums& s, int n, int x0,
     const VF k = solved ? one : zero;
     const VF nx = k * LoadVF(s.bx + x), ny = k * LoadVF(s.by + x), nz = k * LoadVF(s.bz + x);
     for (int j = 0; j < 3; ++j) {
-      StoreVF(out.normal + 3 * xo + kLanes * j,
-              __builtin_shuffle(__builtin_shuffle(nx, ny, kXY[j]), nz, kZ[j]));
+      StoreVF(out.normal + 3 * xo + kLanes * j, FF_SHUFFLE(FF_SHUFFLE(nx, ny, kXY[j]), nz, kZ[j]));
     }
     StoreVF(out.albedo + xo, k * LoadVF(s.ymax + x));
     const VF res = LoadVF(s.yy + x);

@@ -172,7 +172,7 @@ std::vector<std::string> Dict::GetStrings(const std::string& key,
 
 std::string Dict::GetEnum(const std::string& key, const std::string& def,
                           const std::vector<std::string>& allowed) const {
-  const std::string s = GetString(key, def);
+  std::string s = GetString(key, def);
   for (const auto& a : allowed) {
     if (a == s) return s;
   }

@@ -133,11 +133,7 @@ int64_t CountLitPixels(const AovImages& aov, const Light& light) {
       // The centre of the light's sampling domain is enough to tell above from below.
       const LightSample s = light.SampleLi(pe, ne, Eigen::Vector2f(0.5f, 0.5f));
       const bool emits = s.pdf > 0.0f && (s.radiance > 0.0f).any();
-      if (light.kind == LightKind::kDome) {
-        ++lit;
-      } else if (emits && s.wi.dot(ne) > 0.0f) {
-        ++lit;
-      }
+      if (light.kind == LightKind::kDome || (emits && s.wi.dot(ne) > 0.0f)) ++lit;
     }
   }
   return lit;

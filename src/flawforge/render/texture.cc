@@ -86,7 +86,7 @@ TextureOptions ParseTextureOptions(const recipe::Dict& dict, const std::string& 
   const std::string dir =
       base_dir.empty() ? fs::path(dict.file()).parent_path().string() : base_dir;
   auto resolve = [&](const std::string& key) {
-    const std::string p = dict.GetString(key, "");
+    std::string p = dict.GetString(key, "");
     if (p.empty() || fs::path(p).is_absolute() || dir.empty()) return p;
     return (fs::path(dir) / p).lexically_normal().string();
   };

@@ -12,7 +12,7 @@ namespace flawforge {
 // fix it. `main` prints it and exits with status 2.
 class Error : public std::runtime_error {
  public:
-  Error(std::string what, std::string where = {}, std::string fix = {});
+  explicit Error(std::string what, std::string where = {}, std::string fix = {});
 
   // What went wrong, in one sentence.
   const std::string& what_text() const { return what_; }
@@ -52,11 +52,13 @@ namespace internal {
     if (!(cond)) ::flawforge::internal::CheckFailed(__FILE__, __LINE__, #cond, {}); \
   } while (0)
 
+// `msg` is a chain of stream insertions (FF_CHECK_MSG(n > 0, "n = " << n)), so
+// it is not parenthesised.
 #define FF_CHECK_MSG(cond, msg)                                                          \
   do {                                                                                   \
     if (!(cond)) {                                                                       \
       std::ostringstream ff_check_os_;                                                   \
-      ff_check_os_ << msg;                                                               \
+      ff_check_os_ << msg; /* NOLINT(bugprone-macro-parentheses): a << chain */          \
       ::flawforge::internal::CheckFailed(__FILE__, __LINE__, #cond, ff_check_os_.str()); \
     }                                                                                    \
   } while (0)

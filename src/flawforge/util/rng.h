@@ -50,6 +50,8 @@ class Rng {
   float UniformF();
   // Uniform integer in [0, n) without modulo bias; n > 0.
   uint64_t UniformInt(uint64_t n);
+  // The same draw as an int index in [0, n); n > 0.
+  int UniformIndex(int n) { return static_cast<int>(UniformInt(static_cast<uint64_t>(n))); }
   // Standard normal (Box-Muller, both values used).
   double Normal();
   double Normal(double mean, double std) { return mean + std * Normal(); }

@@ -36,6 +36,16 @@
 #define FF_TARGET_END FF_PRAGMA(GCC pop_options)
 #endif
 
+// FF_SHUFFLE(a, b, m): lane i of the result is lane m[i] of the 2n lanes of a
+// then b (GCC's __builtin_shuffle). clang has no such builtin for a mask that
+// is not a constant expression; its spelling there, a lane loop, only serves
+// clang-tidy, which parses the code with clang. GCC sees the builtin itself.
+#if defined(__clang__)
+#define FF_SHUFFLE(a, b, m) ::flawforge::simd::ShuffleLanes((a), (b), (m))
+#else
+#define FF_SHUFFLE(a, b, m) __builtin_shuffle((a), (b), (m))
+#endif
+
 namespace flawforge::simd {
 
 // Float lanes: 4 (one SSE register), 8 (one AVX register), 16 (one AVX-512 register).
@@ -66,5 +76,18 @@ template <class V>
 FF_ALWAYS_INLINE void Store(void* p, V v) {
   std::memcpy(p, &v, sizeof v);
 }
+
+#if defined(__clang__)
+template <class V, class M>
+V ShuffleLanes(V a, V b, M m) {
+  constexpr int n = static_cast<int>(sizeof(V) / sizeof(a[0]));
+  V r{};
+  for (int i = 0; i < n; ++i) {
+    const int k = static_cast<int>(m[i]) & (2 * n - 1);
+    r[i] = k < n ? a[k] : b[k - n];
+  }
+  return r;
+}
+#endif
 
 }  // namespace flawforge::simd

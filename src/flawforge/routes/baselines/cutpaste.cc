@@ -164,11 +164,8 @@ class CutPasteGenerator final : public dataset::Generator {
     const double area = area_ratio * w_img * h_img;
     const int w = std::clamp(static_cast<int>(std::lround(std::sqrt(area * aspect))), 1, w_img);
     const int h = std::clamp(static_cast<int>(std::lround(std::sqrt(area / aspect))), 1, h_img);
-    const cv::Rect from(static_cast<int>(rng.UniformInt(static_cast<uint64_t>(w_img - w + 1))),
-                        static_cast<int>(rng.UniformInt(static_cast<uint64_t>(h_img - h + 1))), w,
-                        h);
-    const cv::Rect to(static_cast<int>(rng.UniformInt(static_cast<uint64_t>(w_img - w + 1))),
-                      static_cast<int>(rng.UniformInt(static_cast<uint64_t>(h_img - h + 1))), w, h);
+    const cv::Rect from(rng.UniformIndex(w_img - w + 1), rng.UniformIndex(h_img - h + 1), w, h);
+    const cv::Rect to(rng.UniformIndex(w_img - w + 1), rng.UniformIndex(h_img - h + 1), w, h);
     cv::Mat patch = base(from).clone();
     nlohmann::json p = {{"area_ratio", area_ratio},
                         {"aspect_ratio", aspect},
@@ -189,19 +186,15 @@ class CutPasteGenerator final : public dataset::Generator {
     const double angle_deg = options_.scar_rotation_deg.Sample(rng);
     const int sw = std::clamp(static_cast<int>(std::lround(width)), 1, w_img);
     const int sl = std::clamp(static_cast<int>(std::lround(length)), 1, h_img);
-    const cv::Rect from(static_cast<int>(rng.UniformInt(static_cast<uint64_t>(w_img - sw + 1))),
-                        static_cast<int>(rng.UniformInt(static_cast<uint64_t>(h_img - sl + 1))), sw,
-                        sl);
+    const cv::Rect from(rng.UniformIndex(w_img - sw + 1), rng.UniformIndex(h_img - sl + 1), sw, sl);
     const double a = angle_deg * kPi / 180.0;
     const double cs = std::cos(a), sn = std::sin(a);
     // Integer box of the rotated bar; the tiny slack keeps an unrotated bar at
     // exactly sw x sl (cos 0 = 1 gives bw = sw, not sw + rounding).
     const int bw = static_cast<int>(std::ceil(std::abs(sw * cs) + std::abs(sl * sn) - 1e-9));
     const int bh = static_cast<int>(std::ceil(std::abs(sw * sn) + std::abs(sl * cs) - 1e-9));
-    const int x0 =
-        static_cast<int>(rng.UniformInt(static_cast<uint64_t>(std::max(1, w_img - bw + 1))));
-    const int y0 =
-        static_cast<int>(rng.UniformInt(static_cast<uint64_t>(std::max(1, h_img - bh + 1))));
+    const int x0 = rng.UniformIndex(std::max(1, w_img - bw + 1));
+    const int y0 = rng.UniformIndex(std::max(1, h_img - bh + 1));
     const double cx = x0 + 0.5 * bw, cy = y0 + 0.5 * bh;
     cv::Mat bar = base(from).clone();
     nlohmann::json p = {{"width_px", width},

@@ -203,6 +203,7 @@ cv::Mat RoughPolygonCoverage(cv::Size size, cv::Point2d center, cv::Point2d alon
   constexpr int kSuper = 4;
   constexpr int kShift = 4;  // fraction bits of fillPoly's fixed-point vertices
   std::vector<cv::Point> fixed;
+  fixed.reserve(poly.size());
   for (const auto& p : poly) {
     fixed.emplace_back(static_cast<int>(std::lround((p.x * kSuper - 0.5) * (1 << kShift))),
                        static_cast<int>(std::lround((p.y * kSuper - 0.5) * (1 << kShift))));

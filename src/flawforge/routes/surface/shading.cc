@@ -17,7 +17,7 @@ struct PreparedLight {
   cv::Vec3f l, h;  // unit direction to the light, Blinn-Phong half vector
 };
 
-cv::Vec3f Normalized(cv::Vec3f v) { return v / static_cast<float>(cv::norm(v)); }
+cv::Vec3f Normalized(const cv::Vec3f& v) { return v / static_cast<float>(cv::norm(v)); }
 
 PreparedLight Prepare(const Light& light) {
   const double az = light.azimuth_deg * kDegToRad, el = light.elevation_deg * kDegToRad;
@@ -31,8 +31,8 @@ PreparedLight Prepare(const Light& light) {
 
 // Radiance factor of a surface with normal n under the prepared lights, each
 // with visibility vis[i] (1 = unshadowed).
-float Radiance(const ShadingOptions& o, const std::vector<PreparedLight>& lights, cv::Vec3f n,
-               const float* vis) {
+float Radiance(const ShadingOptions& o, const std::vector<PreparedLight>& lights,
+               const cv::Vec3f& n, const float* vis) {
   double s = o.ambient;
   for (size_t i = 0; i < lights.size(); ++i) {
     const double nl = n.dot(lights[i].l);
