@@ -163,8 +163,9 @@ bool SetUpPixel(const PixelSetup& s, int x, int y, PixelProblem* prob, float* sc
     terms.clear();
     const int ns = light.is_delta() ? 1 : n_area;
     for (int i = 0; i < ns; ++i) {
+      const int row = i / n_side;  // the sample's row in the n_side x n_side grid
       const Eigen::Vector2f u((static_cast<float>(i % n_side) + 0.5f) / n_side,
-                              (static_cast<float>(i / n_side) + 0.5f) / n_side);
+                              (static_cast<float>(row) + 0.5f) / n_side);
       const render::LightSample ls =
           light.SampleLi(pos, frame.z, light.is_delta() ? Eigen::Vector2f(0.5f, 0.5f) : u);
       if (!(ls.pdf > 0.0f) || (ls.radiance <= 0.0f).all()) continue;
@@ -185,7 +186,7 @@ bool SetUpPixel(const PixelSetup& s, int x, int y, PixelProblem* prob, float* sc
     const cv::Mat& photo = s.photos[k];
     Rgb v;
     if (photo.channels() == 3) {
-      const cv::Vec3f b = photo.at<cv::Vec3f>(y, x);
+      const cv::Vec3f& b = photo.at<cv::Vec3f>(y, x);
       v = Rgb(b[2], b[1], b[0]);
     } else {
       v = Rgb::Constant(photo.at<float>(y, x));

@@ -52,7 +52,7 @@ std::string WriteTextureFit(const render::SceneOptions& scene, const TextureFitR
     metal = fs::absolute(out / "metallic.png").string();
     image::Write(metal, image::ToFixed(result.metallic, 16, image::ColorSpace::kLinear));
   }
-  const std::string material_path = (out / "material.yaml").string();
+  std::string material_path = (out / "material.yaml").string();
   render::WriteMaterialFile(
       material_path, scene.material, FittedTextureOptions(scene, bc, rough, metal),
       "written by flawforge fit-textures: per-texel maps fitted to photos; texels no pixel saw "
@@ -198,7 +198,7 @@ std::string RunFitTextures(const FitTexturesRun& run) {
         {"area_light_samples", run.fit.area_light_samples},
         {"align_max_px", run.align_max_px}}},
       {"photos", photo_json}};
-  const std::string report_path = (out / "fit_report.json").string();
+  std::string report_path = (out / "fit_report.json").string();
   WriteFileAtomic(report_path, report.dump(2) + "\n");
   return report_path;
 }

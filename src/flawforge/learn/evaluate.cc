@@ -45,6 +45,7 @@ Scored ScoreAll(ClassifierNet& net, BatchLoader& loader, int batch_size) {
     loader.Fill(idx, {}, x.data_ptr<float>());
     const torch::Tensor logits = net->forward(x.contiguous(torch::MemoryFormat::ChannelsLast));
     std::vector<int64_t> labels;
+    labels.reserve(idx.size());
     for (const int64_t i : idx) labels.push_back(loader.items()[static_cast<size_t>(i)].label);
     const torch::Tensor y = torch::tensor(labels, torch::kLong);
     loss_sum +=

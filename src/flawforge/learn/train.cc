@@ -443,6 +443,7 @@ EpochRun RunEpoch(const EpochContext& c, int epoch, ClassifierNet& net,
                              augments.begin() + (step + 1) * batch);
     c.train_loader.Fill(idx, aug, x.data_ptr<float>());
     std::vector<int64_t> labels;
+    labels.reserve(idx.size());
     for (const int64_t i : idx) labels.push_back(train_items[static_cast<size_t>(i)].label);
     // One batch is loaded at a time (the next starts after this one was taken).
     load_seconds +=
