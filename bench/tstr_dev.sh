@@ -10,11 +10,12 @@
 #   DATA      the development data (default ../shared/data/magnetic-tile-dev)
 #   SEEDS     training seeds (default "0 1 2")
 #   SOURCES   training data: fitted exemplar example draem cutpaste real50 (default all)
-#   JUDGES    fixed (whole image at 128 px) tiles (--tiles 128:96) backbone (tiles + pretrained)
+#   JUDGES    cpu (--preset cpu: resnet_small on 96-px tiles, each image normalised)
+#             fixed (whole image at 128 px) tiles (--tiles 128:96) backbone (tiles + pretrained)
 #             shift (tiles, training tiles moved and brightness-jittered: --shift 0.25 --jitter 0.2)
 #   COUNT     synthetic samples per generator (default 1200; half defect-free where the
 #             generator allows)
-#   TRAIN     extra flags for every tstr run (default "--preset fast")
+#   TRAIN     extra flags for every tstr run but the cpu judge's (default "--preset fast")
 #   THREADS   threads (default: all cores)
 #   BUILD_DIR the build (default build/)
 #
@@ -30,7 +31,7 @@ DATA=${DATA:-$ROOT/../shared/data/magnetic-tile-dev}
 OUT=${1:-$ROOT/out/tstr_dev}
 SEEDS=${SEEDS:-0 1 2}
 SOURCES=${SOURCES:-fitted exemplar example draem cutpaste real50}
-JUDGES=${JUDGES:-fixed tiles backbone}
+JUDGES=${JUDGES:-cpu fixed tiles backbone}
 COUNT=${COUNT:-1200}
 TRAIN=${TRAIN:---preset fast}
 THREADS=${THREADS:-$(nproc)}
@@ -154,7 +155,11 @@ for src in $SOURCES; do
   data="$W/data_$src"
   [ "$src" = real50 ] && data="$W/split/real50"
   for judge in $JUDGES; do
+    # shellcheck disable=SC2206
+    train=($TRAIN)
     case $judge in
+      # The CPU judge (docs/judge.md): its own preset, not TRAIN's.
+      cpu) jflags=(--preset cpu); train=() ;;
       fixed) jflags=() ;;
       # 15 epochs of 1000 balanced draws: as many images seen as the fixed judge.
       tiles) jflags=(--tiles 128:96 --epoch-items 1000) ;;
@@ -167,8 +172,7 @@ for src in $SOURCES; do
       mkdir -p "$OUT/runs"
       if [ -f "$run/metrics.json" ]; then continue; fi
       t0=$(date +%s)
-      # shellcheck disable=SC2086
-      "$FF" -q tstr --synthetic "$data" --real "$W/split/test" -o "$run" $TRAIN \
+      "$FF" -q tstr --synthetic "$data" --real "$W/split/test" -o "$run" "${train[@]}" \
         "${jflags[@]}" --seed "$seed" --threads "$THREADS" >"$run.log" 2>&1 ||
         { echo "tstr failed: $run.log" >&2; tail -5 "$run.log" >&2; continue; }
       echo "$src $judge seed $seed: $(($(date +%s) - t0)) s"

@@ -20,13 +20,16 @@ std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
   auto rule = std::make_shared<std::string>();
   auto seed = std::make_shared<int64_t>(0);
   auto tiles = std::make_shared<std::string>();
-  cmd->add_option("--arch", o->arch, "Classifier: mobilenet_v2 or resnet18");
-  auto* width = cmd->add_option("--width", o->width, "MobileNetV2 width multiplier");
+  auto* arch = cmd->add_option(
+      "--arch", o->arch,
+      "Classifier: mobilenet_v2, resnet_small (a small ResNet for CPUs) or resnet18");
+  auto* width =
+      cmd->add_option("--width", o->width, "Width multiplier (mobilenet_v2, resnet_small)");
   auto* input = cmd->add_option("--input-size", o->input_size, "Input side in pixels");
   cmd->add_option("--channels", o->channels, "Input channels: 1, 3, or 0 = from the images");
   auto* epochs = cmd->add_option("--epochs", o->epochs, "Epochs (at most, with early stopping)");
   auto* batch = cmd->add_option("--batch", o->batch_size, "Batch size");
-  cmd->add_option("--lr", o->lr, "Peak learning rate (0: adamw 1e-3, sgd 0.05)");
+  auto* lr = cmd->add_option("--lr", o->lr, "Peak learning rate (0: adamw 1e-3, sgd 0.05)");
   cmd->add_option("--optimizer", o->optimizer, "adamw or sgd (momentum 0.9)");
   cmd->add_option("--weight-decay", o->weight_decay, "Weight decay");
   cmd->add_option("--warmup-epochs", o->warmup_epochs, "Linear warm-up before the cosine decay");
@@ -35,14 +38,19 @@ std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
                   "Threads (default: all cores; results repeat for one thread count)");
   cmd->add_option("--balance", o->balance, "Class imbalance: sampler, loss or none");
   cmd->add_option("--augment", o->augment, "flip_rot, flip or none");
-  cmd->add_option("--shift", o->shift,
-                  "With --tiles: move training tiles by up to this fraction of their side "
-                  "(labels kept by the masks); 0 = fixed grid");
-  cmd->add_option("--jitter", o->jitter, "Brightness / contrast jitter of training draws, 0..1");
+  auto* shift =
+      cmd->add_option("--shift", o->shift,
+                      "With --tiles: move training tiles by up to this fraction of their side "
+                      "(labels kept by the masks); 0 = fixed grid");
+  auto* jitter = cmd->add_option("--jitter", o->jitter,
+                                 "Brightness / contrast jitter of training draws, 0..1");
   cmd->add_option("--normal-map", o->normal_map,
                   "Images are normal maps (vector-aware flips): auto, yes, no");
   cmd->add_option("--val-fraction", o->val_fraction,
                   "Share of each class held out for validation when there is no val split");
+  auto* select =
+      cmd->add_option("--select", o->select,
+                      "Weights kept: val_loss (lowest validation loss, early stopping) or last");
   cmd->add_option("--patience", o->patience, "Early stopping patience in epochs (0: off)");
   cmd->add_option(
       "--precise-bn", o->precise_bn_batches,
@@ -50,14 +58,21 @@ std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
   cmd->add_option("--threshold-rule", *rule,
                   "Threshold on validation: max_f1, target_tpr:0.9 or fixed:0.5");
   cmd->add_option("--cache-mb", o->cache_mb, "Memory for decoded training images, MiB");
-  cmd->add_option("--epoch-items", o->epoch_items,
-                  "Training draws per epoch (0: the training set's size; bounds --tiles epochs)");
+  auto* epoch_items = cmd->add_option(
+      "--epoch-items", o->epoch_items,
+      "Training draws per epoch (0: the training set's size; bounds --tiles epochs)");
   cmd->add_option("--max-epochs-this-run", o->max_epochs_this_run,
                   "Stop after this many epochs (checkpointed; continue with --resume)");
-  cmd->add_option("--preset", *preset, "fast (128 px, width 0.5, 15 epochs) or paper (200 px)");
-  cmd->add_option("--tiles", *tiles,
-                  "SIZE[:STRIDE]: cut images into tiles at their own resolution (input size = "
-                  "SIZE unless --input-size); an image's score is the max over its tiles");
+  auto* normalize = cmd->add_option(
+      "--normalize", o->normalize,
+      "dataset (a fixed mean and std) or image (each image by its own mean and std)");
+  cmd->add_option("--preset", *preset,
+                  "cpu (the CPU judge: resnet_small on 96-px tiles, each image normalised; "
+                  "docs/judge.md), fast (128 px, width 0.5, 15 epochs) or paper (200 px)");
+  auto* tiles_opt =
+      cmd->add_option("--tiles", *tiles,
+                      "SIZE[:STRIDE]: cut images into tiles at their own resolution (input size = "
+                      "SIZE unless --input-size); an image's score is the max over its tiles");
   cmd->add_option("--backbone", o->backbone,
                   "Initialise the feature layers from a folder written by flawforge pretrain");
   return [=] {
@@ -71,6 +86,16 @@ std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
       if (!input->count()) o->input_size = p.input_size;
       if (!epochs->count()) o->epochs = p.epochs;
       if (!batch->count()) o->batch_size = p.batch_size;
+      if (!arch->count()) o->arch = p.arch;
+      if (!lr->count()) o->lr = p.lr;
+      if (!shift->count()) o->shift = p.shift;
+      if (!jitter->count()) o->jitter = p.jitter;
+      if (!select->count()) o->select = p.select;
+      if (!normalize->count()) o->normalize = p.normalize;
+      if (!epoch_items->count()) o->epoch_items = p.epoch_items;
+      if (!tiles_opt->count()) o->tiles = p.tiles;
+      // A moved tile needs tiles: --tiles none turns the preset's shift off too.
+      if (!o->tiles.enabled() && !shift->count()) o->shift = 0.0;
     }
     // Tiles are seen at their own resolution unless the user says otherwise.
     if (o->tiles.enabled() && !input->count()) o->input_size = o->tiles.size;
@@ -185,7 +210,8 @@ void AddPretrainCommand(CLI::App& app) {
   cmd->add_option("images", o->images, "Folder (recursive) or quoted glob of good images")
       ->required();
   cmd->add_option("-o,--output", o->output_dir, "Backbone folder")->required();
-  cmd->add_option("--arch", o->arch, "Backbone: mobilenet_v2 or resnet18 (as train's)");
+  cmd->add_option("--arch", o->arch,
+                  "Backbone: mobilenet_v2, resnet_small or resnet18 (as train's)");
   auto* width = cmd->add_option("--width", o->width, "MobileNetV2 width multiplier");
   auto* input = cmd->add_option("--input-size", o->input_size, "Input side in pixels");
   cmd->add_option("--channels", o->channels, "Input channels: 1, 3, or 0 = from the images");

@@ -583,12 +583,16 @@ std::vector<double> MaxOverTiles(const std::vector<Item>& images, const std::vec
   return out;
 }
 
-InputSpec MakeInputSpec(int size, int channels, bool normal_map) {
+InputSpec MakeInputSpec(int size, int channels, bool normal_map, bool per_image) {
   InputSpec s;
   s.size = size;
   s.channels = channels;
   s.normal_map = normal_map;
-  if (normal_map) {
+  s.per_image = per_image && !normal_map;
+  if (s.per_image) {
+    s.mean = {0.5f, 0.5f, 0.5f};
+    s.std = {kImageNormScale, kImageNormScale, kImageNormScale};
+  } else if (normal_map) {
     s.mean = {0.5f, 0.5f, 0.5f};
     s.std = {0.5f, 0.5f, 0.5f};
   } else if (channels == 1) {
@@ -600,6 +604,9 @@ InputSpec MakeInputSpec(int size, int channels, bool normal_map) {
 
 cv::Mat LoadInput(const Item& item, const InputSpec& spec) {
   cv::Mat raw = image::Read(item.path);
+  // Per-image statistics, of the whole image in its own units (before the crop).
+  cv::Scalar image_mean, image_std;
+  if (spec.per_image) cv::meanStdDev(raw, image_mean, image_std);
   if (!item.crop.empty()) {
     const cv::Rect inside = item.crop & cv::Rect(0, 0, raw.cols, raw.rows);
     if (inside == item.crop) {
@@ -630,6 +637,17 @@ cv::Mat LoadInput(const Item& item, const InputSpec& spec) {
   }
   cv::Mat f;
   raw.convertTo(f, CV_32F, scale);
+  if (spec.per_image) {
+    // v -> 0.5 + kImageNormScale * (v - m) / (s + floor), per channel.
+    std::vector<cv::Mat> planes;
+    cv::split(f, planes);
+    for (size_t k = 0; k < planes.size(); ++k) {
+      const double m = image_mean[static_cast<int>(k)] * scale;
+      const double a = kImageNormScale / (image_std[static_cast<int>(k)] * scale + kImageStdFloor);
+      planes[k].convertTo(planes[k], CV_32F, a, 0.5 - a * m);
+    }
+    cv::merge(planes, f);
+  }
   const int c = f.channels();
   cv::Mat rgb;
   if (c == 1) {

@@ -163,9 +163,19 @@ struct InputSpec {
   // Per-channel normalisation in RGB order (ImageNet's by default).
   std::array<float, 3> mean = {0.485f, 0.456f, 0.406f};
   std::array<float, 3> std = {0.229f, 0.224f, 0.225f};
+  // Per-image normalisation ("--normalize image"): each channel of the whole
+  // image (not of the tile) is standardised, v -> (v - m) / (s + kImageStdFloor),
+  // before cropping, so that photos taken at another exposure look alike to
+  // the model. LoadInput stores it as 0.5 + kImageNormScale * that (mean and
+  // std then are 0.5 and kImageNormScale), which keeps +-5 standard
+  // deviations inside [0, 1] for the brightness jitter's clamp.
+  bool per_image = false;
 };
-// The InputSpec for `size`, `channels` and `normal_map`, with the normalisation that goes with it.
-InputSpec MakeInputSpec(int size, int channels, bool normal_map);
+inline constexpr float kImageStdFloor = 0.05f;
+inline constexpr float kImageNormScale = 0.1f;
+// The InputSpec for `size`, `channels` and `normal_map`, with the normalisation that goes with it;
+// `per_image` as InputSpec::per_image (not for normal maps).
+InputSpec MakeInputSpec(int size, int channels, bool normal_map, bool per_image = false);
 
 // Decodes `item` (8/16-bit or float, 1/3/4 channels), crops (padding by
 // mirroring where a tile's crop reaches past the image), resizes to

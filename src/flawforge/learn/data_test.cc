@@ -508,6 +508,43 @@ TEST(LoadInput, SixteenBitColourAndGrey) {
   EXPECT_THROW(LoadInput(it, MakeInputSpec(4, 3, false)), Error);
 }
 
+TEST(LoadInput, PerImageNormalisationUsesTheWholeImagesStatistics) {
+  ScratchDir dir;
+  // A grey ramp and the same ramp at a third of the exposure: alike after
+  // per-image normalisation (up to the floor on the standard deviation).
+  cv::Mat bright(8, 12, CV_8UC1), dim;
+  for (int y = 0; y < bright.rows; ++y) {
+    for (int x = 0; x < bright.cols; ++x)
+      bright.at<uint8_t>(y, x) = static_cast<uint8_t>(60 + 15 * x);
+  }
+  bright.convertTo(dim, CV_8UC1, 1.0 / 3.0);
+  WritePng(dir / "bright.png", bright);
+  WritePng(dir / "dim.png", dim);
+  const InputSpec spec = MakeInputSpec(4, 1, false, /*per_image=*/true);
+  EXPECT_TRUE(spec.per_image);
+  EXPECT_FLOAT_EQ(spec.mean[0], 0.5f);
+  EXPECT_FLOAT_EQ(spec.std[0], kImageNormScale);
+  Item it;
+  it.path = (dir / "bright.png").string();
+  it.crop = cv::Rect(8, 2, 4, 4);  // a tile at the bright end
+  const cv::Mat in = LoadInput(it, spec);
+  // Element = 0.5 + scale * (v - m) / (s + floor), m and s of the whole image.
+  cv::Scalar m, sd;
+  cv::meanStdDev(bright, m, sd);
+  const double v = bright.at<uint8_t>(3, 9) / 255.0;
+  const double want = 0.5 + kImageNormScale * (v - m[0] / 255.0) / (sd[0] / 255.0 + kImageStdFloor);
+  EXPECT_NEAR(in.at<float>(1, 1), want, 1e-5);
+  EXPECT_GT(in.at<float>(1, 1),
+            0.5f);  // brighter than the image's mean, though the tile is uniform-ish
+  it.path = (dir / "dim.png").string();
+  const cv::Mat in_dim = LoadInput(it, spec);
+  // Without the floor both would be equal; with it the dim one is flatter, by less than a third.
+  EXPECT_GT(in_dim.at<float>(1, 1), 0.5f);
+  EXPECT_GT(in_dim.at<float>(1, 1) - 0.5f, 0.5f * (in.at<float>(1, 1) - 0.5f));
+  // Normal maps are never normalised per image.
+  EXPECT_FALSE(MakeInputSpec(4, 3, true, true).per_image);
+}
+
 TEST(BatchLoader, FillsNormalisedChwAndRepeatsOnAnyThreadCount) {
   ScratchDir dir;
   std::vector<Item> items;

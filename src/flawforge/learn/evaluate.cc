@@ -96,7 +96,8 @@ LoadedModel LoadModel(const std::string& model_dir) {
     m.spec = ModelSpecFromJson(m.meta.at("model"), json_path.string());
     const json& in = m.meta.at("input");
     m.input = MakeInputSpec(in.at("size").get<int>(), in.at("channels").get<int>(),
-                            in.at("normal_map").get<bool>());
+                            in.at("normal_map").get<bool>(),
+                            in.value("normalize", std::string("dataset")) == "image");
     m.input.mean = in.at("mean").get<std::array<float, 3>>();
     m.input.std = in.at("std").get<std::array<float, 3>>();
     const json t = m.meta.value("tiles", json());

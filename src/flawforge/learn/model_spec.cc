@@ -5,11 +5,12 @@
 namespace flawforge::learn {
 
 void ModelSpec::Check() const {
-  FF_CHECK_OPTION(arch == "mobilenet_v2" || arch == "resnet18", "arch",
-                  "use mobilenet_v2 or resnet18");
+  FF_CHECK_OPTION(arch == "mobilenet_v2" || arch == "resnet_small" || arch == "resnet18", "arch",
+                  "use mobilenet_v2, resnet_small or resnet18");
   FF_CHECK_OPTION(width > 0.0 && width <= 4.0, "width", "use a width multiplier in (0, 4]");
-  FF_CHECK_OPTION(arch != "resnet18" || width == 1.0, "width",
-                  "the width multiplier applies to mobilenet_v2 only; leave it at 1.0");
+  FF_CHECK_OPTION(
+      arch != "resnet18" || width == 1.0, "width",
+      "the width multiplier applies to mobilenet_v2 and resnet_small only; leave it at 1.0");
   FF_CHECK_OPTION(in_channels == 1 || in_channels == 3, "channels",
                   "use 3 (colour images, normal maps) or 1 (grey images)");
   FF_CHECK_OPTION(num_classes >= 2, "num_classes", "use at least 2 classes");

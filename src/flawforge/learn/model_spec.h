@@ -8,9 +8,10 @@
 namespace flawforge::learn {
 
 struct ModelSpec {
-  // "mobilenet_v2" or "resnet18".
+  // "mobilenet_v2", "resnet_small" (a small plain ResNet for CPUs) or "resnet18".
   std::string arch = "mobilenet_v2";
-  // MobileNetV2 width multiplier (channels rounded to multiples of 8); 1.0 for ResNet-18.
+  // Width multiplier of mobilenet_v2 and resnet_small (channels rounded to
+  // multiples of 8); 1.0 for ResNet-18.
   double width = 1.0;
   // Input channels: 3 for colour images and normal maps, 1 for grey images.
   int in_channels = 3;

@@ -79,6 +79,26 @@ void BuildResNet18(const ModelSpec& spec, ClassifierNetImpl* net, int64_t* featu
   *feature_dim = 512;
 }
 
+// A small plain ResNet for CPUs (arch "resnet_small"): four stages, each a
+// 3x3 stride-2 convolution that doubles the channels (16, 32, 64, 128 times
+// the width) followed by one basic residual block (3x3, 3x3, identity, ReLU);
+// stride 16, about 0.5 M parameters at width 1. Dense 3x3 convolutions on few
+// channels keep oneDNN busy where MobileNetV2's depthwise layers leave a CPU
+// waiting on memory, so a training step costs a fraction as much (docs/judge.md,
+// "The CPU judge").
+void BuildResNetSmall(const ModelSpec& spec, ClassifierNetImpl* net, int64_t* feature_dim) {
+  int in = spec.in_channels;
+  const int base = MakeDivisible(16 * spec.width);
+  for (const int out : {base, 2 * base, 4 * base, 8 * base}) {
+    net->blocks.push_back(Single(ConvBnAct(in, out, 3, 2, 1, Act::kRelu)));
+    std::vector<ConvBnAct> layers{ConvBnAct(out, out, 3, 1, 1, Act::kRelu),
+                                  ConvBnAct(out, out, 3, 1, 1, Act::kNone)};
+    net->blocks.push_back(Block(std::move(layers), true, nullptr, Act::kRelu));
+    in = out;
+  }
+  *feature_dim = in;
+}
+
 }  // namespace
 
 int MakeDivisible(double v, int divisor) {
@@ -144,6 +164,8 @@ ClassifierNetImpl::ClassifierNetImpl(const ModelSpec& spec) : spec_(spec) {
   spec.Check();
   if (spec.arch == "mobilenet_v2") {
     BuildMobileNetV2(spec, this, &feature_dim_);
+  } else if (spec.arch == "resnet_small") {
+    BuildResNetSmall(spec, this, &feature_dim_);
   } else {
     BuildResNet18(spec, this, &feature_dim_);
   }

@@ -31,8 +31,34 @@ TEST(Models, ParameterCountsEqualTorchvision) {
   EXPECT_EQ(CountParameters(*MakeClassifier(rn)), 11689512);
 }
 
+TEST(Models, ResNetSmallIsTheDocumentedNetwork) {
+  // Stem-and-block stages of 16, 32, 64 and 128 channels at width 1: each a
+  // 3x3/2 convolution (c_in * c * 9 + BN 2c) and a block of two 3x3 (2 * (c * c * 9 + 2c)).
+  int64_t want = 0;
+  int in = 1;
+  for (const int c : {16, 32, 64, 128}) {
+    want += in * c * 9 + 2 * c + 2 * (c * c * 9 + 2 * c);
+    in = c;
+  }
+  want += 128 * 2 + 2;  // the linear classifier
+  ModelSpec s;
+  s.arch = "resnet_small";
+  s.in_channels = 1;
+  s.dropout = 0.0;
+  ClassifierNet net = MakeClassifier(s);
+  EXPECT_EQ(CountParameters(*net), want);
+  EXPECT_EQ(net->feature_dim(), 128);
+  // Stride 16: a 96-px tile gives a 6 x 6 feature map.
+  net->eval();
+  torch::NoGradGuard no_grad;
+  EXPECT_EQ(net->feature_map(torch::rand({1, 1, 96, 96})).sizes(),
+            (std::vector<int64_t>{1, 128, 6, 6}));
+  s.width = 0.5;
+  EXPECT_EQ(MakeClassifier(s)->feature_dim(), 64);
+}
+
 TEST(Models, OutputAndFeatureShapes) {
-  for (const std::string arch : {"mobilenet_v2", "resnet18"}) {
+  for (const std::string arch : {"mobilenet_v2", "resnet_small", "resnet18"}) {
     for (const int channels : {1, 3}) {
       ModelSpec s;
       s.arch = arch;
@@ -46,7 +72,7 @@ TEST(Models, OutputAndFeatureShapes) {
       EXPECT_EQ(y.sizes(), (std::vector<int64_t>{2, 2})) << arch;
       const torch::Tensor f = net->features(x);
       EXPECT_EQ(f.sizes(), (std::vector<int64_t>{2, net->feature_dim()})) << arch;
-      EXPECT_EQ(net->feature_dim(), arch == "resnet18" ? 512 : 1280);
+      EXPECT_EQ(net->feature_dim(), arch == "resnet18" ? 512 : arch == "resnet_small" ? 64 : 1280);
       // Any input size works (global pooling).
       EXPECT_EQ(net->forward(torch::rand({1, channels, 50, 70})).sizes(),
                 (std::vector<int64_t>{1, 2}));
@@ -65,7 +91,7 @@ TEST(Models, BadSpecIsAnError) {
 
 TEST(Models, TorchScriptExportGivesTheSameOutputs) {
   testing::ScratchDir dir;
-  for (const std::string arch : {"mobilenet_v2", "resnet18"}) {
+  for (const std::string arch : {"mobilenet_v2", "resnet_small", "resnet18"}) {
     ModelSpec s;
     s.arch = arch;
     s.width = arch == "resnet18" ? 1.0 : 0.5;
@@ -90,7 +116,7 @@ TEST(Models, TorchScriptExportGivesTheSameOutputs) {
 }
 
 TEST(Models, FoldedBatchNormGivesTheSameOutputs) {
-  for (const std::string arch : {"mobilenet_v2", "resnet18"}) {
+  for (const std::string arch : {"mobilenet_v2", "resnet_small", "resnet18"}) {
     ModelSpec s;
     s.arch = arch;
     s.width = arch == "resnet18" ? 1.0 : 0.5;

@@ -135,6 +135,8 @@ json Fingerprint(const TrainOptions& o, const ModelSpec& spec, const InputSpec& 
   // Only when set, so that checkpoints from before these options still resume.
   if (o.shift > 0.0) f["shift"] = o.shift;
   if (o.jitter > 0.0) f["jitter"] = o.jitter;
+  if (o.normalize != "dataset") f["normalize"] = o.normalize;
+  if (o.select != "val_loss") f["select"] = o.select;
   return f;
 }
 
@@ -306,7 +308,7 @@ TrainingData LoadTrainingData(const TrainOptions& o) {
   d.spec.width = o.width;
   d.spec.in_channels = channels;
   d.spec.dropout = o.arch == "mobilenet_v2" ? 0.2 : 0.0;
-  d.input = MakeInputSpec(o.input_size, channels, normal_map);
+  d.input = MakeInputSpec(o.input_size, channels, normal_map, o.normalize == "image");
   d.train_counts = ClassCounts(d.train_items);
   std::ostringstream os;
   os << "training " << o.arch << " (width " << o.width << ", " << o.input_size << " px, "
@@ -497,11 +499,18 @@ EpochRun RunEpoch(const EpochContext& c, int epoch, ClassifierNet& net,
   return run;
 }
 
-// Model selection after an epoch: keeps its weights in `best` when its
-// validation loss is the lowest so far, else stops after `patience` epochs
+// Model selection after an epoch: with select "last", keeps every epoch's
+// weights (the last one stays); else keeps them in `best` when its
+// validation loss is the lowest so far, and stops after `patience` epochs
 // without one.
 void SelectModel(const TrainOptions& o, const EpochRecord& rec, ClassifierNet& net,
                  ClassifierNet& best, TrainResult* result, Progress* progress) {
+  if (o.select == "last") {
+    progress->best_val_loss = std::min(progress->best_val_loss, rec.val_loss);
+    result->best_epoch = rec.epoch;
+    CopyState(*net, *best);
+    return;
+  }
   if (rec.val_loss < progress->best_val_loss) {
     progress->best_val_loss = rec.val_loss;
     result->best_epoch = rec.epoch;
@@ -558,45 +567,51 @@ void WriteModelFolder(const fs::path& out, const TrainOptions& o, const Training
   for (const auto& e : result.history) hist.push_back(ToJson(e));
   const InputSpec& input = d.input;
   const auto val_counts = ClassCounts(d.split.val);
-  const json meta = {{"format", "flawforge-classifier"},
-                     {"format_version", 1},
-                     {"model", ToJson(d.spec)},
-                     {"input",
-                      {{"size", input.size},
-                       {"channels", input.channels},
-                       {"normal_map", input.normal_map},
-                       {"mean", input.mean},
-                       {"std", input.std},
-                       {"layout",
-                        "N x C x H x W float, RGB order, (v - mean) / std with v = pixel / max "
-                        "(255 for 8-bit, 65535 for 16-bit), resized to size x size"}}},
-                     {"tiles", ToJson(o.tiles)},
-                     {"warnings", result.warnings},
-                     {"class_names", {"OK", "NG"}},
-                     {"score", "softmax probability of class 1 (NG)"},
-                     {"threshold", result.threshold},
-                     {"threshold_rule", RuleText(o.threshold_rule) + " on validation"},
-                     {"validation",
-                      {{"items", d.split.val.size()},
-                       {"ok", val_counts[0]},
-                       {"ng", val_counts[1]},
-                       {"auroc", NumberOrNull(result.val_auroc)},
-                       {"loss", val.loss},
-                       {"split", d.split.how},
-                       {"per", o.tiles.enabled() ? "image, the maximum over its tiles" : "item"}}},
-                     {"training",
-                      {{"dataset", fs::path(o.dataset).filename().string()},
-                       {"dataset_layout", d.dataset.layout},
-                       {"items", result.train_items},
-                       {"ok", d.train_counts[0]},
-                       {"ng", d.train_counts[1]},
-                       {"images", d.split.train.size()},
-                       {"unlabelled_ng_images", d.unlabelled_ng},
-                       {"options", fingerprint},
-                       {"threads", threads},
-                       {"best_epoch", result.best_epoch},
-                       {"history", hist}}},
-                     {"files", {{"weights", "weights.pt"}, {"torchscript", "model.pt"}}}};
+  const json meta = {
+      {"format", "flawforge-classifier"},
+      {"format_version", 1},
+      {"model", ToJson(d.spec)},
+      {"input",
+       {{"size", input.size},
+        {"channels", input.channels},
+        {"normal_map", input.normal_map},
+        {"mean", input.mean},
+        {"std", input.std},
+        {"normalize", input.per_image ? "image" : "dataset"},
+        {"layout", input.per_image
+                       ? "N x C x H x W float, RGB order, (v - m) / (s + 0.05) with v = "
+                         "pixel / max (255 for 8-bit, 65535 for 16-bit) and m, s the mean "
+                         "and standard deviation of v over the whole image, per channel, "
+                         "then cropped and resized to size x size"
+                       : "N x C x H x W float, RGB order, (v - mean) / std with v = pixel / "
+                         "max (255 for 8-bit, 65535 for 16-bit), resized to size x size"}}},
+      {"tiles", ToJson(o.tiles)},
+      {"warnings", result.warnings},
+      {"class_names", {"OK", "NG"}},
+      {"score", "softmax probability of class 1 (NG)"},
+      {"threshold", result.threshold},
+      {"threshold_rule", RuleText(o.threshold_rule) + " on validation"},
+      {"validation",
+       {{"items", d.split.val.size()},
+        {"ok", val_counts[0]},
+        {"ng", val_counts[1]},
+        {"auroc", NumberOrNull(result.val_auroc)},
+        {"loss", val.loss},
+        {"split", d.split.how},
+        {"per", o.tiles.enabled() ? "image, the maximum over its tiles" : "item"}}},
+      {"training",
+       {{"dataset", fs::path(o.dataset).filename().string()},
+        {"dataset_layout", d.dataset.layout},
+        {"items", result.train_items},
+        {"ok", d.train_counts[0]},
+        {"ng", d.train_counts[1]},
+        {"images", d.split.train.size()},
+        {"unlabelled_ng_images", d.unlabelled_ng},
+        {"options", fingerprint},
+        {"threads", threads},
+        {"best_epoch", result.best_epoch},
+        {"history", hist}}},
+      {"files", {{"weights", "weights.pt"}, {"torchscript", "model.pt"}}}};
   WriteFileAtomic(out / "model.json", meta.dump(2) + "\n");
 }
 
@@ -628,9 +643,13 @@ void TrainOptions::Check() const {
   FF_CHECK_OPTION(shift == 0.0 || tiles.enabled(), "shift",
                   "--shift moves training tiles: give --tiles too, or leave --shift out");
   FF_CHECK_OPTION(jitter >= 0.0 && jitter < 1.0, "jitter", "use [0, 1), 0 = none");
+  FF_CHECK_OPTION(normalize == "dataset" || normalize == "image", "normalize",
+                  "use dataset (a fixed mean and std) or image (each image by its own)");
   FF_CHECK_OPTION(normal_map == "auto" || normal_map == "yes" || normal_map == "no", "normal-map",
                   "use auto, yes or no");
   FF_CHECK_OPTION(val_fraction > 0.0 && val_fraction < 1.0, "val-fraction", "use (0, 1)");
+  FF_CHECK_OPTION(select == "val_loss" || select == "last", "select",
+                  "use val_loss (the lowest validation loss) or last (the final epoch)");
   FF_CHECK_OPTION(patience >= 0, "patience", "use 0 (never stop early) or more epochs");
   FF_CHECK_OPTION(precise_bn_batches >= 0, "precise-bn",
                   "use 0 (keep the running averages) or a number of batches");
@@ -643,6 +662,22 @@ void TrainOptions::Check() const {
 }
 
 TrainOptions ApplyPreset(const std::string& preset, TrainOptions o) {
+  if (preset == "cpu") {
+    // The CPU judge (docs/judge.md, "The CPU judge"): 15 epochs of 3200
+    // draws of 96-px tiles, moved by up to a quarter of their side.
+    o.arch = "resnet_small";
+    o.width = 1.0;
+    o.tiles = ParseTiles("96:64");
+    o.input_size = 96;
+    o.shift = 0.25;
+    o.jitter = 0.1;
+    o.normalize = "image";
+    o.epochs = 15;
+    o.epoch_items = 3200;
+    o.lr = 2e-3;
+    o.select = "last";
+    return o;
+  }
   if (preset == "fast") {
     o.input_size = 128;
     o.width = 0.5;
@@ -654,7 +689,7 @@ TrainOptions ApplyPreset(const std::string& preset, TrainOptions o) {
     o.width = 1.0;
     return o;
   }
-  throw Error("unknown preset '" + preset + "'", "--preset", "use fast or paper");
+  throw Error("unknown preset '" + preset + "'", "--preset", "use cpu, fast or paper");
 }
 
 TrainResult Train(const TrainOptions& opts) {
@@ -713,7 +748,7 @@ TrainResult Train(const TrainOptions& opts) {
     SaveCheckpoint(out, fingerprint, net, best, *optimizer, result, progress);
   }
 
-  // The kept model: the epoch with the lowest validation loss.
+  // The kept model (TrainOptions::select).
   CopyState(*best, *net);
   net->eval();
   const Scored val = ScoreImagesWith(net, val_loader, o.batch_size, data.split.val, data.val_tiles);

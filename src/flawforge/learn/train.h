@@ -72,10 +72,20 @@ struct TrainOptions {
   // Brightness and contrast jitter per training draw (Augment: gain log-uniform in
   // [1 / (1 + jitter), 1 + jitter], offset in +-jitter / 2); 0 = none.
   double jitter = 0.0;
+  // Input normalisation: "dataset" (fixed mean and std, ImageNet's) or
+  // "image" (each image standardised by its own mean and std, InputSpec::per_image:
+  // photos at other exposures look alike to the model). Normal maps are
+  // always normalised as vectors.
+  std::string normalize = "dataset";
   // Whether images are normal maps: "auto" (from the manifest: generator optical), "yes", "no".
   std::string normal_map = "auto";
   // Fraction of each class held out for validation when the dataset has no val split.
   double val_fraction = 0.2;
+  // Which epoch's weights are kept: "val_loss" (the lowest validation loss,
+  // with early stopping by `patience`) or "last" (the final epoch's: the
+  // learning rate has decayed to zero by then; for a validation set that says
+  // little about the test, as a synthetic one in TSTR; patience is then unused).
+  std::string select = "val_loss";
   // Stop after this many epochs without a lower validation loss (0 = never).
   int patience = 5;
   // "Precise BN": after each epoch, before validation, the batch-norm running
@@ -102,7 +112,10 @@ struct TrainOptions {
   void Check() const;
 };
 
-// Named presets; "fast": input 128 px, width 0.5, 15 epochs (CPU users).
+// Named presets: "cpu" (the CPU judge: resnet_small, 96-px tiles moved by up
+// to a quarter of their side, each image normalised by its own statistics,
+// 15 x 3200 draws, lr 2e-3, the last epoch kept); "fast": input 128 px,
+// width 0.5, 15 epochs; "paper": 200 px, width 1 (MobileNetV2 as the paper).
 // Returns `base` with the preset's values; throws flawforge::Error on an unknown name.
 TrainOptions ApplyPreset(const std::string& preset, TrainOptions base);
 
@@ -119,7 +132,7 @@ struct TrainResult {
   // False when max_epochs_this_run ended the run before training finished.
   bool finished = true;
   std::vector<EpochRecord> history;
-  // The epoch whose weights were kept (lowest validation loss), 1-based.
+  // The epoch whose weights were kept (TrainOptions::select), 1-based.
   int best_epoch = 0;
   double threshold = 0.5;
   // Validation AUROC, per image (the maximum over its tiles when tiling).

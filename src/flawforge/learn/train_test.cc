@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -135,9 +136,69 @@ TEST(Train, BadInputsAreErrors) {
   EXPECT_THROW(Train(bad), Error);
   EXPECT_THROW(ApplyPreset("slow", TrainOptions()), Error);
   EXPECT_EQ(ApplyPreset("fast", TrainOptions()).input_size, 128);
+  TrainOptions named;
+  named.dataset = "d";
+  named.output_dir = "m";
+  const TrainOptions cpu = ApplyPreset("cpu", named);
+  EXPECT_EQ(cpu.arch, "resnet_small");
+  EXPECT_EQ(TilesText(cpu.tiles), "96:64");
+  EXPECT_EQ(cpu.normalize, "image");
+  EXPECT_EQ(cpu.select, "last");
+  EXPECT_NO_THROW(cpu.Check());
+  bad = TinyOptions(dir / "colour", dir / "m5");
+  bad.normalize = "per_image";
+  EXPECT_THROW(Train(bad), Error);
+  bad.normalize = "image";
+  bad.select = "best";
+  EXPECT_THROW(Train(bad), Error);
   EXPECT_THROW(ParseThresholdRule("target_tpr"), Error);
   EXPECT_THROW(ParseThresholdRule("fixed:x"), Error);
   EXPECT_EQ(ParseThresholdRule("target_tpr:0.9").kind, "target_tpr");
+}
+
+TEST(Train, SelectLastKeepsTheFinalEpochAndImageNormalisationIsRecorded) {
+  ScratchDir dir;
+  WriteToyImageFolder(dir / "data", 12, 3, /*grey=*/true);
+  TrainOptions o = TinyOptions(dir / "data", dir / "last");
+  o.arch = "resnet_small";
+  o.width = 0.5;
+  o.select = "last";
+  o.normalize = "image";
+  o.epochs = 3;
+  o.patience = 1;  // unused with select last: all 3 epochs run
+  const TrainResult r = Train(o);
+  ASSERT_EQ(r.history.size(), 3u);
+  EXPECT_EQ(r.best_epoch, 3);
+  const auto j = nlohmann::json::parse(ReadFile(dir / "last/model.json"));
+  EXPECT_EQ(j.at("input").at("normalize"), "image");
+  EXPECT_FLOAT_EQ(j.at("input").at("std")[0].get<float>(), kImageNormScale);
+  // The weights kept are the last epoch's: resuming the checkpoint of a
+  // 2-epoch run for a third gives the same model.
+  TrainOptions d = o;
+  d.output_dir = (dir / "resumed").string();
+  d.max_epochs_this_run = 2;
+  Train(d);
+  d.max_epochs_this_run = 0;
+  d.resume = true;
+  Train(d);
+  EXPECT_TRUE(SameWeights(dir / "last", dir / "resumed"));
+  // Evaluate reads the normalisation back: scoring the training folder with
+  // the model gives the validation scores model.json was written from.
+  EvaluateOptions e;
+  e.model_dir = (dir / "last").string();
+  e.dataset = (dir / "data").string();
+  e.output_dir = (dir / "eval").string();
+  const EvaluateResult ev = Evaluate(e);
+  ASSERT_EQ(ev.items.size(), 24u);
+  const auto val = nlohmann::json::parse(ReadFile(dir / "last/val_scores.json"));
+  ASSERT_FALSE(val.empty());
+  for (const auto& v : val) {
+    const auto it = std::find_if(ev.items.begin(), ev.items.end(), [&](const auto& s) {
+      return s.path == v.at("name").get<std::string>();
+    });
+    ASSERT_NE(it, ev.items.end()) << v.dump();
+    EXPECT_NEAR(it->score, v.at("score").get<double>(), 1e-5) << v.dump();
+  }
 }
 
 TEST(Train, EpochItemsSetTheDrawsPerEpoch) {
