@@ -119,7 +119,10 @@ void AddFolder(const fs::path& root, const fs::path& dir, int label, const std::
     it.path = p.string();
     it.label = label;
     it.split = split;
-    it.name = fs::relative(p, root).generic_string();
+    // Lexically: fs::relative resolves symbolic links, and an image linked
+    // from elsewhere would get a name (and so a validation split) that
+    // depends on where its target lies.
+    it.name = p.lexically_relative(root).generic_string();
     if (label == 1 && !type.empty()) it.types = {type};
     if (!mask.empty()) it.mask_paths = {mask.string()};
     items->push_back(std::move(it));

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <set>
+
 #include <cmath>
 #include <functional>
 #include <map>
@@ -136,6 +138,28 @@ TEST(OpenDataset, ImageFolder) {
   EXPECT_EQ(ds.items[0].name, "OK/a.png");
   EXPECT_FALSE(ds.normal_map);
   EXPECT_EQ(TestItems(ds).size(), 3u);
+}
+
+TEST(OpenDataset, LinkedImagesAreNamedWhereTheyAreLinked) {
+  // The same images linked into two folders elsewhere: the same names, so
+  // the same validation split and model, wherever the folder lies.
+  ScratchDir dir;
+  WritePng(dir / "store/a.png", Solid(10));
+  WritePng(dir / "store/c.png", Solid(200));
+  for (const std::string root : {"one", "deeper/two"}) {
+    fs::create_directories(dir / root / "OK");
+    fs::create_directories(dir / root / "NG");
+    fs::create_symlink(dir / "store/a.png", dir / root / "OK/a.png");
+    fs::create_symlink(dir / "store/c.png", dir / root / "NG/c.png");
+  }
+  const Dataset one = OpenDataset((dir / "one").string());
+  const Dataset two = OpenDataset((dir / "deeper/two").string());
+  ASSERT_EQ(one.items.size(), 2u);
+  ASSERT_EQ(two.items.size(), 2u);
+  for (size_t i = 0; i < 2; ++i) EXPECT_EQ(one.items[i].name, two.items[i].name);
+  std::set<std::string> names;
+  for (const Item& it : one.items) names.insert(it.name);
+  EXPECT_EQ(names, (std::set<std::string>{"NG/c.png", "OK/a.png"}));
 }
 
 TEST(OpenDataset, ImageFolderDefectTypesAndMasksBeside) {
