@@ -29,14 +29,16 @@ struct VisibilityOptions {
   bool enabled = true;
   // Defective and good images each.
   int images_per_class = 60;
-  // Training passes (a short training: the check asks whether the defects are
-  // learnable at all, not how well a full training does).
+  // Training passes of `epoch_items` draws (a short training: the check asks
+  // whether the defects are learnable at all, not how well a full training does).
   int epochs = 4;
-  // Classifier input side, pixels (the `fast` preset's).
+  int64_t epoch_items = 800;
+  // Classifier input side, pixels, without tiles.
   int input_size = 128;
   // Judge tiles ("SIZE[:STRIDE]" at the images' own resolution, as
-  // `tstr --tiles`), or "none" for whole images resized to input_size.
-  std::string tiles = "none";
+  // `tstr --tiles`; the cpu preset's by default), or "none" for whole images
+  // resized to input_size.
+  std::string tiles = "96:64";
   int threads = 0;
   uint64_t seed = 1;
 };
@@ -69,13 +71,19 @@ double JudgeAuroc(const std::string& fitted_path, const VisibilityOptions& v) {
     }
     write(dir / "OK" / (std::to_string(i) + ".png"), ok.linear);
   }
-  learn::TrainOptions t = learn::ApplyPreset("fast", learn::TrainOptions{});
+  // The judge a user trains with (tstr --preset cpu), for fewer draws.
+  learn::TrainOptions t = learn::ApplyPreset("cpu", learn::TrainOptions{});
   t.dataset = dir.string();
   t.output_dir = (dir / "model").string();
   t.epochs = v.epochs;
+  t.epoch_items = v.epoch_items;
   t.input_size = v.input_size;
   t.tiles = learn::ParseTiles(v.tiles);
-  if (t.tiles.enabled()) t.input_size = t.tiles.size;
+  if (t.tiles.enabled()) {
+    t.input_size = t.tiles.size;
+  } else {
+    t.shift = 0.0;  // moves tiles only
+  }
   t.patience = 0;
   t.threads = v.threads;
   t.seed = v.seed;
@@ -122,9 +130,11 @@ void AddFitDefectsCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--visibility-epochs", v->epochs, "Visibility check: training passes")
       ->capture_default_str();
+  cmd->add_option("--visibility-draws", v->epoch_items, "Visibility check: training draws per pass")
+      ->capture_default_str();
   cmd->add_option("--visibility-tiles", v->tiles,
-                  "Visibility check: judge tiles SIZE[:STRIDE] at native resolution, as tstr "
-                  "--tiles (none: whole images at 128 px)")
+                  "Visibility check: the judge (tstr --preset cpu) on tiles SIZE[:STRIDE] at "
+                  "native resolution (none: whole images at 128 px)")
       ->capture_default_str();
   cmd->add_flag(
       "--keep-shading", [o](int64_t) { o->fit_shading = false; },
@@ -142,9 +152,9 @@ void AddFitDefectsCommand(CLI::App& app) {
                   c.model_type.c_str(), c.entry, c.distance_before, c.distance_after);
     }
     std::printf("wrote %s and %s\n", o->output_path.c_str(), r.report_path.c_str());
-    if (v->images_per_class < 4 || v->epochs < 1) {
-      throw Error("the visibility check needs at least 4 images per class and 1 epoch",
-                  "--visibility-images / --visibility-epochs",
+    if (v->images_per_class < 4 || v->epochs < 1 || v->epoch_items < 32) {
+      throw Error("the visibility check needs at least 4 images per class, 1 epoch and 32 draws",
+                  "--visibility-images / --visibility-epochs / --visibility-draws",
                   "raise them, or skip the check "
                   "with --no-visibility-check");
     }

@@ -37,11 +37,11 @@ TEST(FitDefectsCommand, FitsAndChecksVisibility) {
       << "version: 1\ncount: 10\n"
          "input: {builtin: {finish: cast, width: 96, height: 96}, pixel_size_um: 50}\n"
          "generator: surface\nsurface:\n  defects:\n    - {type: pit, depth_um: 10}\n";
-  const auto r =
-      RunCli({"fit-defects", (dir / "r.yaml").string(), "--real", (dir / "real").string(), "-o",
-              (dir / "out/fitted.yaml").string(), "--budget", "12", "--samples-per-type", "8",
-              "--threads", "2", "--visibility-images", "12", "--visibility-epochs", "1"},
-             dir.path());
+  const auto r = RunCli(
+      {"fit-defects", (dir / "r.yaml").string(), "--real", (dir / "real").string(), "-o",
+       (dir / "out/fitted.yaml").string(), "--budget", "12", "--samples-per-type", "8", "--threads",
+       "2", "--visibility-images", "12", "--visibility-epochs", "1", "--visibility-draws", "64"},
+      dir.path());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.out.find("Pit -> pit"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("visibility: a small judge"), std::string::npos) << r.out;
