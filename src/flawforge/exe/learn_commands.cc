@@ -210,23 +210,30 @@ void AddPretrainCommand(CLI::App& app) {
   cmd->add_option("images", o->images, "Folder (recursive) or quoted glob of good images")
       ->required();
   cmd->add_option("-o,--output", o->output_dir, "Backbone folder")->required();
-  cmd->add_option("--arch", o->arch,
-                  "Backbone: mobilenet_v2, resnet_small or resnet18 (as train's)");
-  auto* width = cmd->add_option("--width", o->width, "MobileNetV2 width multiplier");
+  auto* arch = cmd->add_option("--arch", o->arch,
+                               "Backbone: mobilenet_v2, resnet_small or resnet18 (as train's)");
+  auto* width =
+      cmd->add_option("--width", o->width, "Width multiplier (mobilenet_v2, resnet_small)");
+  auto* normalize =
+      cmd->add_option("--normalize", o->normalize,
+                      "dataset or image (as train's: each image by its own mean and std)");
   auto* input = cmd->add_option("--input-size", o->input_size, "Input side in pixels");
   cmd->add_option("--channels", o->channels, "Input channels: 1, 3, or 0 = from the images");
   auto* epochs = cmd->add_option("--epochs", o->epochs, "Passes over the images");
   cmd->add_option("--batch", o->batch_size, "Views per step");
   cmd->add_option("--lr", o->lr, "Peak AdamW learning rate");
-  cmd->add_option("--tiles", o->tile_size,
-                  "Train on random SIZE x SIZE crops at the images' resolution (0: whole-image "
-                  "crops resized)");
+  auto* tiles =
+      cmd->add_option("--tiles", o->tile_size,
+                      "Train on random SIZE x SIZE crops at the images' resolution (0: whole-image "
+                      "crops resized)");
   cmd->add_option("--clean-fraction", o->clean_fraction, "Share of views left uncorrupted");
   cmd->add_option("--seed", *seed, "Seed of weights, crops and corruptions");
   cmd->add_option("--threads", o->threads,
                   "Threads (default: all cores; results repeat for one thread count)");
   cmd->add_option("--cache-mb", o->cache_mb, "Memory for decoded images, MiB");
-  cmd->add_option("--preset", *preset, "fast (128 px, width 0.5, 40 epochs)");
+  cmd->add_option("--preset", *preset,
+                  "cpu (for train --preset cpu: resnet_small, 96-px tiles, each image "
+                  "normalised; 40 epochs) or fast (128 px, width 0.5, 40 epochs)");
   cmd->callback([=] {
     if (*seed < 0) throw Error("--seed must be >= 0", {}, "use a non-negative integer");
     o->seed = static_cast<uint64_t>(*seed);
@@ -235,6 +242,9 @@ void AddPretrainCommand(CLI::App& app) {
       if (!width->count()) o->width = p.width;
       if (!input->count()) o->input_size = p.input_size;
       if (!epochs->count()) o->epochs = p.epochs;
+      if (!arch->count()) o->arch = p.arch;
+      if (!normalize->count()) o->normalize = p.normalize;
+      if (!tiles->count()) o->tile_size = p.tile_size;
     }
     const learn::PretrainResult r = learn::Pretrain(*o);
     const learn::PretrainEpoch& last = r.history.back();

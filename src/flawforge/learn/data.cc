@@ -605,6 +605,20 @@ InputSpec MakeInputSpec(int size, int channels, bool normal_map, bool per_image)
   return s;
 }
 
+cv::Mat NormalisePerImage(const cv::Mat& image, const cv::Scalar& mean, const cv::Scalar& sd) {
+  FF_CHECK(image.depth() == CV_32F && image.channels() <= 4);
+  std::vector<cv::Mat> planes;
+  cv::split(image, planes);
+  for (size_t k = 0; k < planes.size(); ++k) {
+    const auto c = static_cast<int>(k);
+    const double a = kImageNormScale / (sd[c] + kImageStdFloor);
+    planes[k].convertTo(planes[k], CV_32F, a, 0.5 - a * mean[c]);
+  }
+  cv::Mat out;
+  cv::merge(planes, out);
+  return out;
+}
+
 cv::Mat LoadInput(const Item& item, const InputSpec& spec) {
   cv::Mat raw = image::Read(item.path);
   // Per-image statistics, of the whole image in its own units (before the crop).
@@ -640,17 +654,7 @@ cv::Mat LoadInput(const Item& item, const InputSpec& spec) {
   }
   cv::Mat f;
   raw.convertTo(f, CV_32F, scale);
-  if (spec.per_image) {
-    // v -> 0.5 + kImageNormScale * (v - m) / (s + floor), per channel.
-    std::vector<cv::Mat> planes;
-    cv::split(f, planes);
-    for (size_t k = 0; k < planes.size(); ++k) {
-      const double m = image_mean[static_cast<int>(k)] * scale;
-      const double a = kImageNormScale / (image_std[static_cast<int>(k)] * scale + kImageStdFloor);
-      planes[k].convertTo(planes[k], CV_32F, a, 0.5 - a * m);
-    }
-    cv::merge(planes, f);
-  }
+  if (spec.per_image) f = NormalisePerImage(f, image_mean * scale, image_std * scale);
   const int c = f.channels();
   cv::Mat rgb;
   if (c == 1) {

@@ -177,6 +177,11 @@ inline constexpr float kImageNormScale = 0.1f;
 // `per_image` as InputSpec::per_image (not for normal maps).
 InputSpec MakeInputSpec(int size, int channels, bool normal_map, bool per_image = false);
 
+// Per-image normalisation of a float HWC image in [0, 1] units: channel k
+// becomes 0.5 + kImageNormScale * (v - mean[k]) / (sd[k] + kImageStdFloor),
+// with `mean` and `sd` those of the whole image it was cut from (same units).
+cv::Mat NormalisePerImage(const cv::Mat& image, const cv::Scalar& mean, const cv::Scalar& sd);
+
 // Decodes `item` (8/16-bit or float, 1/3/4 channels), crops (padding by
 // mirroring where a tile's crop reaches past the image), resizes to
 // spec.size and returns float HWC in [0, 1] with spec.channels channels, RGB

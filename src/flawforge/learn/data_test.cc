@@ -2,12 +2,11 @@
 
 #include <gtest/gtest.h>
 
-#include <set>
-
 #include <cmath>
 #include <functional>
 #include <map>
 #include <opencv2/imgcodecs.hpp>
+#include <set>
 #include <tuple>
 
 #include "flawforge/dataset/manifest.h"

@@ -252,15 +252,30 @@ void Targets(const cv::Mat& changed, int grid, float* cells, float* image) {
 class ImageCache {
  public:
   ImageCache(std::vector<std::string> paths, const PretrainOptions& o, int channels)
-      : paths_(std::move(paths)), o_(o), channels_(channels), cache_(paths_.size()) {
+      : paths_(std::move(paths)),
+        o_(o),
+        channels_(channels),
+        cache_(paths_.size()),
+        mean_(paths_.size()),
+        sd_(paths_.size()) {
     left_ = o.cache_mb << 20;
   }
-  cv::Mat Get(size_t i) {
+  // The decoded image and, when `stats`, its per-channel mean and standard
+  // deviation (before any enlarging), as LoadInput's per-image normalisation.
+  cv::Mat Get(size_t i, cv::Scalar* mean = nullptr, cv::Scalar* sd = nullptr) {
     {
       std::lock_guard<std::mutex> lock(mu_);
-      if (!cache_[i].empty()) return cache_[i];
+      if (!cache_[i].empty()) {
+        if (mean != nullptr) *mean = mean_[i];
+        if (sd != nullptr) *sd = sd_[i];
+        return cache_[i];
+      }
     }
     cv::Mat img = DecodeFull(paths_[i], channels_);
+    cv::Scalar m, d;
+    cv::meanStdDev(img, m, d);
+    if (mean != nullptr) *mean = m;
+    if (sd != nullptr) *sd = d;
     const int t = o_.tile_size;
     if (t > 0 && std::min(img.cols, img.rows) < t) {
       const double f = static_cast<double>(t) / std::min(img.cols, img.rows);
@@ -271,6 +286,8 @@ class ImageCache {
     std::lock_guard<std::mutex> lock(mu_);
     if (cache_[i].empty() && left_ >= bytes) {
       cache_[i] = img;
+      mean_[i] = m;
+      sd_[i] = d;
       left_ -= bytes;
     }
     return img;
@@ -282,6 +299,7 @@ class ImageCache {
   int channels_;
   std::mutex mu_;
   std::vector<cv::Mat> cache_;
+  std::vector<cv::Scalar> mean_, sd_;
   int64_t left_ = 0;
 };
 
@@ -335,6 +353,8 @@ void PretrainOptions::Check() const {
   s.width = width;
   s.Check();
   FF_CHECK_OPTION(input_size >= 16 && input_size <= 1024, "input-size", "use 16..1024 pixels");
+  FF_CHECK_OPTION(normalize == "dataset" || normalize == "image", "normalize",
+                  "use dataset (a fixed mean and std) or image (each image by its own)");
   FF_CHECK_OPTION(channels == 0 || channels == 1 || channels == 3, "channels",
                   "use 0 (from the images), 1 or 3");
   FF_CHECK_OPTION(batch_size >= 2, "batch", "use a batch of at least 2 (batch norm)");
@@ -352,13 +372,22 @@ void PretrainOptions::Check() const {
 }
 
 PretrainOptions ApplyPretrainPreset(const std::string& preset, PretrainOptions o) {
+  if (preset == "cpu") {
+    o.arch = "resnet_small";
+    o.width = 1.0;
+    o.input_size = 96;
+    o.tile_size = 96;
+    o.normalize = "image";
+    o.epochs = 40;
+    return o;
+  }
   if (preset == "fast") {
     o.input_size = 128;
     o.width = 0.5;
     o.epochs = 40;
     return o;
   }
-  throw Error("unknown preset '" + preset + "'", "--preset", "use fast");
+  throw Error("unknown preset '" + preset + "'", "--preset", "use cpu or fast");
 }
 
 PretrainResult Pretrain(const PretrainOptions& o) {
@@ -385,7 +414,8 @@ PretrainResult Pretrain(const PretrainOptions& o) {
   spec.width = o.width;
   spec.in_channels = channels;
   spec.dropout = o.arch == "mobilenet_v2" ? 0.2 : 0.0;
-  const InputSpec input = MakeInputSpec(o.input_size, channels, /*normal_map=*/false);
+  const InputSpec input =
+      MakeInputSpec(o.input_size, channels, /*normal_map=*/false, o.normalize == "image");
   torch::manual_seed(o.seed);
   ClassifierNet net = MakeClassifier(spec);
   PretextHeads heads(net->feature_dim());
@@ -441,11 +471,16 @@ PretrainResult Pretrain(const PretrainOptions& o) {
       float* pi = image.data_ptr<float>();
       ParallelFor(pool, 0, batch, [&](int64_t b) {
         const int64_t k = step * batch + b;
-        const cv::Mat full = images.Get(static_cast<size_t>(order[static_cast<size_t>(k % n)]));
-        const View v =
+        cv::Scalar mean, sd;
+        const cv::Mat full =
+            images.Get(static_cast<size_t>(order[static_cast<size_t>(k % n)]), &mean, &sd);
+        View v =
             MakeView(full, o,
                      Rng(o.seed, MixSeed(static_cast<uint64_t>(epoch), static_cast<uint64_t>(k)),
                          kViewStream));
+        // Per-image normalisation after the corruptions (their threshold is in
+        // [0, 1] units), by the whole image's statistics as LoadInput's.
+        if (input.per_image) v.image = NormalisePerImage(v.image, mean, sd);
         ToChw(v.image, input, px + b * floats);
         Targets(v.changed, grid, pc + b * grid * grid, pi + b);
       });
@@ -536,6 +571,7 @@ PretrainResult Pretrain(const PretrainOptions& o) {
        {{"size", input.size},
         {"channels", input.channels},
         {"normal_map", input.normal_map},
+        {"normalize", input.per_image ? "image" : "dataset"},
         {"mean", input.mean},
         {"std", input.std},
         {"view", ViewText(o)},
@@ -584,6 +620,7 @@ BackboneInfo ReadBackboneInfo(const std::string& backbone_dir) {
     info.spec = ModelSpecFromJson(meta.at("model"), json_path.string());
     info.input_size = meta.at("input").at("size").get<int>();
     info.normal_map = meta.at("input").at("normal_map").get<bool>();
+    info.per_image = meta.at("input").value("normalize", std::string("dataset")) == "image";
   } catch (const json::exception& e) {
     throw Error(std::string("bad backbone description: ") + e.what(), json_path.string(),
                 "the folder was not written by flawforge pretrain, or is damaged");
@@ -591,8 +628,10 @@ BackboneInfo ReadBackboneInfo(const std::string& backbone_dir) {
   return info;
 }
 
-void InitFromBackbone(const std::string& backbone_dir, int input_size, bool normal_map,
+void InitFromBackbone(const std::string& backbone_dir, const InputSpec& input,
                       ClassifierNetImpl& net) {
+  const int input_size = input.size;
+  const bool normal_map = input.normal_map;
   const BackboneInfo b = ReadBackboneInfo(backbone_dir);
   const ModelSpec& s = net.spec();
   std::vector<std::string> differ;
@@ -618,6 +657,10 @@ void InitFromBackbone(const std::string& backbone_dir, int input_size, bool norm
     differ.push_back(std::string("normalisation for ") + (b.normal_map ? "normal maps" : "photos") +
                      " (classifier: " + (normal_map ? "normal maps" : "photos") + ")");
   }
+  if (b.per_image != input.per_image) {
+    differ.push_back(std::string("normalize ") + (b.per_image ? "image" : "dataset") +
+                     " (classifier: " + (input.per_image ? "image" : "dataset") + ")");
+  }
   const std::string json_path = (fs::path(backbone_dir) / "backbone.json").string();
   if (!differ.empty()) {
     std::string what = "the backbone does not fit the classifier: ";
@@ -625,7 +668,8 @@ void InitFromBackbone(const std::string& backbone_dir, int input_size, bool norm
     throw Error(what, json_path,
                 "train with the backbone's --arch " + b.spec.arch + " --width " +
                     num(b.spec.width) + " --input-size " + std::to_string(b.input_size) +
-                    " --channels " + std::to_string(b.spec.in_channels) +
+                    " --channels " + std::to_string(b.spec.in_channels) + " --normalize " +
+                    (b.per_image ? "image" : "dataset") +
                     ", or pretrain a backbone with the classifier's");
   }
   const std::string weights = (fs::path(backbone_dir) / "weights.pt").string();

@@ -29,16 +29,20 @@
 namespace flawforge::learn {
 
 struct ClassifierNetImpl;
+struct InputSpec;  // learn/data.h
 
 struct PretrainOptions {
   // Folder (searched recursively) or quoted glob of good images.
   std::string images;
   // Backbone folder to write.
   std::string output_dir;
-  // "mobilenet_v2" or "resnet18".
+  // "mobilenet_v2", "resnet_small" or "resnet18".
   std::string arch = "mobilenet_v2";
-  // MobileNetV2 width multiplier.
+  // Width multiplier (mobilenet_v2, resnet_small).
   double width = 1.0;
+  // Input normalisation, as TrainOptions::normalize: "dataset" or "image"
+  // (each view standardised by its whole image's mean and std).
+  std::string normalize = "dataset";
   // Square input side, pixels: the classifier's --input-size.
   int input_size = 224;
   // Input channels; 0 = from the first image (1 for grey, else 3).
@@ -71,7 +75,9 @@ struct PretrainOptions {
   void Check() const;
 };
 
-// "fast": input 128 px, width 0.5 (the judge's fast preset), 40 epochs.
+// "fast": input 128 px, width 0.5 (the judge's fast preset), 40 epochs;
+// "cpu": the judge's cpu preset (resnet_small, 96-px tiles, each image
+// normalised by its own statistics), 40 epochs.
 // Throws flawforge::Error on an unknown name.
 PretrainOptions ApplyPretrainPreset(const std::string& preset, PretrainOptions base);
 
@@ -104,6 +110,8 @@ struct BackboneInfo {
   ModelSpec spec;
   int input_size = 0;
   bool normal_map = false;
+  // Normalised per image (InputSpec::per_image).
+  bool per_image = false;
 };
 // Reads BACKBONE/backbone.json; throws flawforge::Error on a missing or bad folder.
 BackboneInfo ReadBackboneInfo(const std::string& backbone_dir);
@@ -111,9 +119,9 @@ BackboneInfo ReadBackboneInfo(const std::string& backbone_dir);
 // Copies the backbone's feature-layer parameters and batch-norm statistics
 // into `net` (its classifier head is left as it is). Throws flawforge::Error,
 // naming backbone.json and the flags that fit, when the backbone's arch,
-// width, channels, input size or normalisation differ from `net`'s
-// (`input_size`, `normal_map`), or when weights.pt does not fit.
-void InitFromBackbone(const std::string& backbone_dir, int input_size, bool normal_map,
+// width, channels, input size or normalisation differ from `net`'s and
+// `input`'s, or when weights.pt does not fit.
+void InitFromBackbone(const std::string& backbone_dir, const InputSpec& input,
                       ClassifierNetImpl& net);
 
 }  // namespace flawforge::learn

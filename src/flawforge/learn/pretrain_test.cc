@@ -94,7 +94,10 @@ TEST(Pretrain, WritesALoadableBackboneThatInitialisesTheFeatureLayersExactly) {
   torch::manual_seed(99);
   ClassifierNet net = MakeClassifier(info.spec);
   const torch::Tensor fc_before = net->fc->weight.clone();
-  InitFromBackbone((dir / "bb").string(), 32, false, *net);
+  // Normalised otherwise than the backbone was pretrained: an error.
+  EXPECT_THROW(InitFromBackbone((dir / "bb").string(), MakeInputSpec(32, 1, false, true), *net),
+               Error);
+  InitFromBackbone((dir / "bb").string(), MakeInputSpec(32, 1, false), *net);
   const auto saved = ReadBackboneWeights(dir / "bb/weights.pt", *net);
   int64_t compared = 0;
   for (const auto& p : net->named_parameters()) {
@@ -174,6 +177,32 @@ TEST(Pretrain, TrainWithBackboneAndMismatchesAreErrors) {
   bad.arch = "resnet18";
   bad.width = 1.0;
   expect_mismatch(bad, "arch");
+  bad = t;
+  bad.normalize = "image";
+  expect_mismatch(bad, "normalize");
+
+  // The CPU judge's pair: a resnet_small backbone normalised per image, and a
+  // classifier trained from it the same way.
+  PretrainOptions cpu = TinyPretrain(dir / "good", dir / "bb_cpu");
+  cpu.arch = "resnet_small";
+  cpu.width = 0.5;
+  cpu.normalize = "image";
+  Pretrain(cpu);
+  EXPECT_EQ(
+      nlohmann::json::parse(ReadFile(dir / "bb_cpu/backbone.json")).at("input").at("normalize"),
+      "image");
+  EXPECT_TRUE(ReadBackboneInfo((dir / "bb_cpu").string()).per_image);
+  TrainOptions tc = t;
+  tc.output_dir = (dir / "model_cpu").string();
+  tc.backbone = (dir / "bb_cpu").string();
+  tc.arch = "resnet_small";
+  tc.width = 0.5;
+  tc.normalize = "image";
+  EXPECT_NO_THROW(Train(tc));
+  const PretrainOptions preset = ApplyPretrainPreset("cpu", PretrainOptions());
+  EXPECT_EQ(preset.arch, "resnet_small");
+  EXPECT_EQ(preset.tile_size, 96);
+  EXPECT_EQ(preset.normalize, "image");
 
   // Not a backbone: a missing folder, a classifier's model folder, a damaged file.
   bad = t;

@@ -704,7 +704,7 @@ TrainResult Train(const TrainOptions& opts) {
   torch::manual_seed(o.seed);
   ClassifierNet net = MakeClassifier(data.spec);
   if (!o.backbone.empty()) {
-    InitFromBackbone(o.backbone, data.input.size, data.input.normal_map, *net);
+    InitFromBackbone(o.backbone, data.input, *net);
   }
   ClassifierNet best(data.spec);
   CopyState(*net, *best);
