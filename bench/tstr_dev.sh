@@ -11,6 +11,7 @@
 #   SEEDS     training seeds (default "0 1 2")
 #   SOURCES   training data: fitted exemplar example draem cutpaste real50 (default all)
 #   JUDGES    cpu (--preset cpu: resnet_small on 96-px tiles, each image normalised)
+#             cpu_backbone (cpu from a backbone: pretrain --preset cpu on the good photos)
 #             fixed (whole image at 128 px) tiles (--tiles 128:96) backbone (tiles + pretrained)
 #             shift (tiles, training tiles moved and brightness-jittered: --shift 0.25 --jitter 0.2)
 #   COUNT     synthetic samples per generator (default 1200; half defect-free where the
@@ -142,7 +143,12 @@ PY
   esac
 done
 
-# --- the pretrained backbone (good photos of the generation split only) ---
+# --- the pretrained backbones (good photos of the generation split only) ---
+if [[ " $JUDGES " == *" cpu_backbone "* ]] && [ ! -f "$W/backbone_cpu/backbone.json" ]; then
+  t0=$(date +%s)
+  "$FF" pretrain "$W/split/photos" -o "$W/backbone_cpu" --preset cpu --threads "$THREADS" --seed 0
+  echo "pretrain (cpu): $(($(date +%s) - t0)) s"
+fi
 if [[ " $JUDGES " == *" backbone "* ]] && [ ! -f "$W/backbone/backbone.json" ]; then
   t0=$(date +%s)
   "$FF" pretrain "$W/split/photos" -o "$W/backbone" --preset fast --tiles 128 \
@@ -160,6 +166,7 @@ for src in $SOURCES; do
     case $judge in
       # The CPU judge (docs/judge.md): its own preset, not TRAIN's.
       cpu) jflags=(--preset cpu); train=() ;;
+      cpu_backbone) jflags=(--preset cpu --backbone "$W/backbone_cpu"); train=() ;;
       fixed) jflags=() ;;
       # 15 epochs of 1000 balanced draws: as many images seen as the fixed judge.
       tiles) jflags=(--tiles 128:96 --epoch-items 1000) ;;
