@@ -320,7 +320,9 @@ TEST(Generate, FullDiskKeepsCommittedSamplesAndResumes) {
 TEST(Generate, KilledRunResumesToIdenticalOutput) {
   ScratchDir dir;
   std::string text = kRecipe;
-  text.replace(text.find("test_discs: {"), 13, "test_discs: {sleep_ms: 40, ");
+  // Slow enough samples (24 x 150 ms on 2 threads) that the kill below lands
+  // mid-run even when a loaded machine delays this process's polling.
+  text.replace(text.find("test_discs: {"), 13, "test_discs: {sleep_ms: 150, ");
   const auto recipe = WriteRecipe(dir, text);
   RunGenerate(Options(recipe, dir / "clean", 2));
   const pid_t child = fork();
