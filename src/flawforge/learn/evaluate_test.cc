@@ -125,6 +125,43 @@ void WriteTiledToy(const fs::path& root, int per_type, uint64_t seed) {
   }
 }
 
+TEST(Evaluate, CpuPresetSetsTheCpuJudgeAndExplicitFlagsWin) {
+  ScratchDir dir;
+  WriteTiledToy(dir / "train", 4, 1);
+  const std::vector<std::string> base = {"train",         (dir / "train").string(),
+                                         "--preset",      "cpu",
+                                         "--epochs",      "1",
+                                         "--epoch-items", "32",
+                                         "--batch",       "16",
+                                         "--threads",     "1",
+                                         "--width",       "0.5"};
+  auto run = [&](const std::string& out, std::vector<std::string> extra) {
+    std::vector<std::string> args = base;
+    args.insert(args.end(), {"-o", (dir / out).string()});
+    args.insert(args.end(), extra.begin(), extra.end());
+    const testing::CliResult r = testing::RunCli(args, dir.path());
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    return nlohmann::json::parse(ReadFile(dir / out / "model.json"));
+  };
+  const auto cpu = run("cpu", {});
+  EXPECT_EQ(cpu.at("model").at("arch"), "resnet_small");
+  EXPECT_EQ(cpu.at("model").at("width"), 0.5);  // given: wins over the preset's 1.0
+  EXPECT_EQ(cpu.at("tiles").at("size"), 96);
+  EXPECT_EQ(cpu.at("tiles").at("stride"), 64);
+  EXPECT_EQ(cpu.at("input").at("size"), 96);
+  EXPECT_EQ(cpu.at("input").at("normalize"), "image");
+  const auto& opts = cpu.at("training").at("options");
+  EXPECT_EQ(opts.at("select"), "last");
+  EXPECT_EQ(opts.at("shift"), 0.25);
+  EXPECT_EQ(opts.at("epoch_items"), 32);  // given
+  EXPECT_EQ(opts.at("lr"), 2e-3);
+  // --tiles none: whole images, and the preset's tile shift goes with the tiles.
+  const auto whole = run("whole", {"--tiles", "none", "--normalize", "dataset"});
+  EXPECT_TRUE(whole.at("tiles").is_null());
+  EXPECT_FALSE(whole.at("training").at("options").contains("shift"));
+  EXPECT_EQ(whole.at("input").at("normalize"), "dataset");
+}
+
 TEST(Evaluate, TilesScoreAnImageByItsMostSuspiciousTile) {
   ScratchDir dir;
   WriteTiledToy(dir / "train", 10, 1);
