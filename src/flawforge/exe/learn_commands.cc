@@ -13,6 +13,12 @@
 namespace flawforge::exe {
 namespace {
 
+// Sets `field` to a preset's `value` unless the user gave its flag.
+template <typename T>
+void PresetUnlessGiven(const CLI::Option* flag, T& field, const T& value) {
+  if (flag->count() == 0) field = value;
+}
+
 // The training flags shared by train and tstr. Returns a function that, after
 // parsing, applies --preset to the flags the user did not give.
 std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
@@ -82,18 +88,18 @@ std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
     if (!tiles->empty()) o->tiles = learn::ParseTiles(*tiles);
     if (!preset->empty()) {
       const learn::TrainOptions p = learn::ApplyPreset(*preset, *o);
-      if (!width->count()) o->width = p.width;
-      if (!input->count()) o->input_size = p.input_size;
-      if (!epochs->count()) o->epochs = p.epochs;
-      if (!batch->count()) o->batch_size = p.batch_size;
-      if (!arch->count()) o->arch = p.arch;
-      if (!lr->count()) o->lr = p.lr;
-      if (!shift->count()) o->shift = p.shift;
-      if (!jitter->count()) o->jitter = p.jitter;
-      if (!select->count()) o->select = p.select;
-      if (!normalize->count()) o->normalize = p.normalize;
-      if (!epoch_items->count()) o->epoch_items = p.epoch_items;
-      if (!tiles_opt->count()) o->tiles = p.tiles;
+      PresetUnlessGiven(width, o->width, p.width);
+      PresetUnlessGiven(input, o->input_size, p.input_size);
+      PresetUnlessGiven(epochs, o->epochs, p.epochs);
+      PresetUnlessGiven(batch, o->batch_size, p.batch_size);
+      PresetUnlessGiven(arch, o->arch, p.arch);
+      PresetUnlessGiven(lr, o->lr, p.lr);
+      PresetUnlessGiven(shift, o->shift, p.shift);
+      PresetUnlessGiven(jitter, o->jitter, p.jitter);
+      PresetUnlessGiven(select, o->select, p.select);
+      PresetUnlessGiven(normalize, o->normalize, p.normalize);
+      PresetUnlessGiven(epoch_items, o->epoch_items, p.epoch_items);
+      PresetUnlessGiven(tiles_opt, o->tiles, p.tiles);
       // A moved tile needs tiles: --tiles none turns the preset's shift off too.
       if (!o->tiles.enabled() && !shift->count()) o->shift = 0.0;
     }
@@ -239,12 +245,12 @@ void AddPretrainCommand(CLI::App& app) {
     o->seed = static_cast<uint64_t>(*seed);
     if (!preset->empty()) {
       const learn::PretrainOptions p = learn::ApplyPretrainPreset(*preset, *o);
-      if (!width->count()) o->width = p.width;
-      if (!input->count()) o->input_size = p.input_size;
-      if (!epochs->count()) o->epochs = p.epochs;
-      if (!arch->count()) o->arch = p.arch;
-      if (!normalize->count()) o->normalize = p.normalize;
-      if (!tiles->count()) o->tile_size = p.tile_size;
+      PresetUnlessGiven(width, o->width, p.width);
+      PresetUnlessGiven(input, o->input_size, p.input_size);
+      PresetUnlessGiven(epochs, o->epochs, p.epochs);
+      PresetUnlessGiven(arch, o->arch, p.arch);
+      PresetUnlessGiven(normalize, o->normalize, p.normalize);
+      PresetUnlessGiven(tiles, o->tile_size, p.tile_size);
     }
     const learn::PretrainResult r = learn::Pretrain(*o);
     const learn::PretrainEpoch& last = r.history.back();
