@@ -22,6 +22,7 @@ endif()
 option(FF_WERROR "Treat warnings as errors (on in CI)" OFF)
 option(FF_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(FF_BUILD_BENCH "Build the benchmarks in bench/" ON)
+set(FF_TEST_OPT "-O1" CACHE STRING "Optimisation of the test sources (the library keeps -O2)")
 
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
