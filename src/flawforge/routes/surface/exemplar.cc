@@ -2,7 +2,8 @@
 // set into the good photos. A factory has a few real defect photos with masks;
 // rather than painting something like them, this model moves them: each
 // instance takes one real defect with the pixels around it, flips and scales
-// it, matches its brightness to the place it goes (the ratio of the surface
+// it (a defect that crossed its photo from border to border is stretched to
+// cross the new one), matches its brightness to the place it goes (the ratio of the surface
 // around it there and in its own photo), and blends it in over a soft seam.
 // A defect that touches its photo's border (a chip, a ragged edge of a part
 // that fills the photo) is set against the same border of the new photo, so
@@ -140,8 +141,20 @@ class ExemplarModel : public DefectModel {
       std::swap(top, bottom);
     }
 
-    // Where it goes: centred on ctx.center_px, or against the borders it touched.
+    // An exemplar that ran from border to border of its photo (a band across
+    // the part) spans this photo the same way: stretched along that axis to
+    // its side, so that no seam of the band ends inside the part.
     const cv::Size img = ctx.image_size;
+    const bool span_x = left && right && pixels.cols != img.width;
+    const bool span_y = top && bottom && pixels.rows != img.height;
+    if (span_x || span_y) {
+      const cv::Size size(span_x ? img.width : pixels.cols, span_y ? img.height : pixels.rows);
+      cv::resize(pixels, pixels, size, 0, 0, cv::INTER_LINEAR);
+      cv::resize(mask, mask, size, 0, 0, cv::INTER_LINEAR);
+      mask = mask > 127;
+    }
+
+    // Where it goes: centred on ctx.center_px, or against the borders it touched.
     cv::Point tl(static_cast<int>(std::lround(ctx.center_px.x - 0.5 * pixels.cols)),
                  static_cast<int>(std::lround(ctx.center_px.y - 0.5 * pixels.rows)));
     const bool edge_x = left || right, edge_y = top || bottom;
@@ -199,8 +212,9 @@ class ExemplarModel : public DefectModel {
       replacement.convertTo(replacement, ctx.image->type());
     }
     inst.replacement = replacement;
-    inst.params = {{"exemplar", ex.name}, {"scale", scale}, {"hflip", hflip},
-                   {"vflip", vflip},      {"gain", gain},   {"edge", edge_x || edge_y}};
+    inst.params = {{"exemplar", ex.name},     {"scale", scale}, {"hflip", hflip},
+                   {"vflip", vflip},          {"gain", gain},   {"edge", edge_x || edge_y},
+                   {"span", span_x || span_y}};
     return inst;
   }
 

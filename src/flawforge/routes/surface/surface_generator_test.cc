@@ -501,6 +501,39 @@ TEST(SurfaceGeneratorTest, ExemplarExampleMovesRealDefectsWithTheirMasks) {
   EXPECT_EQ(types.size(), 5u);  // the records carry each entry's `name`
 }
 
+// A real defect that crossed its photo from border to border (a band of
+// uneven finish across a tile) crosses every new photo, whatever its width:
+// no end of the band inside the part.
+TEST(SurfaceGeneratorTest, ExemplarAcrossItsPhotoSpansTheNewOne) {
+  testing::ScratchDir dir;
+  WriteStreakyTiles(dir / "photos", 3, 5);  // 220 px wide
+  std::filesystem::create_directories(dir / "real" / "Uneven");
+  cv::Mat img(120, 150, CV_8UC1, cv::Scalar(150)), mask(120, 150, CV_8UC1, cv::Scalar(0));
+  img(cv::Rect(0, 0, 150, 40)).setTo(90);
+  mask(cv::Rect(0, 0, 150, 40)).setTo(255);
+  image::Write((dir / "real" / "Uneven" / "a.jpg").string(), img);
+  image::Write((dir / "real" / "Uneven" / "a.png").string(), mask);
+  std::ofstream(dir / "r.yaml") << "version: 1\ncount: 6\ninput: {images: photos}\n"
+                                   "generator: surface\nsurface:\n  defects:\n"
+                                   "    - {type: exemplar, real: real}\n";
+  const pipeline::Plan plan = pipeline::BuildPlan(recipe::LoadRecipe((dir / "r.yaml").string()));
+  int spans = 0;
+  for (int64_t index = 0; index < 6; ++index) {
+    const dataset::Sample s = plan.generator->Generate(index);
+    for (size_t i = 0; i < s.masks.size(); ++i) {
+      const cv::Rect box = cv::boundingRect(s.masks[i]);
+      EXPECT_EQ(box.x, 0) << index;
+      EXPECT_EQ(box.br().x, s.image.cols) << index;
+      // Against the top or (flipped) the bottom border, 40 px high, scaled.
+      EXPECT_TRUE(box.y == 0 || box.br().y == s.image.rows) << index << " " << box;
+      EXPECT_LE(box.height, 60) << index;
+      EXPECT_EQ(s.defects[i].params.value("span", false), true) << index;
+      spans += 1;
+    }
+  }
+  EXPECT_GE(spans, 3);
+}
+
 TEST(SurfaceGeneratorTest, ExemplarErrorsNameTheKey) {
   testing::ScratchDir dir;
   WriteStreakyTiles(dir / "photos", 1, 3);
