@@ -1,8 +1,8 @@
 # Route 1 with the user's own real defects as exemplars: each defect entry
 # takes the real defects of one type (photos with masks, as `fit-defects
 # --real` reads them), cuts them out along their masks with a few pixels
-# around, flips and scales them, matches their brightness to where they go and
-# blends them into the good photos. Breaks and frays touch the tile's border in
+# around, flips them (at their own scale: resampling would smooth their grain),
+# matches their brightness to where they go and blends them into the good photos. Breaks and frays touch the tile's border in
 # their photos and are set against a border again. Half the samples stay
 # defect-free, so the good photos alone give a balanced OK/NG dataset.
 #

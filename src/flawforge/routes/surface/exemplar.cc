@@ -28,8 +28,10 @@ struct ExemplarOptions {
   std::string real;
   // Which of its types to take (the <type> folder names); empty = every type.
   std::vector<std::string> real_types;
-  // Size factor of an instance (1 = as photographed).
-  recipe::Distribution scale = recipe::Distribution::Uniform(0.85, 1.2);
+  // Size factor of an instance (1 = as photographed). 1 by default: resampling
+  // smooths the photo's grain and noise inside the defect, a cue that a judge
+  // learns and that no real defect carries (docs/realism.md measured it).
+  recipe::Distribution scale = recipe::Distribution::Constant(1.0);
   // Mirror instances left-right and top-bottom at random (half of each).
   bool flip = true;
   // Width of the seam over which the exemplar blends into the photo, pixels.
@@ -130,14 +132,21 @@ class ExemplarModel : public DefectModel {
       mask = mask > 127;
     }
     bool left = ex.left, right = ex.right, top = ex.top, bottom = ex.bottom;
+    // Flipped into new buffers: at scale 1 `pixels` and `mask` still share
+    // the exemplar's, which every draw (on every thread) reads.
+    auto flip = [](cv::Mat& m, int axis) {
+      cv::Mat flipped;
+      cv::flip(m, flipped, axis);
+      m = flipped;
+    };
     if (hflip) {
-      cv::flip(pixels, pixels, 1);
-      cv::flip(mask, mask, 1);
+      flip(pixels, 1);
+      flip(mask, 1);
       std::swap(left, right);
     }
     if (vflip) {
-      cv::flip(pixels, pixels, 0);
-      cv::flip(mask, mask, 0);
+      flip(pixels, 0);
+      flip(mask, 0);
       std::swap(top, bottom);
     }
 
