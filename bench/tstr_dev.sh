@@ -137,6 +137,15 @@ PY
       make_dataset draem "$W/draem.yaml" ;;
     cutpaste)
       recipe_from_example "$ROOT/examples/cutpaste_baseline.yaml" "$W/cutpaste.yaml"
+      # The example makes every sample anomalous (CutPaste's self-supervised
+      # task); here half stay defect-free like the other sources, so the
+      # judge has OK images to learn from.
+      "$PY" - "$W/cutpaste.yaml" <<'PY'
+import sys, yaml
+r = yaml.safe_load(open(sys.argv[1]))
+r["cutpaste"]["anomaly_probability"] = 0.5
+yaml.safe_dump(r, open(sys.argv[1], "w"), sort_keys=False)
+PY
       make_dataset cutpaste "$W/cutpaste.yaml" ;;
     real50) ;;
     *) echo "tstr_dev: unknown source $src" >&2; exit 2 ;;

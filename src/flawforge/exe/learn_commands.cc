@@ -62,7 +62,7 @@ std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {
       "--precise-bn", o->precise_bn_batches,
       "Batch-norm statistics recomputed on N training batches after each epoch (0: off)");
   cmd->add_option("--threshold-rule", *rule,
-                  "Threshold on validation: max_f1, target_tpr:0.9 or fixed:0.5");
+                  "Threshold on validation: max_f1, target_tpr:0.9, target_fpr:0.05 or fixed:0.5");
   cmd->add_option("--cache-mb", o->cache_mb, "Memory for decoded training images, MiB");
   auto* epoch_items = cmd->add_option(
       "--epoch-items", o->epoch_items,
@@ -167,8 +167,11 @@ void AddEvaluateCommand(CLI::App& app) {
   cmd->add_option("dataset", o->dataset, "Test dataset (its test split if it has one)")->required();
   cmd->add_option("-o,--output", o->output_dir, "Output folder")->required();
   cmd->add_option("--threshold-rule", o->threshold_rule,
-                  "max_f1 or target_tpr:0.9 (on the model's validation scores), fixed:0.5; "
-                  "default: the model's threshold");
+                  "max_f1, target_tpr:0.9 or target_fpr:0.05 (on the model's validation scores, "
+                  "or on --calibrate's photos), fixed:0.5; default: the model's threshold");
+  cmd->add_option("--calibrate", o->calibrate,
+                  "Good photos (folder or quoted glob), kept out of training and testing, to set "
+                  "the threshold on (default rule target_fpr:0.05)");
   cmd->add_option("--normal-map", o->normal_map, "auto, yes or no");
   cmd->add_option("--tiles", o->tiles,
                   "SIZE[:STRIDE] or none; default: as the model was trained (model.json)");
@@ -195,6 +198,12 @@ void AddTstrCommand(CLI::App& app) {
   cmd->add_option("-o,--output", o->output_dir, "Output folder (model/, metrics.json, report.html)")
       ->required();
   cmd->add_option("--protocol", o->protocol, "tstr or trts");
+  cmd->add_option("--calibrate", o->calibrate,
+                  "Good photos (folder or quoted glob), kept out of training and testing, to set "
+                  "the test's threshold on instead of the synthetic validation split");
+  cmd->add_option("--calibrate-rule", o->calibrate_rule,
+                  "The rule applied to --calibrate's scores: target_fpr:0.05 (default) or "
+                  "fixed:VALUE");
   auto finish = AddTrainFlags(cmd, &o->train);
   cmd->callback([o, finish] {
     finish();

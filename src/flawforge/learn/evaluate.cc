@@ -8,11 +8,13 @@
 #include <cstdlib>
 #include <nlohmann/json.hpp>
 #include <numeric>
+#include <set>
 
 #include "flawforge/learn/data.h"
 #include "flawforge/learn/models.h"
 #include "flawforge/learn/train.h"
 #include "flawforge/learn/train_internal.h"
+#include "flawforge/metrics/compare.h"
 #include "flawforge/report/report.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
@@ -135,7 +137,55 @@ std::vector<double> ScoreWithModel(LoadedModel& m, const std::vector<Item>& imag
 struct ChosenThreshold {
   double value = 0.5;
   std::string rule_text;
+  // With --calibrate: how many good photos set it and the share of them
+  // flagged at it; calibration_images 0 otherwise.
+  int64_t calibration_images = 0;
+  double calibration_fpr = 0.0;
 };
+
+// The threshold set on good photos held out from training and testing
+// (`o.calibrate`): the rule (target_fpr:0.05 unless given; rules that need NG
+// items are refused) applied to their scores. Refuses photos that are also
+// test items: a threshold set on the test set would flatter every figure.
+ChosenThreshold CalibrateThreshold(const EvaluateOptions& o, LoadedModel& m,
+                                   const TileOptions& tiles, const std::vector<Item>& test) {
+  const metrics::ThresholdRule rule =
+      ParseThresholdRule(o.threshold_rule.empty() ? "target_fpr:0.05" : o.threshold_rule);
+  if (rule.kind == "max_f1" || rule.kind == "target_tpr") {
+    throw Error("the threshold rule " + RuleText(rule) + " needs defect images, but the " +
+                    "calibration photos are all good",
+                o.calibrate,
+                "use --threshold-rule target_fpr:0.05 (or fixed:VALUE) with --calibrate");
+  }
+  const metrics::ImageSet set = metrics::ListImages(o.calibrate);
+  std::set<std::string> test_files;
+  std::error_code ec;
+  for (const auto& it : test) test_files.insert(fs::weakly_canonical(it.path, ec).string());
+  std::vector<Item> good;
+  for (size_t k = 0; k < set.paths.size(); ++k) {
+    if (test_files.count(fs::weakly_canonical(set.paths[k], ec).string()) != 0) {
+      throw Error("the calibration photo " + set.relative[k] + " is also a test image", o.calibrate,
+                  "calibrate on good photos kept out of both the training data and the test set");
+    }
+    Item it;
+    it.path = set.paths[k];
+    it.name = set.relative[k];
+    good.push_back(std::move(it));
+  }
+  const std::vector<double> scores =
+      ScoreWithModel(m, good, tiles, o.threads, o.batch_size, nullptr);
+  std::vector<metrics::ScoredItem> scored(scores.size());
+  for (size_t k = 0; k < scores.size(); ++k) scored[k].score = scores[k];
+  ChosenThreshold t;
+  t.value = metrics::SelectThreshold(scored, rule);
+  t.calibration_images = static_cast<int64_t>(scores.size());
+  const auto flagged =
+      std::count_if(scores.begin(), scores.end(), [&](double v) { return v >= t.value; });
+  t.calibration_fpr = static_cast<double>(flagged) / static_cast<double>(scores.size());
+  t.rule_text = RuleText(rule) + " on " + std::to_string(scores.size()) + " good photos (" +
+                fs::path(o.calibrate).filename().string() + ")";
+  return t;
+}
 
 // The model's threshold, or `o.threshold_rule`'s: fixed, or re-selected on
 // the model's validation scores (val_scores.json).
@@ -188,6 +238,10 @@ void WriteMetricsJson(const EvaluationRun& run, const EvaluateResult& result,
   mj["validation_auroc"] =
       meta.contains("validation") ? meta["validation"].value("auroc", json()) : json(nullptr);
   mj["warnings"] = result.warnings;
+  if (run.threshold.calibration_images > 0) {
+    mj["calibration"] = {{"images", run.threshold.calibration_images},
+                         {"fpr_at_threshold", run.threshold.calibration_fpr}};
+  }
   WriteFileAtomic(path, mj.dump(2) + "\n");
 }
 
@@ -270,15 +324,15 @@ metrics::ThresholdRule ParseThresholdRule(const std::string& text) {
     r.value = std::strtod(v.c_str(), &end);
     if (v.empty() || end == nullptr || *end != '\0') {
       throw Error("bad threshold rule value '" + v + "'", "--threshold-rule",
-                  "use max_f1, target_tpr:0.9 or fixed:0.5");
+                  "use max_f1, target_tpr:0.9, target_fpr:0.05 or fixed:0.5");
     }
   } else if (r.kind != "max_f1") {
     throw Error("the threshold rule '" + text + "' needs a value", "--threshold-rule",
-                "use max_f1, target_tpr:0.9 or fixed:0.5");
+                "use max_f1, target_tpr:0.9, target_fpr:0.05 or fixed:0.5");
   }
-  if (r.kind != "max_f1" && r.kind != "target_tpr" && r.kind != "fixed") {
+  if (r.kind != "max_f1" && r.kind != "target_tpr" && r.kind != "target_fpr" && r.kind != "fixed") {
     throw Error("unknown threshold rule '" + r.kind + "'", "--threshold-rule",
-                "use max_f1, target_tpr:0.9 or fixed:0.5");
+                "use max_f1, target_tpr:0.9, target_fpr:0.05 or fixed:0.5");
   }
   r.Check();
   return r;
@@ -322,7 +376,14 @@ EvaluateResult Evaluate(const EvaluateOptions& o) {
   for (const auto& w : m.meta.value("warnings", json::array())) {
     result.warnings.push_back(w.get<std::string>());
   }
-  const EvaluationRun run{o, m, ds, items, tiles, n_tiles, ChooseThreshold(o, m.meta)};
+  const EvaluationRun run{
+      o,
+      m,
+      ds,
+      items,
+      tiles,
+      n_tiles,
+      o.calibrate.empty() ? ChooseThreshold(o, m.meta) : CalibrateThreshold(o, m, tiles, items)};
   const std::vector<double> edges = o.depth_edges_um.empty() ? ds.depth_edges_um : o.depth_edges_um;
   result.report = metrics::EvaluateScores(result.items, run.threshold.value, edges);
   result.report.threshold_rule = run.threshold.rule_text;

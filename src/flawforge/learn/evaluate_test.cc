@@ -10,6 +10,7 @@
 #include "flawforge/learn/learn_testing.h"
 #include "flawforge/learn/models.h"
 #include "flawforge/learn/train.h"
+#include "flawforge/metrics/classification.h"
 #include "flawforge/metrics/visibility.h"
 #include "flawforge/testing/cli_runner.h"
 #include "flawforge/testing/test_util.h"
@@ -61,6 +62,44 @@ TEST(Evaluate, EndToEndSeparableToyDataset) {
   e.output_dir = (dir / "eval2").string();
   EXPECT_DOUBLE_EQ(Evaluate(e).report.threshold, 0.999999);
 
+  // A threshold set on held-out good photos (--calibrate): the lowest that
+  // flags at most 5 % of them, whatever the validation split chose.
+  WriteToyImageFolder(dir / "calib", 20, 7);
+  e.threshold_rule.clear();
+  e.calibrate = (dir / "calib" / "OK").string();
+  e.output_dir = (dir / "eval_calibrated").string();
+  const EvaluateResult calibrated = Evaluate(e);
+  std::vector<Item> good;
+  for (int i = 0; i < 20; ++i) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "%03d.png", i);
+    Item it;
+    it.path = (dir / "calib" / "OK" / name).string();
+    it.name = name;
+    good.push_back(it);
+  }
+  const std::vector<double> good_scores = ScoreImages(e.model_dir, good, "", 1);
+  std::vector<metrics::ScoredItem> good_items(good_scores.size());
+  for (size_t k = 0; k < good_scores.size(); ++k) good_items[k].score = good_scores[k];
+  metrics::ThresholdRule fpr5;
+  fpr5.kind = "target_fpr";
+  fpr5.value = 0.05;
+  EXPECT_DOUBLE_EQ(calibrated.report.threshold, metrics::SelectThreshold(good_items, fpr5));
+  const auto mc = nlohmann::json::parse(ReadFile(dir / "eval_calibrated/metrics.json"));
+  EXPECT_EQ(mc.at("calibration").at("images").get<int64_t>(), 20);
+  EXPECT_LE(mc.at("calibration").at("fpr_at_threshold").get<double>(), 0.05);
+  EXPECT_NE(mc.at("threshold_rule").get<std::string>().find("target_fpr:0.05 on 20 good photos"),
+            std::string::npos)
+      << mc.at("threshold_rule");
+  // Test images as calibration photos, and a rule that needs defects, are refused.
+  e.calibrate = (dir / "test" / "OK").string();
+  EXPECT_THROW(Evaluate(e), Error);
+  e.calibrate = (dir / "calib" / "OK").string();
+  e.threshold_rule = "max_f1";
+  EXPECT_THROW(Evaluate(e), Error);
+  e.calibrate.clear();
+  e.threshold_rule.clear();
+
   // The TorchScript export gives the C++ model's outputs.
   ClassifierNet net = LoadNet(dir / "model");
   torch::jit::Module ts = torch::jit::load((dir / "model/model.pt").string());
@@ -82,6 +121,14 @@ TEST(Evaluate, EndToEndSeparableToyDataset) {
       dir.path());
   EXPECT_EQ(ok.exit_code, 0) << ok.err;
   EXPECT_TRUE(fs::exists(dir / "cli/metrics.json"));
+  const testing::CliResult calibrated_cli =
+      testing::RunCli({"evaluate", (dir / "model").string(), (dir / "test").string(), "-o",
+                       (dir / "cli_calibrated").string(), "--threads", "1", "--calibrate",
+                       (dir / "calib" / "OK").string(), "--threshold-rule", "target_fpr:0.1"},
+                      dir.path());
+  EXPECT_EQ(calibrated_cli.exit_code, 0) << calibrated_cli.err;
+  const auto mcli = nlohmann::json::parse(ReadFile(dir / "cli_calibrated/metrics.json"));
+  EXPECT_LE(mcli.at("calibration").at("fpr_at_threshold").get<double>(), 0.1);
   const testing::CliResult no_model = testing::RunCli(
       {"evaluate", (dir / "test").string(), (dir / "test").string(), "-o", (dir / "x").string()},
       dir.path());

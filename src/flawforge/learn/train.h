@@ -158,8 +158,15 @@ struct EvaluateOptions {
   // Output folder for metrics.json, report.html and scores.csv.
   std::string output_dir;
   // Threshold: empty = the model's (chosen on validation at training time);
-  // "max_f1", "target_tpr:0.9" re-select on the model's validation scores; "fixed:0.5".
+  // "max_f1", "target_tpr:0.9", "target_fpr:0.05" re-select on the model's
+  // validation scores (or on `calibrate`'s photos); "fixed:0.5".
   std::string threshold_rule;
+  // Good photos (a folder, recursive, or a glob) held out from training and
+  // testing, on which the threshold is set: the rule (default
+  // target_fpr:0.05) applied to their scores. A threshold chosen on synthetic
+  // validation data need not transfer to real photos; the good photos of the
+  // part a user has plenty of. Empty = the model's or `threshold_rule`'s.
+  std::string calibrate;
   // Normal maps: "auto" (as the model was trained), "yes", "no".
   std::string normal_map = "auto";
   // Tiling: empty = as the model was trained (model.json), "none" = whole
@@ -194,7 +201,7 @@ EvaluateResult Evaluate(const EvaluateOptions& o);
 std::vector<double> ScoreImages(const std::string& model_dir, const std::vector<Item>& images,
                                 const std::string& tiles, int threads);
 
-// Parses "max_f1", "target_tpr:0.9" or "fixed:0.5"; throws flawforge::Error.
+// Parses "max_f1", "target_tpr:0.9", "target_fpr:0.05" or "fixed:0.5"; throws flawforge::Error.
 metrics::ThresholdRule ParseThresholdRule(const std::string& text);
 
 struct TstrOptions {
@@ -205,6 +212,11 @@ struct TstrOptions {
   std::string protocol = "tstr";
   // Training settings (dataset and output_dir are filled in).
   TrainOptions train;
+  // Good photos to set the test's threshold on (EvaluateOptions::calibrate;
+  // its rule: calibrate_rule, default target_fpr:0.05); empty = the threshold
+  // chosen on the training set's validation split.
+  std::string calibrate;
+  std::string calibrate_rule;
   void Check() const;
 };
 

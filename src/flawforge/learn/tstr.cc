@@ -12,6 +12,9 @@ void TstrOptions::Check() const {
   FF_CHECK_OPTION(!real.empty(), "real", "name the real dataset (--real)");
   FF_CHECK_OPTION(!output_dir.empty(), "output", "name the output folder (-o)");
   FF_CHECK_OPTION(protocol == "tstr" || protocol == "trts", "protocol", "use tstr or trts");
+  FF_CHECK_OPTION(calibrate_rule.empty() || !calibrate.empty(), "calibrate-rule",
+                  "give --calibrate DIR (good photos) for the rule to apply to");
+  if (!calibrate_rule.empty()) ParseThresholdRule(calibrate_rule);
 }
 
 TstrResult RunTstr(const TstrOptions& o) {
@@ -30,10 +33,13 @@ TstrResult RunTstr(const TstrOptions& o) {
   e.threads = t.threads;
   e.title = tstr ? "TSTR: trained on synthetic, tested on real"
                  : "TRTS: trained on real, tested on synthetic";
+  e.calibrate = o.calibrate;
+  e.threshold_rule = o.calibrate.empty() ? std::string() : o.calibrate_rule;
   e.provenance = {{"protocol", o.protocol},
                   {"trained on", t.dataset},
-                  {"threshold", train_internal::RuleText(t.threshold_rule) +
-                                    " on the training set's validation"}};
+                  {"threshold", o.calibrate.empty() ? train_internal::RuleText(t.threshold_rule) +
+                                                          " on the training set's validation"
+                                                    : "set on the good photos in " + o.calibrate}};
   r.evaluate = Evaluate(e);
   return r;
 }

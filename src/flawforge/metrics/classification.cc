@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numeric>
 
 #include "flawforge/util/error.h"
@@ -141,11 +142,15 @@ void ThresholdRule::Check() const {
   if (kind == "target_tpr") {
     FF_CHECK_OPTION(value > 0.0 && value <= 1.0, "threshold.value",
                     "for target_tpr give the TPR to reach, in (0, 1], e.g. 0.95");
+  } else if (kind == "target_fpr") {
+    FF_CHECK_OPTION(value >= 0.0 && value < 1.0, "threshold.value",
+                    "for target_fpr give the largest share of OK items to flag, in [0, 1), "
+                    "e.g. 0.05");
   } else if (kind == "fixed") {
     FF_CHECK_OPTION(std::isfinite(value), "threshold.value", "give a finite score threshold");
   } else if (kind != "max_f1") {
     throw Error("unknown threshold rule '" + kind + "'", {},
-                "use one of: target_tpr, max_f1, fixed")
+                "use one of: target_tpr, target_fpr, max_f1, fixed")
         .WithField("threshold.kind");
   }
 }
@@ -154,6 +159,22 @@ double SelectThreshold(const std::vector<ScoredItem>& items, const ThresholdRule
   rule.Check();
   if (rule.kind == "fixed") return rule.value;
   const BinaryCounts c = CountsByThreshold(items);
+  if (rule.kind == "target_fpr") {
+    if (c.fps.empty() || c.fps.back() == 0) {
+      throw Error("cannot choose a threshold by target_fpr: the set has no OK item", {},
+                  "give good (OK) images to set the threshold on");
+    }
+    // Thresholds decrease along c, FPR increases: the last within the target
+    // is the lowest. If even the highest score of an OK item flags too many,
+    // the threshold goes just above it (nothing is flagged).
+    const int64_t neg = c.fps.back();
+    double best = std::nextafter(c.thresholds.front(), std::numeric_limits<double>::infinity());
+    for (size_t i = 0; i < c.fps.size(); ++i) {
+      if (Ratio(c.fps[i], neg) > rule.value) break;
+      best = c.thresholds[i];
+    }
+    return best;
+  }
   if (c.tps.empty() || c.tps.back() == 0) {
     throw Error("cannot choose a threshold by " + rule.kind + ": the set has no NG item", {},
                 "use a validation split with NG items, or threshold kind 'fixed'");

@@ -64,8 +64,10 @@ double AveragePrecision(const std::vector<ScoredItem>& items);
 
 // How the operating threshold is chosen (on a validation split).
 struct ThresholdRule {
-  // "target_tpr" (the highest threshold reaching `value` TPR), "max_f1", or
-  // "fixed" (threshold = value).
+  // "target_tpr" (the highest threshold reaching `value` TPR), "target_fpr"
+  // (the lowest threshold at which at most `value` of the OK items score at
+  // or above it: needs no NG item, so good photos alone can set it),
+  // "max_f1", or "fixed" (threshold = value).
   std::string kind = "max_f1";
   double value = 0.95;
   // Throws flawforge::Error naming the bad field.

@@ -122,6 +122,40 @@ TEST(Classification, ThresholdRules) {
   }
 }
 
+// target_fpr needs only OK items: the lowest threshold flagging at most that
+// share of them (predicted NG at score >= threshold).
+TEST(Classification, TargetFprOnGoodItemsAlone) {
+  std::vector<std::pair<double, int>> pairs;
+  for (int i = 1; i <= 20; ++i) pairs.emplace_back(0.05 * i, 0);  // 0.05 .. 1.0
+  const std::vector<ScoredItem> ok = Items(pairs);
+  ThresholdRule rule;
+  rule.kind = "target_fpr";
+  rule.value = 0.1;  // at most 2 of 20 at or above
+  const double t = SelectThreshold(ok, rule);
+  EXPECT_DOUBLE_EQ(t, 0.95);
+  int64_t flagged = 0;
+  for (const auto& it : ok) flagged += it.score >= t ? 1 : 0;
+  EXPECT_EQ(flagged, 2);
+  rule.value = 0.12;  // 2.4 of 20: still 2
+  EXPECT_DOUBLE_EQ(SelectThreshold(ok, rule), 0.95);
+  // Ties: three OK items at the top score flag 3 of 20 (15 %) together, so a
+  // 10 % target puts the threshold just above them.
+  std::vector<ScoredItem> ties = ok;
+  ties[17].score = ties[18].score = ties[19].score = 1.0;
+  rule.value = 0.1;
+  const double above = SelectThreshold(ties, rule);
+  EXPECT_GT(above, 1.0);
+  EXPECT_LT(above, 1.0 + 1e-12);
+  // NG items do not move it.
+  pairs.emplace_back(0.99, 1);
+  pairs.emplace_back(0.02, 1);
+  const std::vector<ScoredItem> mixed = Items(pairs);
+  EXPECT_DOUBLE_EQ(SelectThreshold(mixed, rule), 0.95);
+  EXPECT_THROW(SelectThreshold(Items({{0.3, 1}}), rule), Error);  // no OK item
+  rule.value = 1.0;
+  EXPECT_THROW(rule.Check(), Error);
+}
+
 TEST(Classification, TprByDepthBin) {
   std::vector<ScoredItem> items = Items({{0.9, 1}, {0.2, 1}, {0.6, 1}, {0.7, 1}, {0.8, 0}});
   items[0].depth_um = 25;  // bin [20, inf), detected
