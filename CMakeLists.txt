@@ -24,6 +24,17 @@ option(FF_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(FF_BUILD_BENCH "Build the benchmarks in bench/" ON)
 set(FF_TEST_OPT "-O1" CACHE STRING "Optimisation of the test sources (the library keeps -O2)")
 
+# GNU gold links the test executables (each takes the whole library) about
+# five times faster than the default BFD linker; it comes with binutils.
+option(FF_GOLD "Link with GNU gold (-fuse-ld=gold) when the toolchain has it" ON)
+if(FF_GOLD)
+  include(CheckLinkerFlag)
+  check_linker_flag(CXX "-fuse-ld=gold" FF_HAVE_GOLD)
+  if(FF_HAVE_GOLD)
+    add_link_options(-fuse-ld=gold)
+  endif()
+endif()
+
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
   set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})

@@ -57,6 +57,11 @@ TEST(Cli, HelpAndExitCodes) {
   }
   EXPECT_EQ(RunCli({}, dir.path()).exit_code, 2);
   EXPECT_EQ(RunCli({"frobnicate"}, dir.path()).exit_code, 2);
+  // A mistyped command is named, with the nearest one (after global flags too).
+  r = RunCli({"-q", "genrate", "x.yaml"}, dir.path());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("unknown command 'genrate'"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("did you mean 'generate'"), std::string::npos) << r.err;
   r = RunCli({"generate", Recipe(), "-o", (dir / "o").string(), "--shard", "3/2"}, dir.path());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("shard"), std::string::npos) << r.err;

@@ -1,12 +1,16 @@
 // flawforge: synthetic defect images for visual-inspection AI.
 //
 // Exit codes: 0 success, 2 user error (bad recipe, input, arguments), 1 internal error.
+#include <algorithm>
 #include <cstdio>
 #include <exception>
+#include <string>
+#include <vector>
 
 #include "flawforge/exe/commands.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/log.h"
+#include "flawforge/util/registry.h"
 #include "flawforge/version.h"
 
 int main(int argc, char** argv) {
@@ -41,6 +45,23 @@ int main(int argc, char** argv) {
   flawforge::exe::AddFitBrdfCommand(app);
   flawforge::exe::AddFitMaterialCommand(app);
   flawforge::exe::AddFitDefectsCommand(app);
+  // A first word that names no command: say which, and the nearest command
+  // (CLI11 alone reports only that a subcommand is required).
+  std::vector<std::string> commands;
+  for (const CLI::App* sub : app.get_subcommands([](CLI::App*) { return true; })) {
+    commands.push_back(sub->get_name());
+  }
+  for (int i = 1; i < argc; ++i) {
+    const std::string word = argv[i];
+    if (word.empty() || word[0] == '-') continue;
+    if (std::find(commands.begin(), commands.end(), word) == commands.end()) {
+      const flawforge::Error e =
+          flawforge::UnknownNameError("command", word, commands, "the command line", "");
+      std::fprintf(stderr, "%s\n", e.Format().c_str());
+      return 2;
+    }
+    break;
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

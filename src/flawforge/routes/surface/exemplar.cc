@@ -29,8 +29,8 @@ struct ExemplarOptions {
   // Which of its types to take (the <type> folder names); empty = every type.
   std::vector<std::string> real_types;
   // Size factor of an instance (1 = as photographed). 1 by default: resampling
-  // smooths the photo's grain and noise inside the defect, a cue that a judge
-  // learns and that no real defect carries (docs/realism.md measured it).
+  // smooths the photo's grain and noise inside the defect, a cue a judge can
+  // learn and that no real defect carries (docs/realism.md).
   recipe::Distribution scale = recipe::Distribution::Constant(1.0);
   // Mirror instances left-right and top-bottom at random (half of each).
   bool flip = true;
