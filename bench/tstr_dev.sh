@@ -18,6 +18,10 @@
 #             generator allows)
 #   TRAIN     extra flags for every tstr run but the cpu judge's (default "--preset fast")
 #   THREADS   threads (default: all cores)
+#   CALIB     good photos held out of the 380 generation photos (the last CALIB by
+#             name) to set each run's threshold on (tstr --calibrate; default 0: the
+#             threshold of the synthetic validation split). It changes the generation
+#             photos, so use another OUT than runs without it.
 #   BUILD_DIR the build (default build/)
 #
 # The split: good tiles sorted by name; the first 380 are the "photos of good
@@ -36,6 +40,7 @@ JUDGES=${JUDGES:-cpu fixed tiles backbone}
 COUNT=${COUNT:-1200}
 TRAIN=${TRAIN:---preset fast}
 THREADS=${THREADS:-$(nproc)}
+CALIB=${CALIB:-0}
 PY=/usr/bin/python3
 [ -x "$PY" ] || PY=python3
 
@@ -53,10 +58,13 @@ mkdir -p "$W"
 rm -rf "$W/split"
 mkdir -p "$W/split/photos" "$W/split/test/OK" "$W/split/real50/OK" "$W/split/real50/NG"
 mapfile -t good < <(find "$DATA/good" -maxdepth 1 -name '*.jpg' | sort)
+mkdir -p "$W/split/calib"
 for i in "${!good[@]}"; do
-  if [ "$i" -lt 380 ]; then
+  if [ "$i" -lt $((380 - CALIB)) ]; then
     ln -s "${good[$i]}" "$W/split/photos/"
     ln -s "${good[$i]}" "$W/split/real50/OK/"
+  elif [ "$i" -lt 380 ]; then
+    ln -s "${good[$i]}" "$W/split/calib/"
   else
     ln -s "${good[$i]}" "$W/split/test/OK/"
   fi
@@ -188,8 +196,10 @@ for src in $SOURCES; do
       mkdir -p "$OUT/runs"
       if [ -f "$run/metrics.json" ]; then continue; fi
       t0=$(date +%s)
+      calib=()
+      [ "$CALIB" -eq 0 ] || calib=(--calibrate "$W/split/calib")
       "$FF" -q tstr --synthetic "$data" --real "$W/split/test" -o "$run" "${train[@]}" \
-        "${jflags[@]}" --seed "$seed" --threads "$THREADS" >"$run.log" 2>&1 ||
+        "${jflags[@]}" "${calib[@]}" --seed "$seed" --threads "$THREADS" >"$run.log" 2>&1 ||
         { echo "tstr failed: $run.log" >&2; tail -5 "$run.log" >&2; continue; }
       echo "$src $judge seed $seed: $(($(date +%s) - t0)) s"
     done
@@ -221,8 +231,8 @@ def ms(v):
     if not v: return "–"
     if len(v) == 1: return f"{v[0]:.3f} (1 seed)"
     return f"{statistics.mean(v):.3f} ± {statistics.stdev(v):.3f}"
-lines = ["| training data | judge | seeds | AUROC on real | TPR at FPR 5 % | per-type AUROC (mean) |",
-         "|---|---|---|---|---|---|"]
+lines = ["| training data | judge | seeds | AUROC on real | TPR at FPR 5 % | TPR / FPR at the run's threshold | per-type AUROC (mean) |",
+         "|---|---|---|---|---|---|---|"]
 for (src, judge), rs in sorted(runs.items()):
     per = {}
     for _, _, j in rs:
@@ -230,7 +240,10 @@ for (src, judge), rs in sorted(runs.items()):
             if isinstance(v, dict) and "auroc" in v:
                 per.setdefault(t, []).append(v["auroc"])
     pt = ", ".join(f"{t} {statistics.mean(v):.2f}" for t, v in sorted(per.items()))
-    lines.append(f"| {src} | {judge} | {len(rs)} | {ms([r[0] for r in rs])} | {ms([r[1] for r in rs])} | {pt} |")
+    at = f"{statistics.mean(r[2]['tpr'] for r in rs):.2f} / {statistics.mean(r[2]['fpr'] for r in rs):.2f}"
+    if any("calibration" in r[2] for r in rs):
+        at += " (calibrated)"
+    lines.append(f"| {src} | {judge} | {len(rs)} | {ms([r[0] for r in rs])} | {ms([r[1] for r in rs])} | {at} | {pt} |")
 table = "\n".join(lines)
 open(os.path.join(out, "table.md"), "w").write(table + "\n")
 print(table)
