@@ -222,7 +222,8 @@ def tpr_at_fpr(path, fpr=0.05):
 runs = {}
 for m in sorted(glob.glob(os.path.join(out, "runs", "*", "metrics.json"))):
     name = os.path.basename(os.path.dirname(m))
-    src, judge, seed = name.rsplit("_", 2)
+    src, rest = name.split("_", 1)        # sources have no "_"; judges may (cpu_backbone)
+    judge, seed = rest.rsplit("_", 1)
     j = json.load(open(m))
     sc = os.path.join(os.path.dirname(m), "scores.csv")
     runs.setdefault((src, judge), []).append((j["auroc"], tpr_at_fpr(sc) if os.path.exists(sc) else float("nan"), j))
