@@ -315,6 +315,7 @@ void WriteReport(const EvaluationRun& run, const EvaluateResult& result, const f
 }  // namespace
 
 metrics::ThresholdRule ParseThresholdRule(const std::string& text) {
+  static const char* const kFix = "use max_f1, target_tpr:0.9, target_fpr:0.05 or fixed:0.5";
   metrics::ThresholdRule r;
   const auto colon = text.find(':');
   r.kind = text.substr(0, colon);
@@ -323,16 +324,13 @@ metrics::ThresholdRule ParseThresholdRule(const std::string& text) {
     char* end = nullptr;
     r.value = std::strtod(v.c_str(), &end);
     if (v.empty() || end == nullptr || *end != '\0') {
-      throw Error("bad threshold rule value '" + v + "'", "--threshold-rule",
-                  "use max_f1, target_tpr:0.9, target_fpr:0.05 or fixed:0.5");
+      throw Error("bad threshold rule value '" + v + "'", "--threshold-rule", kFix);
     }
   } else if (r.kind != "max_f1") {
-    throw Error("the threshold rule '" + text + "' needs a value", "--threshold-rule",
-                "use max_f1, target_tpr:0.9, target_fpr:0.05 or fixed:0.5");
+    throw Error("the threshold rule '" + text + "' needs a value", "--threshold-rule", kFix);
   }
   if (r.kind != "max_f1" && r.kind != "target_tpr" && r.kind != "target_fpr" && r.kind != "fixed") {
-    throw Error("unknown threshold rule '" + r.kind + "'", "--threshold-rule",
-                "use max_f1, target_tpr:0.9, target_fpr:0.05 or fixed:0.5");
+    throw Error("unknown threshold rule '" + r.kind + "'", "--threshold-rule", kFix);
   }
   r.Check();
   return r;
@@ -376,14 +374,9 @@ EvaluateResult Evaluate(const EvaluateOptions& o) {
   for (const auto& w : m.meta.value("warnings", json::array())) {
     result.warnings.push_back(w.get<std::string>());
   }
-  const EvaluationRun run{
-      o,
-      m,
-      ds,
-      items,
-      tiles,
-      n_tiles,
-      o.calibrate.empty() ? ChooseThreshold(o, m.meta) : CalibrateThreshold(o, m, tiles, items)};
+  const ChosenThreshold threshold =
+      o.calibrate.empty() ? ChooseThreshold(o, m.meta) : CalibrateThreshold(o, m, tiles, items);
+  const EvaluationRun run{o, m, ds, items, tiles, n_tiles, threshold};
   const std::vector<double> edges = o.depth_edges_um.empty() ? ds.depth_edges_um : o.depth_edges_um;
   result.report = metrics::EvaluateScores(result.items, run.threshold.value, edges);
   result.report.threshold_rule = run.threshold.rule_text;

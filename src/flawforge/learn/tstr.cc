@@ -34,7 +34,7 @@ TstrResult RunTstr(const TstrOptions& o) {
   e.title = tstr ? "TSTR: trained on synthetic, tested on real"
                  : "TRTS: trained on real, tested on synthetic";
   e.calibrate = o.calibrate;
-  e.threshold_rule = o.calibrate.empty() ? std::string() : o.calibrate_rule;
+  e.threshold_rule = o.calibrate_rule;  // empty unless --calibrate (Check)
   e.provenance = {{"protocol", o.protocol},
                   {"trained on", t.dataset},
                   {"threshold", o.calibrate.empty() ? train_internal::RuleText(t.threshold_rule) +

@@ -157,6 +157,7 @@ class ExemplarModel : public DefectModel {
     const bool span_x = left && right && pixels.cols != img.width;
     const bool span_y = top && bottom && pixels.rows != img.height;
     if (span_x || span_y) {
+      // The size changes, so resize writes new buffers, not the shared ones.
       const cv::Size size(span_x ? img.width : pixels.cols, span_y ? img.height : pixels.rows);
       cv::resize(pixels, pixels, size, 0, 0, cv::INTER_LINEAR);
       cv::resize(mask, mask, size, 0, 0, cv::INTER_LINEAR);
