@@ -18,6 +18,10 @@
 #             generator allows)
 #   TRAIN     extra flags for every tstr run but the cpu judge's (default "--preset fast")
 #   THREADS   threads (default: all cores)
+#   EXEMPLAR_SET  a YAML mapping merged into each exemplar entry of the
+#             exemplar source, e.g. '{blend: alpha}' (default: the example's)
+#   SURFACE_SET   a YAML mapping merged into its surface section, e.g.
+#             '{decoy_fraction: 0}'
 #   CALIB     good photos held out of the 380 generation photos (the last CALIB by
 #             name) to set each run's threshold on (tstr --calibrate; default 0: the
 #             threshold of the synthetic validation split). It changes the generation
@@ -131,12 +135,14 @@ for src in $SOURCES; do
     exemplar)
       recipe_from_example "$ROOT/examples/magnetic_tile_exemplar.yaml" "$W/exemplar.yaml"
       # The exemplars are the user's few real defects: few_shot.txt only.
-      "$PY" - "$W/exemplar.yaml" "$DATA/few_shot.txt" <<'PY'
+      "$PY" - "$W/exemplar.yaml" "$DATA/few_shot.txt" "${EXEMPLAR_SET:-}" "${SURFACE_SET:-}" <<'PY'
 import sys, yaml
 r = yaml.safe_load(open(sys.argv[1]))
 for d in r["surface"]["defects"]:
     if d.get("type") == "exemplar":
         d["real"] = sys.argv[2]
+        d.update(yaml.safe_load(sys.argv[3]) or {})
+r["surface"].update(yaml.safe_load(sys.argv[4]) or {})
 yaml.safe_dump(r, open(sys.argv[1], "w"), sort_keys=False)
 PY
       make_dataset exemplar "$W/exemplar.yaml" ;;

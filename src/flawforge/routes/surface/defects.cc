@@ -253,6 +253,11 @@ cv::Mat BackgroundFill(const DefectContext& ctx, const cv::Rect& window, double 
   return fill;
 }
 
+DefectInstance DefectModel::DrawDecoy(const DefectContext& /*ctx*/, Rng& /*rng*/) const {
+  FF_CHECK_MSG(false, "this defect type draws no decoys");
+  return {};
+}
+
 void DropFaint(cv::Mat& coverage) {
   FF_CHECK(coverage.type() == CV_32FC1);
   for (int y = 0; y < coverage.rows; ++y) {

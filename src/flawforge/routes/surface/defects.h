@@ -102,6 +102,14 @@ class DefectModel {
   virtual const TintOptions* tint() const { return nullptr; }
   // Where this type's instances are centred.
   virtual Placement placement() const { return Placement::kSurface; }
+  // Whether the model draws decoys (DrawDecoy): models that move pixels
+  // into the photo. A decoy is the model's cut and blend with nothing
+  // defective inside (the photo's own surface from elsewhere); the generator
+  // puts decoys on defect-free samples (surface.decoy_fraction), so that a
+  // judge cannot take the seam of a moved defect for the defect.
+  virtual bool makes_decoys() const { return false; }
+  // Draws one decoy; only called when makes_decoys().
+  virtual DefectInstance DrawDecoy(const DefectContext& ctx, Rng& rng) const;
 };
 
 // Builds a model from its recipe item; reads every key it uses and runs its

@@ -16,6 +16,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "flawforge/dataset/real_defects.h"
+#include "flawforge/image/poisson.h"
 #include "flawforge/routes/surface/defects.h"
 #include "flawforge/util/error.h"
 
@@ -39,6 +40,11 @@ struct ExemplarOptions {
   // Pixels of the exemplar's own photo kept around its mask (context that
   // blends across the seam), pixels.
   int margin_px = 4;
+  // How the exemplar meets the photo: "alpha" (a soft seam of feather_px
+  // where exemplar and photo mix) or "poisson" (seamless cloning,
+  // image/poisson.h: the exemplar's gradients over its mask and feather_px of
+  // its own surroundings, meeting the photo without a step).
+  std::string blend = "alpha";
   // Brightness matching: "ratio" (scale by the ratio of the surrounding
   // surface here and in its photo) or "none".
   std::string match = "ratio";
@@ -51,6 +57,7 @@ struct ExemplarOptions {
     FF_CHECK_OPTION(feather_px >= 0 && feather_px <= 50, "feather_px", "use 0..50 pixels");
     FF_CHECK_OPTION(margin_px >= 0 && margin_px <= 100, "margin_px", "use 0..100 pixels");
     FF_CHECK_OPTION(match == "ratio" || match == "none", "match", "use ratio or none");
+    FF_CHECK_OPTION(blend == "alpha" || blend == "poisson", "blend", "use alpha or poisson");
     FF_CHECK_OPTION(border_px >= 0 && border_px <= 50, "border_px", "use 0..50 pixels");
   }
 };
@@ -109,25 +116,91 @@ Exemplar CutOut(const dataset::RealDefect& d, const ExemplarOptions& o) {
   return e;
 }
 
+// The pixels of `image` in `rect`, which may reach past the image: the parts
+// outside are the image mirrored at its border.
+cv::Mat CropReflected(const cv::Mat& image, const cv::Rect& rect) {
+  const cv::Rect whole(0, 0, image.cols, image.rows);
+  const cv::Rect inside = rect & whole;
+  if (inside == rect) return image(rect).clone();
+  cv::Mat out;
+  if (inside.empty()) {
+    // Entirely outside (a window larger than this photo, placed against a
+    // far border): the photo resized to the window, still its own surface.
+    cv::resize(image, out, rect.size(), 0, 0, cv::INTER_LINEAR);
+    return out;
+  }
+  const int left = inside.x - rect.x, top = inside.y - rect.y;
+  const int right = rect.br().x - inside.br().x, bottom = rect.br().y - inside.br().y;
+  cv::copyMakeBorder(image(inside), out, top, bottom, left, right, cv::BORDER_REFLECT_101);
+  return out;
+}
+
 class ExemplarModel : public DefectModel {
  public:
   ExemplarModel(ExemplarOptions options, std::vector<Exemplar> exemplars)
       : o_(std::move(options)), exemplars_(std::move(exemplars)) {}
 
   DefectInstance Draw(const DefectContext& ctx, Rng& rng) const override {
+    const Placed p = Place(ctx, rng);
+    return Blend(ctx, p, p.pixels, p.ex->ring_mean);
+  }
+
+  // A decoy: an exemplar's mask, flips and seam with the photo's own surface
+  // from another place inside, so that a judge sees seams on good images too.
+  bool makes_decoys() const override { return true; }
+  DefectInstance DrawDecoy(const DefectContext& ctx, Rng& rng) const override {
+    FF_CHECK_MSG(ctx.image != nullptr, "an exemplar decoy needs the photo");
+    const Placed p = Place(ctx, rng);
+    const cv::Size img = ctx.image_size;
+    const cv::Size w = p.window.size();
+    // Where the surface comes from: anywhere the window fits, but at the same
+    // border for an edge exemplar (the outline looks like itself there).
+    cv::Point from(static_cast<int>(
+                       rng.UniformInt(static_cast<uint64_t>(std::max(1, img.width - w.width + 1)))),
+                   static_cast<int>(rng.UniformInt(
+                       static_cast<uint64_t>(std::max(1, img.height - w.height + 1)))));
+    if (p.left || p.right) from.x = p.window.x;
+    if (p.top || p.bottom) from.y = p.window.y;
+    cv::Mat content = CropReflected(*ctx.image, cv::Rect(from, w));
+    if (p.hflip) cv::flip(content, content, 1);
+    if (p.vflip) cv::flip(content, content, 0);
+    if (from == p.window.tl() && !p.hflip && !p.vflip) cv::flip(content, content, -1);
+    cv::Mat content_grey = content;
+    if (content.channels() != 1) cv::cvtColor(content, content_grey, cv::COLOR_BGR2GRAY);
+    DefectInstance inst = Blend(ctx, p, content, MeanWhere(content_grey, ~p.mask, 0.5));
+    inst.params["from"] = {from.x, from.y};
+    return inst;
+  }
+
+ private:
+  // An exemplar drawn and set into the new photo: its pixels and mask after
+  // the flips, scaling and stretching, and where they go.
+  struct Placed {
+    const Exemplar* ex = nullptr;
+    cv::Mat pixels, mask;
+    cv::Rect window;
+    double scale = 1.0;
+    bool hflip = false, vflip = false;
+    bool left = false, right = false, top = false, bottom = false;
+    bool span = false;
+  };
+
+  Placed Place(const DefectContext& ctx, Rng& rng) const {
+    Placed p;
     const size_t pick = rng.UniformInt(exemplars_.size());
-    const Exemplar& ex = exemplars_[pick];
-    const double scale = o_.scale.Sample(rng);
+    p.ex = &exemplars_[pick];
+    const Exemplar& ex = *p.ex;
+    p.scale = o_.scale.Sample(rng);
     const uint32_t bits = rng.NextU32();
-    const bool hflip = o_.flip && (bits & 1u) != 0;
-    const bool vflip = o_.flip && (bits & 2u) != 0;
+    p.hflip = o_.flip && (bits & 1u) != 0;
+    p.vflip = o_.flip && (bits & 2u) != 0;
     const double along = rng.Uniform();
 
     cv::Mat pixels = ex.pixels, mask = ex.mask;
-    if (scale != 1.0) {
-      const cv::Size size(std::max(1, static_cast<int>(std::lround(pixels.cols * scale))),
-                          std::max(1, static_cast<int>(std::lround(pixels.rows * scale))));
-      cv::resize(ex.pixels, pixels, size, 0, 0, scale < 1.0 ? cv::INTER_AREA : cv::INTER_LINEAR);
+    if (p.scale != 1.0) {
+      const cv::Size size(std::max(1, static_cast<int>(std::lround(pixels.cols * p.scale))),
+                          std::max(1, static_cast<int>(std::lround(pixels.rows * p.scale))));
+      cv::resize(ex.pixels, pixels, size, 0, 0, p.scale < 1.0 ? cv::INTER_AREA : cv::INTER_LINEAR);
       cv::resize(ex.mask, mask, size, 0, 0, cv::INTER_LINEAR);
       mask = mask > 127;
     }
@@ -139,12 +212,12 @@ class ExemplarModel : public DefectModel {
       cv::flip(m, flipped, axis);
       m = flipped;
     };
-    if (hflip) {
+    if (p.hflip) {
       flip(pixels, 1);
       flip(mask, 1);
       std::swap(left, right);
     }
-    if (vflip) {
+    if (p.vflip) {
       flip(pixels, 0);
       flip(mask, 0);
       std::swap(top, bottom);
@@ -182,37 +255,65 @@ class ExemplarModel : public DefectModel {
       if (top) tl.y = 0;
       if (bottom) tl.y = img.height - pixels.rows;
     }
+    p.pixels = pixels;
+    p.mask = mask;
+    p.window = cv::Rect(tl, pixels.size());
+    p.left = left;
+    p.right = right;
+    p.top = top;
+    p.bottom = bottom;
+    p.span = span_x || span_y;
+    return p;
+  }
 
+  // `content` (the window's size) blended into the photo along the placed
+  // mask; `content_around` is the mean of the surface around the mask in the
+  // photo the content comes from.
+  DefectInstance Blend(const DefectContext& ctx, const Placed& p, const cv::Mat& content,
+                       double content_around) const {
+    const cv::Size img = ctx.image_size;
     DefectInstance inst;
-    inst.window = cv::Rect(tl, pixels.size());
-    // Coverage: 1 on the mask, falling to 0 over the seam outside it.
+    inst.window = p.window;
+    const bool poisson = o_.blend == "poisson" && ctx.image != nullptr;
+    const int reach = static_cast<int>(std::ceil(o_.feather_px));
     cv::Mat cover;
-    mask.convertTo(cover, CV_32F, 1.0 / 255.0);
-    if (o_.feather_px > 0) {
-      const int reach = static_cast<int>(std::ceil(o_.feather_px));
-      cv::Mat dist;
-      cv::distanceTransform(~mask, dist, cv::DIST_L2, 3);
-      cv::Mat seam = 1.0 - dist / static_cast<float>(o_.feather_px + 1.0);
-      seam = cv::max(seam, 0.0);
-      seam.setTo(0.0f, dist > static_cast<float>(reach));
-      cover = cv::max(cover, seam);
+    if (poisson) {
+      // Poisson: the mask and a seam of the exemplar's own surroundings are
+      // solved (below); the coverage is 1 over them.
+      cv::Mat region = p.mask;
+      if (reach > 0) {
+        cv::dilate(
+            p.mask, region,
+            cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * reach + 1, 2 * reach + 1)));
+      }
+      region.convertTo(cover, CV_32F, 1.0 / 255.0);
+    } else {
+      // Coverage: 1 on the mask, falling to 0 over the seam outside it.
+      p.mask.convertTo(cover, CV_32F, 1.0 / 255.0);
+      if (o_.feather_px > 0) {
+        cv::Mat dist;
+        cv::distanceTransform(~p.mask, dist, cv::DIST_L2, 3);
+        cv::Mat seam = 1.0 - dist / static_cast<float>(o_.feather_px + 1.0);
+        seam = cv::max(seam, 0.0);
+        seam.setTo(0.0f, dist > static_cast<float>(reach));
+        cover = cv::max(cover, seam);
+      }
+      DropFaint(cover);
     }
-    DropFaint(cover);
-    inst.coverage = cover;
 
-    // Brightness: the surface around the window here against around the defect there.
+    // Brightness: the surface around the window here against around the content there.
     double gain = 1.0;
-    if (o_.match == "ratio" && ctx.image != nullptr && ex.ring_mean > 1e-4) {
-      const cv::Rect inside = inst.window & cv::Rect(cv::Point(0, 0), img);
+    const cv::Rect inside = inst.window & cv::Rect(cv::Point(0, 0), img);
+    if (o_.match == "ratio" && ctx.image != nullptr && content_around > 1e-4) {
       if (!inside.empty()) {
         const cv::Mat here = (*ctx.image)(inside);
         const cv::Mat covered = cover(inside - inst.window.tl()) > 0.0f;
-        const double around = MeanWhere(here, ~covered, MeanWhere(here, covered, ex.ring_mean));
-        gain = std::clamp(around / ex.ring_mean, 0.5, 2.0);
+        const double around = MeanWhere(here, ~covered, MeanWhere(here, covered, content_around));
+        gain = std::clamp(around / content_around, 0.5, 2.0);
       }
     }
     cv::Mat replacement;
-    pixels.convertTo(replacement, pixels.type(), gain);
+    content.convertTo(replacement, content.type(), gain);
     replacement = cv::min(cv::max(replacement, 0.0), 1.0);
     if (ctx.image != nullptr && replacement.channels() != ctx.image->channels()) {
       cv::cvtColor(replacement, replacement,
@@ -221,14 +322,32 @@ class ExemplarModel : public DefectModel {
     if (ctx.image != nullptr && replacement.type() != ctx.image->type()) {
       replacement.convertTo(replacement, ctx.image->type());
     }
+    if (poisson && !inside.empty()) {
+      // Solved over the part of the window inside the photo. The region keeps
+      // one pixel off the window's sides inside the photo, so that each of its
+      // pixels has its neighbours in the window; at the photo's border it is free.
+      const cv::Rect local = inside - inst.window.tl();
+      cv::Mat region = cover(local) > 0.0f;
+      if (inside.x > 0) region.col(0).setTo(0);
+      if (inside.y > 0) region.row(0).setTo(0);
+      if (inside.br().x < img.width) region.col(region.cols - 1).setTo(0);
+      if (inside.br().y < img.height) region.row(region.rows - 1).setTo(0);
+      cv::Mat cloned = image::PoissonClone(replacement(local), (*ctx.image)(inside), region);
+      cloned = cv::min(cv::max(cloned, 0.0), 1.0);
+      cloned.copyTo(replacement(local));
+      cover.setTo(0.0f);
+      region.convertTo(cover(local), CV_32F, 1.0 / 255.0);
+    }
+    inst.coverage = cover;
     inst.replacement = replacement;
-    inst.params = {{"exemplar", ex.name},     {"scale", scale}, {"hflip", hflip},
-                   {"vflip", vflip},          {"gain", gain},   {"edge", edge_x || edge_y},
-                   {"span", span_x || span_y}};
+    inst.params = {{"exemplar", p.ex->name}, {"scale", p.scale},
+                   {"hflip", p.hflip},       {"vflip", p.vflip},
+                   {"gain", gain},           {"edge", p.left || p.right || p.top || p.bottom},
+                   {"span", p.span}};
+    if (poisson) inst.params["blend"] = "poisson";
     return inst;
   }
 
- private:
   ExemplarOptions o_;
   std::vector<Exemplar> exemplars_;
 };
@@ -242,6 +361,7 @@ std::unique_ptr<DefectModel> MakeExemplarModel(const recipe::Dict& dict) {
   o.feather_px = dict.GetDouble("feather_px", o.feather_px);
   o.margin_px = static_cast<int>(dict.GetInt("margin_px", o.margin_px));
   o.match = dict.GetString("match", o.match);
+  o.blend = dict.GetString("blend", o.blend);
   o.border_px = static_cast<int>(dict.GetInt("border_px", o.border_px));
   dict.Checked([&] { o.Check(); });
   // Relative to the recipe's folder, as the recipe's other paths.

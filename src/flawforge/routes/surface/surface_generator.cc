@@ -21,9 +21,16 @@ struct SurfaceOptions {
   std::vector<DefectEntry> defects;
   // Fraction of the samples that get no defect at all (the OK images).
   double defect_free_fraction = 0.0;
+  // Fraction of the defect-free samples that get one decoy: a defect's cut
+  // and blend with nothing defective inside (DefectModel::DrawDecoy), so that
+  // the seams of moved defects appear on OK images too and a judge cannot
+  // learn them as the defect. The sample stays OK; its params list the decoy.
+  double decoy_fraction = 0.0;
   void Check() const {
     FF_CHECK_OPTION(defect_free_fraction >= 0 && defect_free_fraction <= 1, "defect_free_fraction",
                     "use a fraction in [0, 1], e.g. 0.5 for OK = NG");
+    FF_CHECK_OPTION(decoy_fraction >= 0 && decoy_fraction <= 1, "decoy_fraction",
+                    "use a fraction in [0, 1] of the defect-free samples");
   }
 };
 
@@ -31,6 +38,7 @@ SurfaceOptions ParseSurfaceOptions(const recipe::Dict& section) {
   SurfaceOptions o;
   o.shading = ParseShadingOptions(section);
   o.defect_free_fraction = section.GetDouble("defect_free_fraction", o.defect_free_fraction);
+  o.decoy_fraction = section.GetDouble("decoy_fraction", o.decoy_fraction);
   section.Checked([&] { o.Check(); });
   if (section.Has("defects")) {
     for (const recipe::Dict& item : section.ChildList("defects")) {
@@ -45,6 +53,13 @@ SurfaceOptions ParseSurfaceOptions(const recipe::Dict& section) {
     // of corrosion per sample with the corrosion defaults.
     o.defects.push_back(ParseDefectEntry(
         recipe::Dict::Parse("type: corrosion\n", section.file() + " (default surface.defects)")));
+  }
+  if (o.decoy_fraction > 0 &&
+      std::none_of(o.defects.begin(), o.defects.end(),
+                   [](const DefectEntry& e) { return e.model->makes_decoys(); })) {
+    section.Fail("decoy_fraction", "no entry of surface.defects draws decoys",
+                 "use decoys with defects that move pixels (type: exemplar), or remove "
+                 "decoy_fraction");
   }
   return o;
 }
@@ -134,6 +149,7 @@ class SurfaceGenerator : public dataset::Generator {
     if (DefectFree(idx)) {
       sample.params["num_defects"] = 0;
       sample.params["defect_free"] = true;
+      AddDecoy(sample, base, idx);
       return sample;
     }
     const cv::Mat& foreground = base.foreground;
@@ -204,6 +220,54 @@ class SurfaceGenerator : public dataset::Generator {
   }
 
  private:
+  // A decoy on a defect-free sample, with probability decoy_fraction: from an
+  // entry that draws them, by weight (equal shares without a type mix). Its
+  // own stream, so a recipe without decoys draws what it drew before.
+  void AddDecoy(dataset::Sample& sample, const photo::BaseImage& base, uint64_t idx) const {
+    if (o_.decoy_fraction <= 0.0) return;
+    Rng rng = Rng(seed_, idx, Stream::kPlacement).Fork(kDecoyFork);
+    if (rng.Uniform() >= o_.decoy_fraction) return;
+    double total = 0.0;
+    for (const DefectEntry& entry : o_.defects) {
+      if (entry.model->makes_decoys()) total += entry.weight >= 0 ? entry.weight : 1.0;
+    }
+    if (total <= 0.0) return;
+    double u = rng.Uniform() * total;
+    const DefectEntry* chosen = nullptr;
+    for (const DefectEntry& entry : o_.defects) {
+      if (!entry.model->makes_decoys()) continue;
+      chosen = &entry;
+      u -= entry.weight >= 0 ? entry.weight : 1.0;
+      if (u < 0) break;
+    }
+    const cv::Size size = sample.image.size();
+    const cv::Mat& foreground = base.foreground;
+    cv::Mat on_part = base.roi;
+    if (!foreground.empty()) on_part = on_part.empty() ? foreground : (on_part & foreground);
+    cv::Mat surface_points, edge_points;
+    DefectContext ctx;
+    ctx.pixel_size_um = pixel_size_um_;
+    ctx.image_size = size;
+    ctx.image = &sample.image;
+    ctx.foreground = foreground.empty() ? nullptr : &foreground;
+    if (chosen->model->placement() == Placement::kEdge) {
+      ctx.center_px = PlaceOnEdge(rng, base, &edge_points, chosen->type);
+      ctx.outward = OutwardNormal(foreground, ctx.center_px);
+    } else {
+      ctx.center_px = PlaceCentre(rng, size, on_part, &surface_points, base, chosen->type);
+    }
+    Rng draw = rng.Fork(1);
+    DefectInstance inst = chosen->model->DrawDecoy(ctx, draw);
+    CheckInstance(inst, sample.image);
+    const cv::Rect clip = inst.window & cv::Rect(0, 0, size.width, size.height);
+    if (clip.empty()) return;
+    ApplyAlbedo(sample.image, clip, clip - inst.window.tl(), inst);
+    nlohmann::json params = std::move(inst.params);
+    params["type"] = chosen->type;
+    params["window"] = {inst.window.x, inst.window.y, inst.window.width, inst.window.height};
+    sample.params["decoys"] = nlohmann::json::array({params});
+  }
+
   // In a type mix (entries with weights), the one entry of this sample drawn
   // by weight; -1 without a mix, -2 for a mix whose weights are all 0.
   int64_t ChooseEntry(const Rng& placement) const {
@@ -223,6 +287,8 @@ class SurfaceGenerator : public dataset::Generator {
   // Fork of the placement stream that keys the defect-free sequence (beyond
   // the per-entry forks 0, 1, ...).
   static constexpr uint64_t kDefectFreeFork = 0xDEFEC7F4EEULL;
+  // Fork of the placement stream for a defect-free sample's decoy.
+  static constexpr uint64_t kDecoyFork = 0xDEC0FULL << 32;
 
   // Whether sample `idx` gets no defect: a Weyl sequence (golden ratio) with a
   // seeded offset, so any run of N samples holds the fraction within a few

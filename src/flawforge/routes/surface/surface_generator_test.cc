@@ -534,6 +534,114 @@ TEST(SurfaceGeneratorTest, ExemplarAcrossItsPhotoSpansTheNewOne) {
   EXPECT_GE(spans, 3);
 }
 
+// A real dark spot on a brighter surface (150 grey) than the new photos'.
+void WriteDarkSpot(const std::filesystem::path& dir) {
+  std::filesystem::create_directories(dir / "Spot");
+  cv::Mat img(80, 80, CV_8UC1, cv::Scalar(150)), mask(80, 80, CV_8UC1, cv::Scalar(0));
+  cv::circle(img, {40, 40}, 8, cv::Scalar(40), cv::FILLED);
+  cv::circle(mask, {40, 40}, 8, cv::Scalar(255), cv::FILLED);
+  image::Write((dir / "Spot" / "a.jpg").string(), img);
+  image::Write((dir / "Spot" / "a.png").string(), mask);
+}
+
+// Poisson blending: the moved spot keeps its darkness, and its rim meets the
+// new photo without a step (the seam is where the photo's own level carries on).
+TEST(SurfaceGeneratorTest, ExemplarPoissonBlendHasNoStepAtTheSeam) {
+  testing::ScratchDir dir;
+  WriteStreakyTiles(dir / "photos", 3, 4);
+  WriteDarkSpot(dir / "real");
+  auto run = [&](const std::string& blend) {
+    std::ofstream(dir / "r.yaml") << "version: 1\ncount: 6\ninput: {images: photos}\n"
+                                     "generator: surface\nsurface:\n  defects:\n"
+                                     "    - {type: exemplar, real: real, match: none, blend: "
+                                  << blend << "}\n";
+    return pipeline::BuildPlan(recipe::LoadRecipe((dir / "r.yaml").string()));
+  };
+  const pipeline::Plan poisson = run("poisson"), alpha = run("alpha");
+  const auto input =
+      photo::InputFromRecipe(poisson.recipe.root, poisson.recipe.base_dir, poisson.recipe.seed);
+  for (int64_t index = 0; index < 6; ++index) {
+    const dataset::Sample s = poisson.generator->Generate(index);
+    const dataset::Sample a = alpha.generator->Generate(index);
+    ASSERT_EQ(s.masks.size(), 1u);
+    const cv::Mat base = input->Load(index).linear;
+    const cv::Mat changed = Changed(base, s.image);
+    EXPECT_EQ(cv::countNonZero(changed & ~s.masks[0]), 0) << index;
+    EXPECT_EQ(s.defects[0].params.value("blend", ""), "poisson");
+    // The mask's outermost pixels: the photo's level (the source there is 150
+    // grey against ~110 here, a step that alpha blending keeps).
+    cv::Mat inner, rim;
+    cv::erode(s.masks[0], inner, cv::Mat());
+    rim = s.masks[0] & ~inner;
+    cv::Mat step_p, step_a;
+    cv::absdiff(s.image, base, step_p);
+    cv::absdiff(a.image, base, step_a);
+    const double seam_poisson = cv::mean(step_p, rim)[0];
+    const double seam_alpha = cv::mean(step_a, a.masks[0] & ~inner)[0];
+    EXPECT_LT(seam_poisson, 0.03) << index;
+    EXPECT_GT(seam_alpha, 2 * seam_poisson) << index;
+    // The spot's core stays much darker than the photo around it.
+    cv::Mat core;
+    cv::erode(s.masks[0], core, cv::Mat(), cv::Point(-1, -1), 6);
+    ASSERT_GT(cv::countNonZero(core), 0);
+    EXPECT_LT(cv::mean(s.image, core)[0], 0.5 * cv::mean(base, core)[0]) << index;
+  }
+}
+
+// Decoys: defect-free samples get an exemplar's cut and seam with the photo's
+// own surface inside; they stay OK (no mask, no record), say so in their
+// params, and the defective samples are the same as without decoys.
+TEST(SurfaceGeneratorTest, DecoysSitOnDefectFreeSamplesOnly) {
+  testing::ScratchDir dir;
+  WriteStreakyTiles(dir / "photos", 3, 6);
+  WriteDarkSpot(dir / "real");
+  auto run = [&](const std::string& extra) {
+    std::ofstream(dir / "r.yaml") << "version: 1\ncount: 20\ninput: {images: photos}\n"
+                                     "generator: surface\nsurface:\n  defect_free_fraction: 0.5\n"
+                                  << extra << "  defects:\n    - {type: exemplar, real: real}\n";
+    return pipeline::BuildPlan(recipe::LoadRecipe((dir / "r.yaml").string()));
+  };
+  const pipeline::Plan with = run("  decoy_fraction: 1\n"), without = run("");
+  const auto input =
+      photo::InputFromRecipe(with.recipe.root, with.recipe.base_dir, with.recipe.seed);
+  int decoys = 0;
+  for (int64_t index = 0; index < 20; ++index) {
+    const dataset::Sample d = with.generator->Generate(index);
+    const dataset::Sample n = without.generator->Generate(index);
+    const cv::Mat base = input->Load(index).linear;
+    if (!n.defects.empty()) {
+      EXPECT_EQ(cv::norm(d.image, n.image, cv::NORM_INF), 0.0) << index;
+      EXPECT_FALSE(d.params.contains("decoys")) << index;
+      continue;
+    }
+    EXPECT_TRUE(d.defects.empty() && d.masks.empty()) << index;
+    EXPECT_EQ(cv::norm(n.image, base, cv::NORM_INF), 0.0) << index;
+    ASSERT_TRUE(d.params.contains("decoys")) << index;
+    EXPECT_EQ(d.params["decoys"].size(), 1u);
+    EXPECT_EQ(d.params["decoys"][0].value("type", ""), "exemplar");
+    // The photo's own surface moved: changed, but nothing as dark as the spot.
+    const cv::Mat changed = Changed(base, d.image);
+    EXPECT_GT(cv::countNonZero(changed), 50) << index;
+    double lo = 0.0;
+    cv::minMaxLoc(d.image, &lo, nullptr, nullptr, nullptr, changed);
+    double base_lo = 0.0;
+    cv::minMaxLoc(base, &base_lo);
+    EXPECT_GT(lo, 0.6 * base_lo) << index;
+    decoys += 1;
+  }
+  EXPECT_GE(decoys, 6);
+  // Decoys need a model that draws them.
+  std::ofstream(dir / "bad.yaml") << "version: 1\ncount: 2\ninput: {images: photos}\n"
+                                     "generator: surface\nsurface:\n  decoy_fraction: 0.5\n"
+                                     "  defects:\n    - {type: pit}\n";
+  try {
+    pipeline::BuildPlan(recipe::LoadRecipe((dir / "bad.yaml").string()));
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(e.Format().find("decoy_fraction"), std::string::npos) << e.Format();
+  }
+}
+
 TEST(SurfaceGeneratorTest, ExemplarErrorsNameTheKey) {
   testing::ScratchDir dir;
   WriteStreakyTiles(dir / "photos", 1, 3);
