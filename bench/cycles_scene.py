@@ -15,7 +15,7 @@
 #
 # What is set to match flawforge (docs/rendering.md, "Blender Cycles"):
 #  - world black (no ambient), max bounces 0 (direct light only, as flawforge
-#    with bounces: 0), no light tree / no clamping, no adaptive sampling, no
+#    with bounces: 0; --bounces N lets the part light itself), no light tree / no clamping, no adaptive sampling, no
 #    denoising;
 #  - pixel filter: box, 1 px wide (flawforge jitters uniformly over the pixel);
 #  - sun: strength = irradiance on a surface facing it (W/m², as flawforge's
@@ -49,6 +49,8 @@ def parse_args():
     p.add_argument("--threads", type=int, default=2, help="Cycles CPU threads")
     p.add_argument("--seed", type=int, default=0, help="Cycles sampling seed")
     p.add_argument("--lights", default="", help="comma-separated light indices (default: all)")
+    p.add_argument("--bounces", type=int, default=0,
+                   help="diffuse and glossy bounces (0: direct light only, as flawforge's bounces: 0)")
     return p.parse_args(argv)
 
 
@@ -178,8 +180,9 @@ def main():
     c.use_animated_seed = False
     c.pixel_filter_type = "BOX"
     c.filter_width = 1.0
-    c.max_bounces = 0
-    c.diffuse_bounces = c.glossy_bounces = c.transmission_bounces = 0
+    c.max_bounces = a.bounces
+    c.diffuse_bounces = c.glossy_bounces = a.bounces
+    c.transmission_bounces = 0
     c.volume_bounces = c.transparent_max_bounces = 0
     c.caustics_reflective = c.caustics_refractive = False
     c.sample_clamp_direct = 0.0

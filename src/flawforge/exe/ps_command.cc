@@ -22,6 +22,9 @@ void AddPsCommand(CLI::App& app) {
                   "rig.yaml's");
   cmd->add_option("--gt", opts->gt_path,
                   "Ground-truth normals (.mat as DiLiGenT's Normal_gt, .png, .exr, .pfm)");
+  cmd->add_option("--regions", opts->regions_path,
+                  "Region labels (grey 8/16-bit image, e.g. flawforge render's defect_id.png): "
+                  "solved pixels, reasons and errors per region in metrics.json");
   cmd->add_option("--pixel-size-um", opts->pixel_size_um,
                   "Pixel size on the part in micrometres (heights come out in um)");
   cmd->add_option("--integrator", opts->integrator,
@@ -31,12 +34,22 @@ void AddPsCommand(CLI::App& app) {
   cmd->add_option("--threads", opts->threads, "Worker threads (default: all cores)");
   cmd->callback([opts] {
     const ps::PsRunResult r = ps::RunPs(*opts);
-    std::printf("solved %lld pixel(s) from %d light(s); maps in %s\n",
-                static_cast<long long>(r.solved_pixels), r.num_lights, opts->output_dir.c_str());
+    std::printf("solved %lld of %lld pixel(s) from %d light(s); maps in %s\n",
+                static_cast<long long>(r.solved_pixels), static_cast<long long>(r.report.pixels),
+                r.num_lights, opts->output_dir.c_str());
     if (r.error) {
       std::printf(
           "angular error vs ground truth: mean %.3f deg, median %.3f deg over %lld pixels\n",
           r.error->mean_deg, r.error->median_deg, static_cast<long long>(r.error->pixels));
+    }
+    for (const auto& g : r.regions) {
+      std::printf("  %-10s %8lld pixel(s), solved %6.2f %%", g.name.c_str(),
+                  static_cast<long long>(g.pixels),
+                  g.pixels > 0
+                      ? 100.0 * static_cast<double>(g.solved) / static_cast<double>(g.pixels)
+                      : 0.0);
+      if (g.mean_error_deg >= 0) std::printf(", mean error %.3f deg", g.mean_error_deg);
+      std::printf("\n");
     }
   });
 }

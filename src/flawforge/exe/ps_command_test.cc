@@ -100,6 +100,10 @@ TEST(PsCli, WritesMapsAndMetrics) {
     EXPECT_LT(j["mean_angular_error_deg"].get<double>(), 0.5) << solver;
     EXPECT_LT(j["median_angular_error_deg"].get<double>(), 0.5) << solver;
     EXPECT_GT(j["pixels"].get<int64_t>(), 1000);
+    // Every masked pixel of the sphere has signal and gets a normal.
+    EXPECT_EQ(j["solved_pixels"].get<int64_t>(), j["mask_pixels"].get<int64_t>()) << solver;
+    EXPECT_EQ(j["unsolved"]["dark"].get<int64_t>() + j["unsolved"]["no_fit"].get<int64_t>(), 0);
+    EXPECT_TRUE(fs::is_regular_file(out / "unsolved.png"));
     const cv::Mat png = cv::imread((out / "normal.png").string(), cv::IMREAD_UNCHANGED);
     EXPECT_EQ(png.type(), CV_16UC3);
     // Height in um: the visible cap of a 300 um sphere is tens of um high.
@@ -109,6 +113,41 @@ TEST(PsCli, WritesMapsAndMetrics) {
     EXPECT_GT(hi - lo, 50.0);
     EXPECT_LT(hi - lo, 300.0);
   }
+}
+
+// --regions: solved pixels and errors per label, named by a defects.json
+// beside the labels; labels of the wrong size are an error naming the file.
+TEST(PsCli, RegionsReportPerLabel) {
+  ScratchDir dir;
+  const fs::path in = dir / "capture", out = dir / "out";
+  fs::create_directories(in);
+  WriteSphereCapture(in);
+  cv::Mat labels = cv::Mat::zeros(64, 64, CV_16UC1);
+  labels(cv::Rect(0, 0, 64, 32)).setTo(1);
+  ASSERT_TRUE(cv::imwrite((dir / "labels.png").string(), labels));
+  WriteFileAtomic(dir / "defects.json", R"({"defects": [{"id": 0, "type": "dent"}]})");
+  auto r = RunCli({"ps", in.string(), "-o", out.string(), "--gt", (in / "Normal_gt.mat").string(),
+                   "--regions", (dir / "labels.png").string()},
+                  dir.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(ReadFile(out / "metrics.json"));
+  ASSERT_EQ(j["regions"].size(), 2u);
+  int64_t total = 0;
+  for (const auto& g : j["regions"]) {
+    EXPECT_EQ(g["name"], g["label"] == 0 ? "intact" : "dent");
+    EXPECT_GT(g["pixels"].get<int64_t>(), 100);
+    EXPECT_EQ(g["solved_pixels"], g["pixels"]);
+    EXPECT_LT(g["mean_angular_error_deg"].get<double>(), 0.5);
+    total += g["pixels"].get<int64_t>();
+  }
+  EXPECT_EQ(total, j["mask_pixels"].get<int64_t>());
+  EXPECT_NE(r.out.find("dent"), std::string::npos) << r.out;
+
+  ASSERT_TRUE(cv::imwrite((dir / "small.png").string(), cv::Mat::zeros(32, 32, CV_8UC1)));
+  r = RunCli({"ps", in.string(), "-o", out.string(), "--regions", (dir / "small.png").string()},
+             dir.path());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("small.png"), std::string::npos) << r.err;
 }
 
 TEST(PsCli, UserErrorsExitTwo) {

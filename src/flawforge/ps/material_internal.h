@@ -135,6 +135,8 @@ struct Context {
   // Per light and image channel: 1 / intensity and luminance weight / intensity.
   std::vector<float> inv_intensity, luma_coeff;  // [i * channels + c]
   bool telecentric = true;
+  // SignalFloor(): brightest normalised observations at or below it are no signal.
+  float signal_floor = 0.0f;
 };
 
 // Per-pixel state of the fit.

@@ -68,7 +68,7 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
       ymax = std::max(ymax, v);
       keep[i] = true;
     }
-    if (!(ymax > opt.min_intensity)) continue;
+    if (!(ymax > ctx.signal_floor)) continue;
     Vec3f view = Vec3f::UnitZ();
     if (views != nullptr) {
       view = Vec3f(views[x][0], views[x][1], views[x][2]);
@@ -220,6 +220,7 @@ SolverResult SolveMaterial(const Capture& capture, const SolverOptions& options)
   ctx.num_lights = m;
   ctx.channels = capture.images[0].channels();
   ctx.telecentric = capture.view_directions.empty();
+  ctx.signal_floor = static_cast<float>(SignalFloor(capture, options));
   for (int i = 0; i < m; ++i) {
     const cv::Vec3d& e = capture.light_intensities[i];  // (r, g, b)
     const double scale = capture.image_scale;           // stored units to linear

@@ -46,7 +46,7 @@ struct PlateScene {
   cv::Mat intact;  // seen, outside every defect
 };
 
-PlateScene RenderDefectPlate(const render::Material& material) {
+PlateScene RenderDefectPlate(const render::Material& material, double scratch_depth_um = 50.0) {
   constexpr int kSizePx = 192;
   geometry::PlateOptions plate;
   plate.width_mm = 8.0;
@@ -68,8 +68,8 @@ PlateScene RenderDefectPlate(const render::Material& material) {
   shapes.push_back(draw("{type: dent, depth_um: 50, radius_mm: 1.0, profile: spherical_cap}",
                         Eigen::Vector3d(-1.3, -1.2, 0.0)));
   shapes.push_back(
-      draw("{type: scratch, section: V, depth_um: 50, depth_end_ratio: 1, width_mm: 0.5, "
-           "length_mm: 3.2, bow: 0, orientation_deg: 60}",
+      draw("{type: scratch, section: V, depth_um: " + std::to_string(scratch_depth_um) +
+               ", depth_end_ratio: 1, width_mm: 0.5, length_mm: 3.2, bow: 0, orientation_deg: 60}",
            Eigen::Vector3d(1.3, 1.1, 0.0)));
   geometry::RefineOptions refine;
   refine.max_edge_um = 20.0;
@@ -195,6 +195,86 @@ TEST(MaterialSolver, ExposureOnlyChangesTheScale) {
   const SolverResult b = Solve(darker, MaterialOptions(Metal()));
   EXPECT_LT(AngularError(a.normal, b.normal, s.capture.mask).mean_deg, 0.01);
   EXPECT_NEAR(cv::mean(b.albedo, s.intact)[1] / cv::mean(a.albedo, s.intact)[1], 0.4, 1e-3);
+}
+
+// A capture as a rig elsewhere writes it: 16-bit codes on one common scale,
+// the intact metal dim and the same under the whole symmetric ring, the
+// defects' highlights tens of times brighter, and light intensities in units
+// of the rig's own (here 50,000 each). Every masked pixel has signal, so every
+// one gets a normal, whatever the intensities' unit: the signal floor is in
+// image units (it was in normalised ones, so only highlights above 1e-6 x
+// 50,000 of the brightest were solved).
+TEST(MaterialSolver, DimIntactSurfaceIsSolvedWhateverTheLightUnits) {
+  // A 100 µm V scratch 0.5 mm wide: its flanks (21.8°) nearly face the half
+  // vector of the 45° ring (22.5°), the flat metal does not.
+  static const PlateScene* glossy = new PlateScene(RenderDefectPlate(Metal(0.2f), 100.0));
+  const PlateScene& s = *glossy;
+  Capture codes, floats;
+  testing::QuantiseCapture(s.capture, &codes, &floats);
+  // The premise: intact codes equal under every light, highlights >= 30x brighter.
+  const cv::Point intact_px(20, 20);
+  ASSERT_NE(s.intact.at<uint8_t>(intact_px), 0);
+  const cv::Vec3w first = codes.images[0].at<cv::Vec3w>(intact_px);
+  double brightest = 0.0;
+  for (const cv::Mat& img : codes.images) {
+    EXPECT_EQ(img.at<cv::Vec3w>(intact_px), first);
+    double lo = 0.0, hi = 0.0;
+    cv::minMaxLoc(img.reshape(1), &lo, &hi, nullptr, nullptr);
+    brightest = std::max(brightest, hi);
+  }
+  ASSERT_GT(brightest, 30.0 * first[1]);
+
+  Capture other_units = codes;
+  for (cv::Vec3d& e : other_units.light_intensities) e *= 50000.0;
+  for (const char* solver : {"material", "lambertian", "robust"}) {
+    SolverOptions o = MaterialOptions(Metal(0.2f));
+    o.solver = solver;
+    if (o.solver != "material") o.material.reset();
+    const SolverResult a = Solve(codes, o);
+    const SolverResult b = Solve(other_units, o);
+    const SolveReport report = ReportSolve(other_units, b, o);
+    EXPECT_EQ(report.pixels, cv::countNonZero(s.capture.mask)) << solver;
+    EXPECT_EQ(report.solved, report.pixels) << solver;
+    EXPECT_EQ(report.dark + report.no_fit, 0) << solver;
+    EXPECT_EQ(report.clipped, 0) << solver;
+    EXPECT_LT(AngularError(a.normal, b.normal, s.capture.mask).mean_deg, 1e-3) << solver;
+  }
+}
+
+// Unsolved pixels are reported with their reason: no signal where every
+// image is black, no fit where the observations are there but nothing can
+// explain them; clipped codes are counted.
+TEST(MaterialSolver, UnsolvedPixelsHaveAReason) {
+  const PlateScene& s = DefectPlate();
+  Capture codes, floats;
+  testing::QuantiseCapture(s.capture, &codes, &floats);
+  const cv::Rect black(10, 10, 12, 8), clipped(40, 10, 5, 5);
+  for (cv::Mat& img : codes.images) {
+    cv::Mat copy = img.clone();
+    copy(black).setTo(0);
+    img = copy;
+  }
+  codes.images[2](clipped).setTo(65535);
+  SolverOptions o = MaterialOptions(Metal());
+  const SolverResult res = Solve(codes, o);
+  const SolveReport report = ReportSolve(codes, res, o);
+  const cv::Mat in_mask = s.capture.mask(black) != 0;
+  EXPECT_EQ(report.dark, cv::countNonZero(in_mask));
+  EXPECT_EQ(cv::countNonZero(report.reason(black) == kUnsolvedDark), cv::countNonZero(in_mask));
+  EXPECT_EQ(report.solved + report.dark + report.no_fit, report.pixels);
+  EXPECT_EQ(report.clipped, cv::countNonZero(s.capture.mask(clipped)));
+  EXPECT_EQ(cv::countNonZero(res.valid(black)), 0);
+
+  // A pixel with signal that a solver left without a normal counts as "no fit".
+  SolverResult unsolved = res;
+  unsolved.valid = res.valid.clone();
+  const cv::Rect block(60, 60, 6, 6);
+  unsolved.valid(block).setTo(0);
+  const SolveReport no_fit = ReportSolve(codes, unsolved, o);
+  const int in_block = cv::countNonZero(s.capture.mask(block));
+  ASSERT_GT(in_block, 0);
+  EXPECT_EQ(cv::countNonZero(no_fit.reason(block) == kUnsolvedNoFit), in_block);
+  EXPECT_EQ(no_fit.no_fit, report.no_fit + in_block);
 }
 
 TEST(MaterialSolver, ThreadCountDoesNotChangeTheResult) {

@@ -4,6 +4,7 @@
 
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "flawforge/ps/normal_io.h"
 #include "flawforge/ps/solver.h"
@@ -23,6 +24,12 @@ struct PsRunOptions {
   std::string material_path;
   // Ground-truth normals (.png, .exr, .pfm, .mat) to score against; empty: none.
   std::string gt_path;
+  // Region labels (a grey 8- or 16-bit image of the capture's size, one
+  // integer label per pixel, as `flawforge render`'s defect_id.png: 0 = no
+  // defect, k = instance k - 1) to report solved pixels, reasons and errors
+  // per region in metrics.json; a defects.json beside it names the labels.
+  // Empty: none.
+  std::string regions_path;
   // Pixel size on the part in micrometres (heights in um); 0: heights in pixels.
   double pixel_size_um = 0.0;
   // Height integrator: "poisson" or "frankot_chellappa".
@@ -42,6 +49,15 @@ struct PsRunResult {
   int num_lights = 0;
   // Pixels with a solved normal.
   int64_t solved_pixels = 0;
+  // Masked pixels, why the unsolved ones are, and clipped ones.
+  SolveReport report;
+  // Per region of PsRunOptions::regions_path, by label.
+  struct Region {
+    std::string name;
+    int64_t pixels = 0, solved = 0;
+    double mean_error_deg = -1.0;  // -1: no ground truth
+  };
+  std::vector<Region> regions;
   // Against --gt, when given.
   std::optional<AngularErrorStats> error;
 };

@@ -172,7 +172,8 @@ SolverResult Solve(const Capture& capture, const SolverOptions& options) {
   options.Check();
   if (options.solver == "material") return SolveMaterial(capture, options);
   CheckCapture(capture);
-  const LightTable table = MakeLightTable(capture);
+  LightTable table = MakeLightTable(capture);
+  table.signal_floor = static_cast<float>(SignalFloor(capture, options));
   const cv::Size size = capture.images[0].size();
   const int m = table.num_lights;
   const bool robust = options.solver == "robust";
@@ -225,6 +226,66 @@ SolverResult Solve(const Capture& capture, const SolverOptions& options) {
     }
   });
   return res;
+}
+
+double SignalFloor(const Capture& capture, const SolverOptions& options) {
+  double sum = 0.0;
+  for (const cv::Vec3d& e : capture.light_intensities) {
+    sum += kLumaR * e[0] + kLumaG * e[1] + kLumaB * e[2];
+  }
+  const double mean = capture.light_intensities.empty()
+                          ? 1.0
+                          : sum / static_cast<double>(capture.light_intensities.size());
+  return mean > 0.0 ? options.min_intensity / mean : options.min_intensity;
+}
+
+SolveReport ReportSolve(const Capture& capture, const SolverResult& result,
+                        const SolverOptions& options) {
+  const solver_internal::LightTable table = solver_internal::MakeLightTable(capture);
+  const cv::Size size = capture.images[0].size();
+  const int m = table.num_lights, nc = table.channels;
+  const bool codes = capture.images[0].depth() == CV_16U;
+  const double floor = SignalFloor(capture, options);
+  SolveReport report;
+  report.reason = cv::Mat::zeros(size, CV_8UC1);
+  for (int r = 0; r < size.height; ++r) {
+    const uint8_t* mask = capture.mask.empty() ? nullptr : capture.mask.ptr<uint8_t>(r);
+    const uint8_t* valid = result.valid.ptr<uint8_t>(r);
+    uint8_t* reason = report.reason.ptr<uint8_t>(r);
+    for (int x = 0; x < size.width; ++x) {
+      if (mask != nullptr && mask[x] == 0) continue;
+      ++report.pixels;
+      double ymax = 0.0;
+      bool clipped = false;
+      for (int i = 0; i < m; ++i) {
+        const float* lc = &table.luma_coeff[static_cast<size_t>(i) * nc];
+        double y = 0.0;
+        for (int c = 0; c < nc; ++c) {
+          double v = 0.0;
+          if (codes) {
+            const uint16_t code = capture.images[i].ptr<uint16_t>(r)[nc * x + c];
+            clipped = clipped || code == 65535;
+            v = code;
+          } else {
+            v = capture.images[i].ptr<float>(r)[nc * x + c];
+          }
+          y += lc[c] * v;
+        }
+        ymax = std::max(ymax, y);
+      }
+      report.clipped += clipped ? 1 : 0;
+      if (valid[x] != 0) {
+        ++report.solved;
+      } else if (!(ymax > floor)) {
+        ++report.dark;
+        reason[x] = kUnsolvedDark;
+      } else {
+        ++report.no_fit;
+        reason[x] = kUnsolvedNoFit;
+      }
+    }
+  }
+  return report;
 }
 
 }  // namespace flawforge::ps

@@ -71,7 +71,10 @@ struct SolverOptions {
   int refine_iterations = 2;
   // Robust: cosine at or below which an observation counts as in attached shadow.
   double shadow_cos = 0.02;
-  // Pixels whose largest normalised luminance is at or below this get no normal.
+  // Pixels whose brightest observation is at or below this get no normal
+  // (no signal). In linear image units (1 = the format's largest value), so
+  // the units of the light intensities do not move it: the normalised
+  // observations (image / intensity) are compared with SignalFloor().
   double min_intensity = 1e-6;
   // Worker threads; <= 0 means all cores.
   int threads = 0;
@@ -123,6 +126,36 @@ struct SolverResult {
 // Albedo is then fitted per channel by least squares given the normal, over
 // the same observations.
 SolverResult Solve(const Capture& capture, const SolverOptions& options);
+
+// Why a pixel of the mask got no normal, or what to distrust in one it got.
+struct SolveReport {
+  // Pixels of the capture's mask (every pixel without one).
+  int64_t pixels = 0;
+  // Pixels with a normal.
+  int64_t solved = 0;
+  // Unsolved: no signal (the brightest normalised observation at or below
+  // SolverOptions::min_intensity: outside the lights' reach, or black).
+  int64_t dark = 0;
+  // Unsolved with signal: the solver found no normal that explains the
+  // observations (lights that do not span 3-D over the kept ones, a zero
+  // least-squares vector, or no material candidate with a positive scale).
+  int64_t no_fit = 0;
+  // Pixels (solved or not) with at least one observation at the largest
+  // 16-bit code (65535): a clipped highlight, which biases the normal.
+  int64_t clipped = 0;
+  // Per mask pixel (CV_8UC1): 0 solved or outside the mask, kUnsolvedDark,
+  // kUnsolvedNoFit.
+  cv::Mat reason;
+};
+inline constexpr uint8_t kUnsolvedDark = 1, kUnsolvedNoFit = 2;
+
+// min_intensity in the units of the normalised observations: divided by the
+// mean luminance of the capture's light intensities.
+double SignalFloor(const Capture& capture, const SolverOptions& options);
+
+// Classifies the unsolved pixels of a solve and counts clipped ones.
+SolveReport ReportSolve(const Capture& capture, const SolverResult& result,
+                        const SolverOptions& options);
 
 // Luminance weights used for normals, applied to BGR channels.
 inline constexpr double kLumaB = 0.0722, kLumaG = 0.7152, kLumaR = 0.2126;

@@ -17,6 +17,8 @@ namespace flawforge::ps::solver_internal {
 struct LightTable {
   int num_lights = 0;
   int channels = 1;
+  // SignalFloor(): brightest normalised observations at or below it are no signal.
+  float signal_floor = 0.0f;
   // Light direction components.
   std::vector<float> lx, ly, lz;
   // Rows of the pseudo-inverse (3 x m), so b = sum_i p_i * Y_i.

@@ -317,7 +317,7 @@ void WriteGreyTileStreamed(const LambertianSums& s, int n, int x0, const RowOut&
 // Least squares on all lights, one row, in one pass over the images: tiles of
 // columns whose sums stay in the L1 cache while every light's row is added.
 template <typename T>
-void SolveRowLambertian(const Capture& capture, const LightTable& t, const SolverOptions& opt,
+void SolveRowLambertian(const Capture& capture, const LightTable& t, const SolverOptions& /*opt*/,
                         int r, const RowOut& out) {
   const int w = capture.images[0].cols, m = t.num_lights, nc = t.channels;
   const int ac = out.albedo_channels;
@@ -368,7 +368,7 @@ void SolveRowLambertian(const Capture& capture, const LightTable& t, const Solve
         }
       }
     }
-    FinishSums(t, static_cast<float>(opt.min_intensity), n, s);
+    FinishSums(t, t.signal_floor, n, s);
     if (ac != 3) {
       if (out.stream) {
         WriteGreyTileStreamed(s, n, x0, out);

@@ -62,7 +62,7 @@ void SolveRowRobust(const Capture& capture, const LightTable& t, const SolverOpt
       vals[i] = lum[static_cast<size_t>(i) * w + x];
       ymax = std::max(ymax, vals[i]);
     }
-    if (!(ymax > opt.min_intensity)) continue;
+    if (!(ymax > t.signal_floor)) continue;
     std::iota(order.begin(), order.end(), 0);
     std::sort(order.begin(), order.end(), [&](int a, int b) { return vals[a] < vals[b]; });
     const int* kept = order.data() + drop_dark;
