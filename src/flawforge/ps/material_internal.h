@@ -145,6 +145,10 @@ struct PixelFit {
   float scale = 0.0f;
   double cost = 0.0;
   bool ok = false;
+  // Model::Predict's luminances at `normal` (unscaled), as the refinement
+  // left them: the shadow tests and the residual read them instead of
+  // predicting again.
+  float pred[kMaxLights] = {};
 };
 
 // material_lookup.cc
@@ -182,6 +186,20 @@ void ScaleAndCost(const float* y, const float* pred, const bool* keep, int m, fl
 // square roots `y` of its observations.
 PixelFit FitPixel(const Context& ctx, const Vec3f& v, const float* y, const bool* keep,
                   bool all_kept, float* corr);
+
+// The refinement alone from `start` (a neighbour's normal): no lookup.
+PixelFit RefineFrom(const Context& ctx, const Vec3f& v, const float* y, const bool* keep,
+                    const Vec3f& start);
+
+// Warm start: a pixel whose left neighbour was fitted to within
+// kWarmNeighbourFit is refined from that neighbour's normal, and the lookup
+// is skipped when the result fits to within max(kWarmAccept, kWarmRatio x the
+// neighbour's misfit). Neighbouring pixels of a part mostly share their
+// normal's basin; a pixel that does not (an edge, a highlight's rim) fits
+// worse from there and gets the full lookup.
+constexpr double kWarmNeighbourFit = 0.05;
+constexpr double kWarmAccept = 0.01;
+constexpr double kWarmRatio = 1.5;
 
 // RMS misfit of `fit` in the square-root space, relative to the mean square
 // root of the kept observations.

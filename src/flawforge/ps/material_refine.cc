@@ -98,6 +98,7 @@ void Refine(const Model& model, const Vec3f& v, const float* y, const bool* keep
               .normalized();
       const float s_new = s + static_cast<float>(d[2]);
       step = std::sqrt(d[0] * d[0] + d[1] * d[1]);
+      if (step < kStopStep) break;  // converged: the step would change nothing that matters
       if (n_new.dot(v) > 0.01f && s_new > 0.0f) {
         model.PredictSqrt(n_new, v, pn);
         const double c_new = Cost(y, pn, s_new, keep, m);
@@ -120,6 +121,7 @@ void Refine(const Model& model, const Vec3f& v, const float* y, const bool* keep
   fit->scale = s * s;
   fit->cost = cost;
   fit->ok = s > 0.0f;
+  for (int i = 0; i < m; ++i) fit->pred[i] = p0[i] * p0[i];
 }
 
 }  // namespace
@@ -144,6 +146,14 @@ PixelFit FitPixel(const Context& ctx, const Vec3f& v, const float* y, const bool
   fit.normal = ctx.fine.normals[best];
   // The tables assume their own view; the refinement uses this pixel's.
   Refine(*ctx.model, v, y, keep, m, ctx.options->material_iterations, &fit);
+  return fit;
+}
+
+PixelFit RefineFrom(const Context& ctx, const Vec3f& v, const float* y, const bool* keep,
+                    const Vec3f& start) {
+  PixelFit fit;
+  fit.normal = start;
+  Refine(*ctx.model, v, y, keep, ctx.num_lights, ctx.options->material_iterations, &fit);
   return fit;
 }
 

@@ -18,10 +18,9 @@ namespace {
 // The kept observations `fit` predicts lit (at least kShadowMinPrediction of
 // the brightest prediction) that are below `ratio` of their prediction: into
 // `trial` the kept ones minus those; returns how many.
-int ShadowedBy(const Model& model, const PixelFit& fit, const Vec3f& view, const float* y,
-               const bool* keep, float ratio, int m, bool* trial) {
-  float pred[kMaxLights];
-  model.Predict(fit.normal, view, pred);
+int ShadowedBy(const PixelFit& fit, const float* y, const bool* keep, float ratio, int m,
+               bool* trial) {
+  const float* pred = fit.pred;
   float pmax = 0.0f;
   for (int i = 0; i < m; ++i) {
     if (keep[i]) pmax = std::max(pmax, fit.scale * pred[i]);
@@ -56,7 +55,13 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
   float y[kMaxLights], sqrt_y[kMaxLights], pred[kMaxLights];
   bool keep[kMaxLights];
   Rgb rgb[kMaxLights];
+  // The last pixel of this row that was solved, if it was the one just left.
+  bool prev_ok = false;
+  Vec3f prev_normal = Vec3f::UnitZ();
+  double prev_rel = 0.0;
   for (int x = 0; x < w; ++x) {
+    const bool have_prev = prev_ok;
+    prev_ok = false;
     if (mask != nullptr && mask[x] == 0) continue;
     float ymax = 0.0f;
     for (int i = 0; i < m; ++i) {
@@ -76,7 +81,14 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
       if (!(len > 0.0f)) continue;
       view /= len;
     }
-    PixelFit fit = FitPixel(ctx, view, sqrt_y, keep, true, corr.data());
+    PixelFit fit;
+    bool warm = false;
+    if (have_prev && prev_rel <= kWarmNeighbourFit && opt.material_warm_start) {
+      fit = RefineFrom(ctx, view, sqrt_y, keep, prev_normal);
+      const double rel = RelativeResidual(fit, sqrt_y, keep, m);
+      warm = fit.ok && rel <= std::max(kWarmAccept, kWarmRatio * prev_rel);
+    }
+    if (!warm) fit = FitPixel(ctx, view, sqrt_y, keep, true, corr.data());
     int kept = m;
     if (fit.ok && opt.material_shadow_ratio > 0.0) {
       const float ratio = static_cast<float>(opt.material_shadow_ratio);
@@ -84,7 +96,7 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
       // Observations the fit predicts lit that are dark: cast shadows.
       for (int round = 0; round < kShadowRounds; ++round) {
         bool trial[kMaxLights];
-        const int dropped = ShadowedBy(*ctx.model, fit, view, y, keep, ratio, m, trial);
+        const int dropped = ShadowedBy(fit, y, keep, ratio, m, trial);
         if (dropped == 0 || kept - dropped < 3) break;
         const PixelFit refit = FitPixel(ctx, view, sqrt_y, trial, false, corr.data());
         const double refit_rel = RelativeResidual(refit, sqrt_y, trial, m);
@@ -118,7 +130,7 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
           const double b_rel = RelativeResidual(b, sqrt_y, trial, m);
           if (!(b_rel < 0.5 * rel)) continue;
           // Every dropped observation must be darker than the new fit predicts.
-          ctx.model->Predict(b.normal, view, pred);
+          std::copy(b.pred, b.pred + m, pred);
           float pmax = 0.0f;
           for (int i = 0; i < m; ++i) {
             if (trial[i]) pmax = std::max(pmax, b.scale * pred[i]);
@@ -141,7 +153,11 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
     if (!fit.ok) continue;
 
     // Per-channel scale given the normal, and the residual over the kept observations.
-    ctx.model->Predict(fit.normal, view, pred, rgb);
+    if (ac == 3) {
+      ctx.model->Predict(fit.normal, view, pred, rgb);
+    } else {
+      std::copy(fit.pred, fit.pred + m, pred);
+    }
     double ysum = 0.0;
     for (int i = 0; i < m; ++i) {
       if (keep[i]) ysum += y[i];
@@ -166,6 +182,9 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
         albedo[c] = pp > 0.0 ? static_cast<float>(ip / pp) : 0.0f;
       }
     }
+    prev_ok = true;
+    prev_normal = fit.normal;
+    prev_rel = RelativeResidual(fit, sqrt_y, keep, m);
     for (int k = 0; k < 3; ++k) out_n[3 * x + k] = fit.normal[k];
     for (int c = 0; c < ac; ++c) out_a[ac * x + c] = albedo[c];
     out_res[x] = residual;

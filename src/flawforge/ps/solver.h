@@ -89,6 +89,9 @@ struct SolverOptions {
   double material_shadow_ratio = 0.3;
   // Material: most Levenberg-Marquardt iterations of the per-pixel refinement.
   int material_iterations = 12;
+  // Material: start a pixel from its left neighbour's normal and skip the
+  // lookup where that fits as well (material_internal.h, kWarmAccept).
+  bool material_warm_start = true;
 
   // Throws flawforge::Error naming the first invalid field.
   void Check() const;
