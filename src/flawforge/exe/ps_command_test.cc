@@ -11,6 +11,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "flawforge/image/io.h"
+#include "flawforge/ps/material_solver.h"
 #include "flawforge/ps/ps_testing.h"
 #include "flawforge/testing/cli_runner.h"
 #include "flawforge/testing/test_util.h"
@@ -150,20 +151,39 @@ TEST(PsCli, RegionsReportPerLabel) {
   EXPECT_NE(r.err.find("small.png"), std::string::npos) << r.err;
 }
 
+// The material solver without a material fits one to the capture (the
+// sphere is Lambertian: a Principled dielectric explains it), writes it
+// beside the maps as a material file flawforge reads back, and solves with it.
+TEST(PsCli, MaterialSolverWithoutMaterialSelfCalibrates) {
+  ScratchDir dir;
+  const fs::path in = dir / "capture", out = dir / "out";
+  fs::create_directories(in);
+  WriteSphereCapture(in);
+  const auto r = RunCli({"ps", in.string(), "-o", out.string(), "--solver", "material", "--gt",
+                         (in / "Normal_gt.mat").string()},
+                        dir.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(ReadFile(out / "metrics.json"));
+  ASSERT_TRUE(j.contains("material_calibration")) << j.dump();
+  EXPECT_EQ(j["material_calibration"]["file"], "material.yaml");
+  EXPECT_LT(j["material_calibration"]["metallic"].get<double>(), 0.5);
+  EXPECT_LT(j["mean_angular_error_deg"].get<double>(), 1.0);
+  const render::Material m = ps::LoadPsMaterial((out / "material.yaml").string());
+  EXPECT_EQ(m.type, render::MaterialType::kPrincipled);
+  EXPECT_NEAR(m.metallic, j["material_calibration"]["metallic"].get<double>(), 1e-6);
+  EXPECT_NE(ReadFile(out / "material.yaml").find("self-calibration"), std::string::npos);
+}
+
 TEST(PsCli, UserErrorsExitTwo) {
   ScratchDir dir;
   const fs::path in = dir / "capture";
   fs::create_directories(in);
   WriteSphereCapture(in);
-  // The material solver without a material, and a material for another solver.
-  auto r =
-      RunCli({"ps", in.string(), "-o", (dir / "o").string(), "--solver", "material"}, dir.path());
-  EXPECT_EQ(r.exit_code, 2);
-  EXPECT_NE(r.err.find("needs the part's material"), std::string::npos) << r.err;
+  // A material for another solver.
   const fs::path material = dir / "metal.yaml";
   WriteFileAtomic(material, "material: {type: principled, metallic: 1, roughness: 0.35}\n");
-  r = RunCli({"ps", in.string(), "-o", (dir / "o").string(), "--material", material.string()},
-             dir.path());
+  auto r = RunCli({"ps", in.string(), "-o", (dir / "o").string(), "--material", material.string()},
+                  dir.path());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("only used by --solver material"), std::string::npos) << r.err;
   // A bad key in the material file is reported with its location.

@@ -35,7 +35,7 @@ constexpr float kDiffStep = 1e-3f;
 // The refinement stops when the normal moves less than this, radians.
 constexpr double kStopStep = 1e-5;
 // Most lights a capture may have (per-pixel scratch lives on the stack).
-constexpr int kMaxLights = 64;
+constexpr int kMaxLights = 256;
 // Shadow test: predictions below this fraction of the pixel's brightest are not tested.
 constexpr float kShadowMinPrediction = 0.05f;
 // Rounds of cast-shadow removal.
@@ -147,8 +147,10 @@ struct PixelFit {
   bool ok = false;
   // Model::Predict's luminances at `normal` (unscaled), as the refinement
   // left them: the shadow tests and the residual read them instead of
-  // predicting again.
-  float pred[kMaxLights] = {};
+  // predicting again. Written for the first num_lights entries wherever ok is
+  // set; left uninitialised otherwise (zeroing 1 KiB per fit costs more than
+  // the fit of a warm-started pixel).
+  float pred[kMaxLights];  // NOLINT(cppcoreguidelines-pro-type-member-init)
 };
 
 // material_lookup.cc

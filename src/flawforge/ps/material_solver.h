@@ -54,6 +54,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include "flawforge/ps/solver.h"
 #include "flawforge/render/bsdf.h"
@@ -70,6 +71,24 @@ namespace flawforge::ps {
 // gives a material or the capture is inconsistent (CheckCapture, view
 // directions of the wrong size or type).
 SolverResult SolveMaterial(const Capture& capture, const SolverOptions& options);
+
+// The part's material fitted to the capture itself (self-calibration, for
+// `--solver material` without a material): Principled base colour (grey),
+// metallic, roughness and specular level minimising the material solver's
+// misfit over pixels spread across the part's normals, refitted with the
+// normals of the fitted material until it stops improving
+// (material_calibrate.cc). Throws flawforge::Error when too few pixels have
+// signal.
+struct MaterialCalibration {
+  render::Material material;
+  // Mean robust misfit, log(1 + (e / 0.02)^2) of each calibration pixel's
+  // relative misfit e, at the fitted material.
+  double misfit = 0.0;
+  int pixels = 0, rounds = 0, evaluations = 0;
+  // One line per round.
+  std::vector<std::string> log;
+};
+MaterialCalibration CalibrateMaterial(const Capture& capture, const SolverOptions& options);
 
 // The material of a capture rig's or a recipe's `material:` section, read as
 // a scene's is (render::ParseMaterialSection: the keys inline, or

@@ -277,6 +277,61 @@ TEST(MaterialSolver, UnsolvedPixelsHaveAReason) {
   EXPECT_EQ(no_fit.no_fit, report.no_fit + in_block);
 }
 
+// Self-calibration: without the material, the solver fits one to the
+// capture itself. On the plate rendered with the Principled metal it finds
+// that metal's roughness; the normals come out as with the material given.
+TEST(MaterialSolver, SelfCalibratedMaterialRecoversThePlate) {
+  const PlateScene& s = DefectPlate();
+  SolverOptions o;
+  o.threads = 2;
+  const MaterialCalibration cal = CalibrateMaterial(s.capture, o);
+  std::printf(
+      "self-calibrated: base %.3f metallic %.3f roughness %.3f specular %.3f, misfit %.4f, "
+      "%d pixels, %d rounds, %d evaluations\n",
+      cal.material.base_color[1], cal.material.metallic, cal.material.roughness,
+      cal.material.specular_ior_level, cal.misfit, cal.pixels, cal.rounds, cal.evaluations);
+  EXPECT_NEAR(cal.material.roughness, 0.35, 0.05);
+  EXPECT_GT(cal.material.metallic, 0.8);
+  EXPECT_FALSE(cal.log.empty());
+  const Errors e = Measure(s, Solve(s.capture, MaterialOptions(cal.material)));
+  std::printf("  errors (deg): dent %.3f scratch %.3f intact %.4f\n", e.dent, e.scratch, e.intact);
+  EXPECT_LE(e.dent, 2.0);
+  EXPECT_LE(e.scratch, 2.0);
+  EXPECT_LE(e.intact, 0.2);
+}
+
+// A capture made with another reflectance model than the one the solver fits
+// (Ward's Gaussian lobe, not GGX): the self-calibrated Principled material
+// still recovers the defects four times better than least squares, so the
+// solver does not only know its own renderer's BSDF.
+TEST(MaterialSolver, SelfCalibrationOnAnotherReflectanceModel) {
+  render::Material ward;
+  ward.type = render::MaterialType::kWard;
+  ward.base_color = render::Rgb::Constant(0.05f);
+  ward.ward_ks = render::Rgb::Constant(0.6f);
+  ward.ward_alpha_x = ward.ward_alpha_y = 0.15f;
+  const PlateScene s = RenderDefectPlate(ward);
+  SolverOptions o;
+  o.threads = 2;
+  const MaterialCalibration cal = CalibrateMaterial(s.capture, o);
+  const Errors mt = Measure(s, Solve(s.capture, MaterialOptions(cal.material)));
+  SolverOptions lambertian;
+  lambertian.threads = 2;
+  const Errors ls = Measure(s, Solve(s.capture, lambertian));
+  std::printf(
+      "Ward plate, Principled self-calibrated (roughness %.3f, metallic %.3f): dent %.3f "
+      "scratch %.3f intact %.4f deg; least squares dent %.3f scratch %.3f\n",
+      cal.material.roughness, cal.material.metallic, mt.dent, mt.scratch, mt.intact, ls.dent,
+      ls.scratch);
+  // Measured: dent 3.5°, scratch 8.8° (least squares 20.2°, 41.2°): GGX's
+  // tails do not follow a Gaussian lobe, so the normals pay for the misfit.
+  EXPECT_LE(mt.dent, 5.0);
+  EXPECT_LE(mt.scratch, 12.0);
+  EXPECT_LE(mt.intact, 0.5);
+  EXPECT_LT(mt.dent, 0.25 * ls.dent);
+  EXPECT_LT(mt.scratch, 0.25 * ls.scratch);
+}
+
 TEST(MaterialSolver, ThreadCountDoesNotChangeTheResult) {
   const PlateScene& s = DefectPlate();
   const SolverResult& a = DefectPlateSolved();  // 2 threads

@@ -3,6 +3,7 @@
 #include <filesystem>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 
 #include "flawforge/image/io.h"
 #include "flawforge/ps/capture.h"
@@ -75,6 +76,7 @@ PsRunResult RunPs(const PsRunOptions& options) {
   if (!options.gt_path.empty()) truth = ReadNormals(options.gt_path);
 
   SolverOptions solver_options;
+  std::optional<MaterialCalibration> calibration;
   solver_options.solver = options.solver;
   solver_options.threads = options.threads;
   if (options.solver == "material") {
@@ -82,9 +84,9 @@ PsRunResult RunPs(const PsRunOptions& options) {
       solver_options.material =
           std::make_shared<const render::Material>(LoadPsMaterial(options.material_path));
     } else if (!capture.material) {
-      throw Error("--solver material needs the part's material", options.input,
-                  "give --material FILE (a material file as fit-material writes, or a scene "
-                  "recipe with 'material:'), or add 'material:' to the capture's rig.yaml");
+      // No material given: fit one to the capture itself (self-calibration).
+      calibration = CalibrateMaterial(capture, solver_options);
+      solver_options.material = std::make_shared<const render::Material>(calibration->material);
     }
   }
   std::map<int, std::string> region_names;
@@ -176,6 +178,25 @@ PsRunResult RunPs(const PsRunOptions& options) {
     }
     j["regions"] = list;
     j["regions_file"] = options.regions_path;
+  }
+  if (calibration) {
+    std::string note =
+        "The material of " + options.input +
+        ", fitted by flawforge ps to the capture itself (self-calibration:\n"
+        "Principled base colour, metallic, roughness and specular level that minimise the\n"
+        "material solver's misfit over " +
+        std::to_string(calibration->pixels) + " pixels spread across the part's normals).";
+    for (const std::string& line : calibration->log) note += "\n" + line;
+    render::WriteMaterialFile((out / "material.yaml").string(), calibration->material, {}, note);
+    j["material_calibration"] = {{"file", "material.yaml"},
+                                 {"misfit", calibration->misfit},
+                                 {"pixels", calibration->pixels},
+                                 {"rounds", calibration->rounds},
+                                 {"evaluations", calibration->evaluations},
+                                 {"base_color", calibration->material.base_color[1]},
+                                 {"metallic", calibration->material.metallic},
+                                 {"roughness", calibration->material.roughness},
+                                 {"specular_ior_level", calibration->material.specular_ior_level}};
   }
   WriteFileAtomic(out / "metrics.json", j.dump(2) + "\n");
   result.report = report;
