@@ -79,6 +79,7 @@ std::vector<Pixel> PickPixels(const Capture& capture, const SolverResult& solved
   if (bins.empty()) return out;
   // Equal shares, the shares of small bins passed on to the larger ones.
   std::vector<std::vector<Pixel>*> order;
+  order.reserve(bins.size());
   for (auto& [key, list] : bins) order.push_back(&list);
   std::sort(order.begin(), order.end(),
             [](const auto* a, const auto* b) { return a->size() < b->size(); });
