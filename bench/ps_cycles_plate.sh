@@ -10,7 +10,8 @@
 #
 #   bench/ps_cycles_plate.sh [OUT=out/ps_cycles_plate]
 #
-# Environment: SIZE (512), SPP (16), BOUNCES (4), THREADS (2), BUILD (build),
+# Environment: SCENE (bench/ps_cycles_plate.yaml; bench/ps_cycles_groove.yaml has a
+# groove deep enough for interreflections), SIZE (512), SPP (16), BOUNCES (4), THREADS (2), BUILD (build),
 # BLENDER (blender), PY (/usr/bin/python3: numpy, PIL). The Cycles images are
 # kept in OUT/cycles_b<BOUNCES>_spp<SPP> and reused. Not part of CI (Blender,
 # minutes of CPU).
@@ -29,7 +30,7 @@ for tool in "$FF" "$BUILD/bin/cycles_export" "$BLENDER" "$PY"; do
   command -v "$tool" >/dev/null || { echo "ps_cycles_plate: $tool not found (build; scripts/setup --bench installs blender)" >&2; exit 2; }
 done
 mkdir -p "$OUT"
-SCENE=bench/ps_cycles_plate.yaml
+SCENE=${SCENE:-bench/ps_cycles_plate.yaml}
 # Ground truth (normals, defect ids, mask) from flawforge's render of the same mesh.
 [ -f "$OUT/ff/defect_id.png" ] || "$FF" -q render "$SCENE" -o "$OUT/ff"
 [ -f "$OUT/scene/scene.json" ] || "$BUILD/bin/cycles_export" "$SCENE" "$OUT/scene" "$SIZE" 1 "$THREADS" >/dev/null
