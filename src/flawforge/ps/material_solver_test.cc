@@ -46,7 +46,8 @@ struct PlateScene {
   cv::Mat intact;  // seen, outside every defect
 };
 
-PlateScene RenderDefectPlate(const render::Material& material, double scratch_depth_um = 50.0) {
+PlateScene RenderDefectPlate(const render::Material& material, double scratch_depth_um = 50.0,
+                             int bounces = 0, int spp = 4) {
   constexpr int kSizePx = 192;
   geometry::PlateOptions plate;
   plate.width_mm = 8.0;
@@ -96,8 +97,8 @@ PlateScene RenderDefectPlate(const render::Material& material, double scratch_de
   ThreadPool pool(2);
   const render::AovImages aov = render::RenderAov(scene, camera, pool);
   render::IntegratorOptions io;
-  io.spp = 4;
-  io.bounces = 0;
+  io.spp = spp;
+  io.bounces = bounces;
   io.seed = 1;
   const render::RenderedImages rendered =
       render::RenderDirect(scene, camera, lights, material, io, pool);
@@ -330,6 +331,21 @@ TEST(MaterialSolver, SelfCalibrationOnAnotherReflectanceModel) {
   EXPECT_LE(mt.intact, 0.5);
   EXPECT_LT(mt.dent, 0.25 * ls.dent);
   EXPECT_LT(mt.scratch, 0.25 * ls.scratch);
+}
+
+// A V groove with 45° flanks (250 µm deep, 0.5 mm wide) on the metal plate,
+// rendered with 2 indirect bounces: each flank lights the other, so some of
+// a flank pixel's observations are brighter than any normal explains.
+TEST(MaterialSolver, GrooveWithInterreflections) {
+  const PlateScene direct = RenderDefectPlate(Metal(), 250.0, 0, 16);
+  const PlateScene bounced = RenderDefectPlate(Metal(), 250.0, 2, 16);
+  const SolverOptions o = MaterialOptions(Metal());
+  const Errors d = Measure(direct, Solve(direct.capture, o));
+  const Errors b = Measure(bounced, Solve(bounced.capture, o));
+  std::printf("groove: direct light %.3f deg, with 2 bounces %.3f deg (intact %.4f, %.4f)\n",
+              d.scratch, b.scratch, d.intact, b.intact);
+  EXPECT_LE(d.scratch, 5.0);
+  EXPECT_LE(b.intact, 0.2);
 }
 
 TEST(MaterialSolver, ThreadCountDoesNotChangeTheResult) {
