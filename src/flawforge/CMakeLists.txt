@@ -3,7 +3,7 @@
 # cmake/flawforge_helpers.cmake; docs/architecture.md draws the layers).
 set(FF_EXCLUDE_SRCS "" CACHE STRING "Regex of sources to leave out of the build")
 set(FF_EXTERNAL ${OpenCV_LIBS} yaml-cpp nlohmann_json::nlohmann_json SQLite::SQLite3
-    OpenSSL::Crypto Threads::Threads ZLIB::ZLIB PkgConfig::MATIO Eigen3::Eigen assimp::assimp
+    OpenSSL::Crypto Threads::Threads ZLIB::ZLIB JPEG::JPEG PkgConfig::MATIO Eigen3::Eigen assimp::assimp
     embree NLopt::nlopt)
 set(FF_MODULES "")
 ff_module(util             util             EXTERNAL ${FF_EXTERNAL})

@@ -7,9 +7,11 @@
 #include <mutex>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 #include <vector>
 
 #include "flawforge/image/png.h"
+#include "flawforge/image/strict_decode.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
 
@@ -88,6 +90,9 @@ cv::Mat Read(const std::string& path) {
 
 cv::Mat Decode(const std::string& bytes, const std::string& what) {
   EnableExr();
+  // JPEG and PNG damage is an error, not a silently patched image.
+  if (std::optional<cv::Mat> jpeg = DecodeJpegStrict(bytes, what)) return *jpeg;
+  CheckPngChunks(bytes, what);
   cv::Mat img;
   try {
     const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8U,

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <opencv2/imgcodecs.hpp>
 
 #include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
@@ -79,6 +80,63 @@ TEST(ImageIo, CorruptAndMissingFilesAreNamed) {
     EXPECT_NE(e.where().find("bad.png"), std::string::npos);
   }
   EXPECT_THROW(Read((dir / "none.png").string()), Error);
+}
+
+// A noisy photo-like image, so that its JPEG has entropy-coded data throughout.
+cv::Mat NoisyImage(int type) {
+  cv::Mat m(96, 128, type);
+  Rng rng(4, 1, Stream::kUser);
+  for (int y = 0; y < m.rows; ++y) {
+    uint8_t* row = m.ptr<uint8_t>(y);
+    for (int x = 0; x < m.cols * m.channels(); ++x) {
+      row[x] = static_cast<uint8_t>(80 + x % 50 + rng.UniformInt(60));
+    }
+  }
+  return m;
+}
+
+// libjpeg's decode equals OpenCV's (the strict path changes nothing for a
+// good file), grey and colour.
+TEST(ImageIo, StrictJpegDecodeEqualsOpenCvs) {
+  for (const int type : {CV_8UC1, CV_8UC3}) {
+    const std::string bytes = Encode(NoisyImage(type), ".jpg");
+    const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8U,
+                      const_cast<char*>(bytes.data()));  // NOLINT: read-only view
+    const cv::Mat cv_decoded = cv::imdecode(buf, cv::IMREAD_UNCHANGED);
+    const cv::Mat ours = Decode(bytes, "x.jpg");
+    ASSERT_EQ(ours.type(), cv_decoded.type());
+    EXPECT_EQ(cv::norm(ours, cv_decoded, cv::NORM_INF), 0.0) << type;
+  }
+}
+
+// A JPEG cut short (cv::imdecode fills its missing rows by repeating the last
+// one) and a PNG cut short or with a damaged byte are errors naming the file.
+TEST(ImageIo, TruncatedAndDamagedFilesAreErrors) {
+  ScratchDir dir;
+  auto message = [&](const std::string& name, const std::string& bytes) {
+    std::ofstream(dir / name, std::ios::binary) << bytes;
+    try {
+      Read((dir / name).string());
+    } catch (const Error& e) {
+      EXPECT_NE(e.where().find(name), std::string::npos) << e.where();
+      EXPECT_FALSE(e.fix().empty());
+      return e.what_text();
+    }
+    return std::string("no error");
+  };
+  const std::string jpeg = Encode(NoisyImage(CV_8UC3), ".jpg");
+  ASSERT_GT(jpeg.size(), 4000u);
+  EXPECT_NE(message("cut.jpg", jpeg.substr(0, 2000)).find("JPEG"), std::string::npos);
+  const std::string png = Encode(NoisyImage(CV_8UC3), ".png");
+  EXPECT_NE(message("cut.png", png.substr(0, png.size() / 2)).find("cut short"), std::string::npos);
+  std::string flipped = png;
+  flipped[flipped.size() / 2] = static_cast<char>(flipped[flipped.size() / 2] ^ 0x10);
+  EXPECT_NE(message("flip.png", flipped).find("CRC"), std::string::npos);
+  // Without IEND (the last 12 bytes).
+  EXPECT_NE(message("noend.png", png.substr(0, png.size() - 12)).find("IEND"), std::string::npos);
+  // The intact files still read.
+  EXPECT_EQ(message("good.png", png), "no error");
+  EXPECT_EQ(message("good.jpg", jpeg), "no error");
 }
 
 class LinearConversion : public ::testing::TestWithParam<int> {};

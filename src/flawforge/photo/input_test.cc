@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <fstream>
 #include <opencv2/imgproc.hpp>
 
 #include "flawforge/testing/test_util.h"
@@ -110,6 +111,26 @@ TEST(InputSourceTest, RoiMasksFromAFolderMatchTheImagesByName) {
   const std::string size_err = testing::ErrorOf([&] { source.Load(1); });
   EXPECT_NE(size_err.find("b.png"), std::string::npos) << size_err;
   EXPECT_NE(size_err.find("same size"), std::string::npos) << size_err;
+}
+
+// A photo cut short (a copy that stopped at 2,000 bytes) stops the run with
+// its name: libjpeg would fill its missing rows by repeating the last one.
+TEST(InputSourceTest, ATruncatedPhotoIsAnErrorNamingIt) {
+  testing::ScratchDir dir;
+  std::filesystem::create_directories(dir / "photos");
+  cv::Mat photo(120, 160, CV_8UC3);
+  cv::randu(photo, cv::Scalar::all(40), cv::Scalar::all(220));
+  const std::string bytes = image::Encode(photo, ".jpg");
+  ASSERT_GT(bytes.size(), 4000u);
+  std::ofstream(dir / "photos" / "a.jpg", std::ios::binary) << bytes;
+  std::ofstream(dir / "photos" / "b.jpg", std::ios::binary) << bytes.substr(0, 2000);
+  InputOptions o;
+  o.images = (dir / "photos").string();
+  const InputSource source(o, 1);
+  EXPECT_EQ(source.Load(0).linear.rows, 120);
+  const std::string err = testing::ErrorOf([&] { source.Load(1); });
+  EXPECT_NE(err.find("b.jpg"), std::string::npos) << err;
+  EXPECT_NE(err.find("cut short"), std::string::npos) << err;
 }
 
 TEST(InputSourceTest, ForegroundAutoComesWithEachImage) {
