@@ -288,10 +288,34 @@ torch::jit::Module ExportTorchScript(const ClassifierNet& net) {
   return m;
 }
 
+void WriteTorchFileAtomic(const std::function<void(const std::string&)>& write,
+                          const std::filesystem::path& path) {
+  const std::filesystem::path tmp = path.string() + ".ff-tmp";
+  const std::string fix = "check that the folder is writable and the disk not full, then rerun";
+  try {
+    write(tmp.string());
+  } catch (const c10::Error& e) {
+    std::error_code ignored;
+    std::filesystem::remove(tmp, ignored);
+    throw Error("could not write: " + std::string(e.what_without_backtrace()), path.string(), fix);
+  } catch (const std::exception& e) {
+    std::error_code ignored;
+    std::filesystem::remove(tmp, ignored);
+    throw Error(std::string("could not write: ") + e.what(), path.string(), fix);
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) {
+    std::error_code ignored;
+    std::filesystem::remove(tmp, ignored);
+    throw Error("could not move the written file into place: " + ec.message(), path.string(), fix);
+  }
+}
+
 void SaveWeights(const ClassifierNet& net, const std::string& path) {
   torch::serialize::OutputArchive archive;
   net->save(archive);
-  archive.save_to(path);
+  WriteTorchFileAtomic([&](const std::string& tmp) { archive.save_to(tmp); }, path);
 }
 
 void LoadWeights(ClassifierNet& net, const std::string& path) {

@@ -8,6 +8,8 @@
 
 #include <torch/torch.h>
 
+#include <filesystem>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -108,6 +110,14 @@ int64_t CountParameters(const torch::nn::Module& module);
 // penultimate features, written as TorchScript source, so that Python's
 // torch.jit.load runs it without flawforge.
 torch::jit::Module ExportTorchScript(const ClassifierNet& net);
+
+// Writes a file with `write(temporary path)` (a torch archive's save_to, a
+// TorchScript module's save), then renames it to `path`, as every flawforge
+// file is written: a failed write (a full disk, an unwritable folder; torch
+// reports it as c10::Error) is a flawforge::Error naming `path`, and the file
+// that was there before is left as it was.
+void WriteTorchFileAtomic(const std::function<void(const std::string&)>& write,
+                          const std::filesystem::path& path);
 
 // Saves / loads the C++ module's parameters and buffers (torch::save format).
 void SaveWeights(const ClassifierNet& net, const std::string& path);

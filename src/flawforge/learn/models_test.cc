@@ -184,5 +184,29 @@ TEST(Models, WeightsRoundTrip) {
   EXPECT_THROW(LoadWeights(c, path), Error);
 }
 
+// A write torch cannot do (here its temporary name is taken by a folder; a
+// full disk fails the same way) is a flawforge::Error naming the file, not a
+// c10::Error, and the file written before stays as it was.
+TEST(Models, FailedWeightWriteIsAnErrorAndKeepsTheOldFile) {
+  testing::ScratchDir dir;
+  ModelSpec s;
+  s.width = 0.25;
+  ClassifierNet a = MakeClassifier(s);
+  const std::string path = (dir / "w.pt").string();
+  SaveWeights(a, path);
+  const auto before = std::filesystem::file_size(path);
+  std::filesystem::create_directories(path + ".ff-tmp");
+  try {
+    SaveWeights(a, path);
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(e.where().find("w.pt"), std::string::npos) << e.where();
+    EXPECT_NE(e.fix().find("disk"), std::string::npos) << e.fix();
+  }
+  EXPECT_EQ(std::filesystem::file_size(path), before);
+  ClassifierNet b = MakeClassifier(s);
+  EXPECT_NO_THROW(LoadWeights(b, path));
+}
+
 }  // namespace
 }  // namespace flawforge::learn

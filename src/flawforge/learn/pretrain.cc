@@ -550,14 +550,7 @@ PretrainResult Pretrain(const PretrainOptions& o) {
     for (const auto& b : net->named_buffers()) {
       if (IsBackboneKey(b.key())) archive.write(b.key(), b.value(), /*is_buffer=*/true);
     }
-    const fs::path tmp = out / "weights.pt.ff-tmp";
-    try {
-      archive.save_to(tmp.string());
-    } catch (const c10::Error& e) {
-      throw Error("could not write: " + std::string(e.what_without_backtrace()),
-                  (out / "weights.pt").string(), "check that the folder is writable");
-    }
-    fs::rename(tmp, out / "weights.pt");
+    WriteTorchFileAtomic([&](const std::string& tmp) { archive.save_to(tmp); }, out / "weights.pt");
   }
   json hist = json::array();
   for (const auto& e : result.history) hist.push_back(ToJson(e));

@@ -51,16 +51,7 @@ void Info(const std::string& s) { LogLine(LogLevel::kInfo, s); }
 
 // torch archives written to a temporary name and renamed, as every flawforge file.
 void SaveArchiveAtomic(torch::serialize::OutputArchive& archive, const fs::path& path) {
-  const fs::path tmp = path.string() + ".ff-tmp";
-  try {
-    archive.save_to(tmp.string());
-  } catch (const c10::Error& e) {
-    throw Error("could not write: " + std::string(e.what_without_backtrace()), path.string(),
-                "check that the folder is writable and the disk not full");
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) throw Error("could not move into place: " + ec.message(), path.string());
+  WriteTorchFileAtomic([&](const std::string& tmp) { archive.save_to(tmp); }, path);
 }
 
 // "Precise BN" (Wu & Johnson 2021, "Rethinking 'Batch' in BatchNorm"): the batch-norm
@@ -551,9 +542,8 @@ void WriteModelFolder(const fs::path& out, const TrainOptions& o, const Training
     SaveArchiveAtomic(archive, out / "weights.pt");
   }
   {
-    const fs::path tmp = out / "model.pt.ff-tmp";
-    ExportTorchScript(net).save(tmp.string());
-    fs::rename(tmp, out / "model.pt");
+    const torch::jit::Module script = ExportTorchScript(net);
+    WriteTorchFileAtomic([&](const std::string& tmp) { script.save(tmp); }, out / "model.pt");
   }
   json scores = json::array();
   for (const auto& s : val_items) {
