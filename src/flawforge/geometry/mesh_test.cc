@@ -235,5 +235,33 @@ TEST_F(MeshIoTest, ErrorsNameThePath) {
   EXPECT_THROW(WriteMesh((dir_ / "a.fbx").string(), Tetra()), Error);
 }
 
+// Damaged mesh files are errors naming the file: a binary STL cut short, an
+// OBJ face that names a vertex the file does not have, a NaN coordinate.
+TEST_F(MeshIoTest, DamagedFilesAreErrors) {
+  const TriangleMesh t = Tetra();
+  std::string bin(80, '\0');
+  const auto n = static_cast<uint32_t>(t.triangles.size());
+  bin.append(reinterpret_cast<const char*>(&n), 4);
+  for (const Triangle& tri : t.triangles) {
+    const float zero[3] = {0, 0, 0};
+    bin.append(reinterpret_cast<const char*>(zero), 12);
+    for (uint32_t v : tri) bin.append(reinterpret_cast<const char*>(t.positions[v].data()), 12);
+    bin.append(2, '\0');
+  }
+  WriteText(dir_ / "cut.stl", bin.substr(0, bin.size() - 60));
+  const std::string obj_head = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n";
+  WriteText(dir_ / "index.obj", obj_head + "f 1 2 3\nf 1 2 9\n");
+  WriteText(dir_ / "nan.obj", "v 0 0 0\nv 1 nan 0\nv 0 1 0\nf 1 2 3\n");
+  for (const char* name : {"cut.stl", "index.obj", "nan.obj"}) {
+    try {
+      const TriangleMesh m = ReadMesh((dir_ / name).string());
+      ADD_FAILURE() << name << " read as " << m.num_triangles() << " triangles";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.where(), (dir_ / name).string()) << name;
+      EXPECT_FALSE(e.fix().empty()) << name;
+    }
+  }
+}
+
 }  // namespace
 }  // namespace flawforge::geometry
