@@ -134,6 +134,13 @@ TEST(ImageIo, TruncatedAndDamagedFilesAreErrors) {
   EXPECT_NE(message("flip.png", flipped).find("CRC"), std::string::npos);
   // Without IEND (the last 12 bytes).
   EXPECT_NE(message("noend.png", png.substr(0, png.size() - 12)).find("IEND"), std::string::npos);
+  // TIFF and EXR cut short: their decoders report it.
+  cv::Mat noisy_float;
+  NoisyImage(CV_8UC3).convertTo(noisy_float, CV_32FC3, 1.0 / 255);
+  for (const std::string ext : {".tif", ".exr"}) {
+    const std::string full = Encode(ext == ".exr" ? noisy_float : NoisyImage(CV_8UC3), ext);
+    EXPECT_NE(message("cut" + ext, full.substr(0, full.size() / 2)), "no error") << ext;
+  }
   // The intact files still read.
   EXPECT_EQ(message("good.png", png), "no error");
   EXPECT_EQ(message("good.jpg", jpeg), "no error");

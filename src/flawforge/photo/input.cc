@@ -235,6 +235,10 @@ InputSource::InputSource(InputOptions options, uint64_t seed)
   roi_files_ = MatchMasks(files_, ResolveImages(options_.roi_mask), options_.roi_mask);
 }
 
+// A photo smaller than this on a side is an error: a 1-pixel "photo" (an
+// export gone wrong, a placeholder) would otherwise yield samples silently.
+constexpr int kMinSidePx = 8;
+
 BaseImage InputSource::Load(int64_t index) const {
   BaseImage b;
   if (files_.empty()) {
@@ -252,6 +256,12 @@ BaseImage InputSource::Load(int64_t index) const {
   int in_depth = 8;
   try {
     const cv::Mat raw = image::Read(path);
+    if (raw.cols < kMinSidePx || raw.rows < kMinSidePx) {
+      throw Error("the photo is " + std::to_string(raw.cols) + "x" + std::to_string(raw.rows) +
+                      " pixels: too small to hold a defect (at least " +
+                      std::to_string(kMinSidePx) + " px a side)",
+                  path, "replace it with a photo of the part");
+    }
     in_depth = raw.depth() == CV_8U ? 8 : 16;
     b.linear = image::RawToLinear(raw, encoding, path);
   } catch (const Error& e) {

@@ -131,6 +131,12 @@ TEST(InputSourceTest, ATruncatedPhotoIsAnErrorNamingIt) {
   const std::string err = testing::ErrorOf([&] { source.Load(1); });
   EXPECT_NE(err.find("b.jpg"), std::string::npos) << err;
   EXPECT_NE(err.find("cut short"), std::string::npos) << err;
+  // A 1-pixel photo is an error too.
+  image::Write((dir / "photos" / "c.png").string(), cv::Mat(1, 1, CV_8UC3, cv::Scalar::all(90)));
+  const InputSource three(o, 1);
+  const std::string tiny = testing::ErrorOf([&] { three.Load(2); });
+  EXPECT_NE(tiny.find("c.png"), std::string::npos) << tiny;
+  EXPECT_NE(tiny.find("1x1"), std::string::npos) << tiny;
 }
 
 TEST(InputSourceTest, ForegroundAutoComesWithEachImage) {
