@@ -200,7 +200,7 @@ PixelFit RefineFrom(const Context& ctx, const Vec3f& v, const float* y, const bo
 // normal's basin; a pixel that does not (an edge, a highlight's rim) fits
 // worse from there and gets the full lookup.
 constexpr double kWarmNeighbourFit = 0.05;
-constexpr double kWarmAccept = 0.01;
+constexpr double kWarmAccept = 0.03;
 constexpr double kWarmRatio = 1.5;
 
 // RMS misfit of `fit` in the square-root space, relative to the mean square
