@@ -202,6 +202,9 @@ PixelFit RefineFrom(const Context& ctx, const Vec3f& v, const float* y, const bo
 constexpr double kWarmNeighbourFit = 0.05;
 constexpr double kWarmAccept = 0.03;
 constexpr double kWarmRatio = 1.5;
+// ... and only from a neighbour whose observations (square roots) are this
+// similar in direction (cosine): noise leaves 0.9998, a changing normal less.
+constexpr double kWarmSimilarity = 0.999;
 
 // RMS misfit of `fit` in the square-root space, relative to the mean square
 // root of the kept observations.

@@ -59,6 +59,7 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
   bool prev_ok = false;
   Vec3f prev_normal = Vec3f::UnitZ();
   double prev_rel = 0.0;
+  float prev_sqrt_y[kMaxLights] = {};
   for (int x = 0; x < w; ++x) {
     const bool have_prev = prev_ok;
     prev_ok = false;
@@ -83,7 +84,21 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
     }
     PixelFit fit;
     bool warm = false;
+    // Only from a neighbour that looks like this pixel: where the appearance
+    // changes fast (a steep edge, a highlight's rim) a neighbour's basin can
+    // be the wrong one, and a wrong start accepted there runs along the row.
+    bool similar = false;
     if (have_prev && prev_rel <= kWarmNeighbourFit && opt.material_warm_start) {
+      double dot = 0.0, aa = 0.0, bb = 0.0;
+      for (int i = 0; i < m; ++i) {
+        dot += static_cast<double>(sqrt_y[i]) * prev_sqrt_y[i];
+        aa += static_cast<double>(sqrt_y[i]) * sqrt_y[i];
+        bb += static_cast<double>(prev_sqrt_y[i]) * prev_sqrt_y[i];
+      }
+      similar = dot >= kWarmSimilarity * std::sqrt(aa * bb);
+    }
+    std::copy(sqrt_y, sqrt_y + m, prev_sqrt_y);
+    if (similar) {
       fit = RefineFrom(ctx, view, sqrt_y, keep, prev_normal);
       const double rel = RelativeResidual(fit, sqrt_y, keep, m);
       warm = fit.ok && rel <= std::max(kWarmAccept, kWarmRatio * prev_rel);
