@@ -291,25 +291,22 @@ torch::jit::Module ExportTorchScript(const ClassifierNet& net) {
 void WriteTorchFileAtomic(const std::function<void(const std::string&)>& write,
                           const std::filesystem::path& path) {
   const std::filesystem::path tmp = path.string() + ".ff-tmp";
-  const std::string fix = "check that the folder is writable and the disk not full, then rerun";
+  const auto fail = [&](const std::string& what) {
+    std::error_code ignored;
+    std::filesystem::remove(tmp, ignored);
+    throw Error(what, path.string(),
+                "check that the folder is writable and the disk not full, then rerun");
+  };
   try {
     write(tmp.string());
   } catch (const c10::Error& e) {
-    std::error_code ignored;
-    std::filesystem::remove(tmp, ignored);
-    throw Error("could not write: " + std::string(e.what_without_backtrace()), path.string(), fix);
+    fail("could not write: " + std::string(e.what_without_backtrace()));
   } catch (const std::exception& e) {
-    std::error_code ignored;
-    std::filesystem::remove(tmp, ignored);
-    throw Error(std::string("could not write: ") + e.what(), path.string(), fix);
+    fail(std::string("could not write: ") + e.what());
   }
   std::error_code ec;
   std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    std::error_code ignored;
-    std::filesystem::remove(tmp, ignored);
-    throw Error("could not move the written file into place: " + ec.message(), path.string(), fix);
-  }
+  if (ec) fail("could not move the written file into place: " + ec.message());
 }
 
 void SaveWeights(const ClassifierNet& net, const std::string& path) {

@@ -171,6 +171,14 @@ double Misfit(const Capture& sub, const render::Material& material, const Solver
   return sum / n + spread;
 }
 
+// What BOBYQA's callback needs: the gathered pixels, the solve's options, and
+// a count of the calls.
+struct Objective {
+  const Capture* sub = nullptr;
+  const SolverOptions* options = nullptr;
+  int evaluations = 0;
+};
+
 }  // namespace
 
 MaterialCalibration CalibrateMaterial(const Capture& capture, const SolverOptions& options) {
@@ -212,18 +220,14 @@ MaterialCalibration CalibrateMaterial(const Capture& capture, const SolverOption
       opt.set_initial_step(std::vector<double>{0.1, 0.25, 0.1, 0.2});
       opt.set_maxeval(round == 0 ? kMaxEvaluations : kMaxEvaluations / 2);
       opt.set_xtol_abs(1e-3);
-      int evaluations = 0;
-      std::pair<const Capture*, std::pair<const SolverOptions*, int*>> data{
-          &sub, {&options, &evaluations}};
+      Objective objective{&sub, &options};
       opt.set_min_objective(
-          [](unsigned, const double* x, double*, void* d) {
-            auto* ctx =
-                static_cast<std::pair<const Capture*, std::pair<const SolverOptions*, int*>>*>(d);
-            ++*ctx->second.second;
-            return Misfit(*ctx->first, FromParams(std::vector<double>(x, x + 4)),
-                          *ctx->second.first);
+          [](const std::vector<double>& x, std::vector<double>&, void* data) {
+            auto* o = static_cast<Objective*>(data);
+            ++o->evaluations;
+            return Misfit(*o->sub, FromParams(x), *o->options);
           },
-          &data);
+          &objective);
       std::vector<double> x = start;
       double f = 0.0;
       try {
@@ -231,7 +235,7 @@ MaterialCalibration CalibrateMaterial(const Capture& capture, const SolverOption
       } catch (const nlopt::roundoff_limited&) {
         f = Misfit(sub, FromParams(x), options);
       }
-      cal.evaluations += evaluations;
+      cal.evaluations += objective.evaluations;
       if (round_x.empty() || f < round_best) round_best = f, round_x = x;
     }
     std::ostringstream line;

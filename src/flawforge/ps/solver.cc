@@ -246,37 +246,44 @@ SolveReport ReportSolve(const Capture& capture, const SolverResult& result,
   const int m = table.num_lights, nc = table.channels;
   const bool codes = capture.images[0].depth() == CV_16U;
   const double floor = SignalFloor(capture, options);
+  // Pixels with an observation at the largest 16-bit code, any channel.
+  cv::Mat clipped = cv::Mat::zeros(size, CV_8UC1);
+  if (codes) {
+    for (const cv::Mat& view : capture.images) {
+      const cv::Mat img = view.isContinuous() ? view : view.clone();  // reshape needs it
+      cv::Mat at_max, any;
+      cv::compare(img.reshape(1, img.rows), 65535, at_max, cv::CMP_EQ);
+      cv::reduce(at_max.reshape(1, img.rows * img.cols), any, 1, cv::REDUCE_MAX);
+      clipped |= any.reshape(1, img.rows);
+    }
+  }
   SolveReport report;
   report.reason = cv::Mat::zeros(size, CV_8UC1);
   for (int r = 0; r < size.height; ++r) {
     const uint8_t* mask = capture.mask.empty() ? nullptr : capture.mask.ptr<uint8_t>(r);
     const uint8_t* valid = result.valid.ptr<uint8_t>(r);
+    const uint8_t* clip = clipped.ptr<uint8_t>(r);
     uint8_t* reason = report.reason.ptr<uint8_t>(r);
     for (int x = 0; x < size.width; ++x) {
       if (mask != nullptr && mask[x] == 0) continue;
       ++report.pixels;
+      report.clipped += clip[x] != 0 ? 1 : 0;
+      if (valid[x] != 0) {
+        ++report.solved;
+        continue;
+      }
+      // Unsolved (few): no signal or no fit, from its brightest observation.
       double ymax = 0.0;
-      bool clipped = false;
       for (int i = 0; i < m; ++i) {
         const float* lc = &table.luma_coeff[static_cast<size_t>(i) * nc];
         double y = 0.0;
         for (int c = 0; c < nc; ++c) {
-          double v = 0.0;
-          if (codes) {
-            const uint16_t code = capture.images[i].ptr<uint16_t>(r)[nc * x + c];
-            clipped = clipped || code == 65535;
-            v = code;
-          } else {
-            v = capture.images[i].ptr<float>(r)[nc * x + c];
-          }
-          y += lc[c] * v;
+          y += lc[c] * (codes ? capture.images[i].ptr<uint16_t>(r)[nc * x + c]
+                              : capture.images[i].ptr<float>(r)[nc * x + c]);
         }
         ymax = std::max(ymax, y);
       }
-      report.clipped += clipped ? 1 : 0;
-      if (valid[x] != 0) {
-        ++report.solved;
-      } else if (!(ymax > floor)) {
+      if (!(ymax > floor)) {
         ++report.dark;
         reason[x] = kUnsolvedDark;
       } else {

@@ -165,9 +165,7 @@ class ExemplarModel : public DefectModel {
     if (p.hflip) cv::flip(content, content, 1);
     if (p.vflip) cv::flip(content, content, 0);
     if (from == p.window.tl() && !p.hflip && !p.vflip) cv::flip(content, content, -1);
-    cv::Mat content_grey = content;
-    if (content.channels() != 1) cv::cvtColor(content, content_grey, cv::COLOR_BGR2GRAY);
-    DefectInstance inst = Blend(ctx, p, content, MeanWhere(content_grey, ~p.mask, 0.5));
+    DefectInstance inst = Blend(ctx, p, content, MeanWhere(content, ~p.mask, 0.5));
     inst.params["from"] = {from.x, from.y};
     return inst;
   }

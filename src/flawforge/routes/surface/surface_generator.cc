@@ -152,11 +152,7 @@ class SurfaceGenerator : public dataset::Generator {
       AddDecoy(sample, base, idx);
       return sample;
     }
-    const cv::Mat& foreground = base.foreground;
-    // Surface defects go where the ROI and the part overlap (either may be absent).
-    cv::Mat on_part = base.roi;
-    if (!foreground.empty()) on_part = on_part.empty() ? foreground : (on_part & foreground);
-    cv::Mat surface_points, edge_points;  // filled on first need
+    Where where(base);
 
     const Rng placement(seed_, idx, Stream::kPlacement);
     const Rng defect_rng(seed_, idx, Stream::kDefect);
@@ -168,17 +164,7 @@ class SurfaceGenerator : public dataset::Generator {
       int64_t count = std::max<int64_t>(0, entry.count.SampleInt(prng));
       if (chosen != -1) count = static_cast<int64_t>(e) == chosen ? std::max<int64_t>(1, count) : 0;
       for (int64_t k = 0; k < count; ++k) {
-        DefectContext ctx;
-        ctx.pixel_size_um = pixel_size_um_;
-        ctx.image_size = size;
-        ctx.image = &sample.image;
-        ctx.foreground = foreground.empty() ? nullptr : &foreground;
-        if (entry.model->placement() == Placement::kEdge) {
-          ctx.center_px = PlaceOnEdge(prng, base, &edge_points, entry.type);
-          ctx.outward = OutwardNormal(foreground, ctx.center_px);
-        } else {
-          ctx.center_px = PlaceCentre(prng, size, on_part, &surface_points, base, entry.type);
-        }
+        const DefectContext ctx = Place(entry, prng, base, sample, where);
         const uint64_t sub = (static_cast<uint64_t>(e) << 32) | static_cast<uint64_t>(k);
         Rng rng = defect_rng.Fork(sub);
         DefectInstance inst = entry.model->Draw(ctx, rng);
@@ -220,6 +206,37 @@ class SurfaceGenerator : public dataset::Generator {
   }
 
  private:
+  // Where a sample's instances may go, and the pixel lists its placement
+  // fills on first need.
+  struct Where {
+    explicit Where(const photo::BaseImage& base) {
+      // Surface defects go where the ROI and the part overlap (either may be absent).
+      on_part = base.roi;
+      const cv::Mat& fg = base.foreground;
+      if (!fg.empty()) on_part = on_part.empty() ? fg : (on_part & fg);
+    }
+    cv::Mat on_part, surface_points, edge_points;
+  };
+
+  // The context of an instance of `entry` in `sample`, its centre drawn from
+  // `rng` on the part's outline (edge types) or on the part.
+  DefectContext Place(const DefectEntry& entry, Rng& rng, const photo::BaseImage& base,
+                      const dataset::Sample& sample, Where& where) const {
+    DefectContext ctx;
+    ctx.pixel_size_um = pixel_size_um_;
+    ctx.image_size = sample.image.size();
+    ctx.image = &sample.image;
+    ctx.foreground = base.foreground.empty() ? nullptr : &base.foreground;
+    if (entry.model->placement() == Placement::kEdge) {
+      ctx.center_px = PlaceOnEdge(rng, base, &where.edge_points, entry.type);
+      ctx.outward = OutwardNormal(base.foreground, ctx.center_px);
+    } else {
+      ctx.center_px =
+          PlaceCentre(rng, ctx.image_size, where.on_part, &where.surface_points, base, entry.type);
+    }
+    return ctx;
+  }
+
   // A decoy on a defect-free sample, with probability decoy_fraction: from an
   // entry that draws them, by weight (equal shares without a type mix). Its
   // own stream, so a recipe without decoys draws what it drew before.
@@ -240,22 +257,9 @@ class SurfaceGenerator : public dataset::Generator {
       u -= entry.weight >= 0 ? entry.weight : 1.0;
       if (u < 0) break;
     }
+    Where where(base);
+    const DefectContext ctx = Place(*chosen, rng, base, sample, where);
     const cv::Size size = sample.image.size();
-    const cv::Mat& foreground = base.foreground;
-    cv::Mat on_part = base.roi;
-    if (!foreground.empty()) on_part = on_part.empty() ? foreground : (on_part & foreground);
-    cv::Mat surface_points, edge_points;
-    DefectContext ctx;
-    ctx.pixel_size_um = pixel_size_um_;
-    ctx.image_size = size;
-    ctx.image = &sample.image;
-    ctx.foreground = foreground.empty() ? nullptr : &foreground;
-    if (chosen->model->placement() == Placement::kEdge) {
-      ctx.center_px = PlaceOnEdge(rng, base, &edge_points, chosen->type);
-      ctx.outward = OutwardNormal(foreground, ctx.center_px);
-    } else {
-      ctx.center_px = PlaceCentre(rng, size, on_part, &surface_points, base, chosen->type);
-    }
     Rng draw = rng.Fork(1);
     DefectInstance inst = chosen->model->DrawDecoy(ctx, draw);
     CheckInstance(inst, sample.image);
