@@ -60,3 +60,9 @@ target_link_libraries(ssim_bench PRIVATE flawforge::lib)
 add_executable(fit_material_bench fit_material_bench.cc)
 ff_target_defaults(fit_material_bench)
 target_link_libraries(fit_material_bench PRIVATE flawforge::lib)
+
+# Route 3's diffusion UNet: training steps/s and sampling images/s at 128 px;
+# bench/compare_diffusion.sh runs it beside the PyTorch peer bench/diffusion_torch.py.
+add_executable(diffusion_bench diffusion_bench.cc)
+ff_target_defaults(diffusion_bench)
+target_link_libraries(diffusion_bench PRIVATE flawforge::learn)

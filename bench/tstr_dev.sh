@@ -9,7 +9,8 @@
 # Environment (all optional):
 #   DATA      the development data (default ../shared/data/magnetic-tile-dev)
 #   SEEDS     training seeds (default "0 1 2")
-#   SOURCES   training data: fitted exemplar example draem cutpaste real50 (default all)
+#   SOURCES   training data: fitted exemplar example draem cutpaste real50 diffusion
+#             (default all but diffusion, whose generator trains for about an hour)
 #   JUDGES    cpu (--preset cpu: resnet_small on 96-px tiles, each image normalised)
 #             cpu_backbone (cpu from a backbone: pretrain --preset cpu on the good photos)
 #             fixed (whole image at 128 px) tiles (--tiles 128:96) backbone (tiles + pretrained)
@@ -161,6 +162,26 @@ r["cutpaste"]["anomaly_probability"] = 0.5
 yaml.safe_dump(r, open(sys.argv[1], "w"), sort_keys=False)
 PY
       make_dataset cutpaste "$W/cutpaste.yaml" ;;
+    diffusion)
+      # Route 3: train-generator on the generation photos and few_shot.txt only.
+      if [ ! -f "$W/generator/generator.json" ]; then
+        t0=$(date +%s)
+        resume=()
+        [ ! -f "$W/generator/checkpoint.json" ] || resume=(--resume)
+        "$FF" train-generator --good "$W/split/photos" --defects "$DATA/few_shot.txt" \
+          -o "$W/generator" --preset "${GENERATOR_PRESET:-cpu}" --threads "$THREADS" --seed 0 \
+          "${resume[@]}" 2>&1 | tee "$W/generator.log" | tail -3
+        echo "train-generator: $(($(date +%s) - t0)) s"
+      fi
+      recipe_from_example "$ROOT/examples/magnetic_tile_diffusion.yaml" "$W/diffusion.yaml"
+      "$PY" - "$W/diffusion.yaml" "$W/generator" "${DIFFUSION_SET:-}" <<'PY'
+import sys, yaml
+r = yaml.safe_load(open(sys.argv[1]))
+r["diffusion"]["model"] = sys.argv[2]
+r["diffusion"].update(yaml.safe_load(sys.argv[3]) or {})
+yaml.safe_dump(r, open(sys.argv[1], "w"), sort_keys=False)
+PY
+      make_dataset diffusion "$W/diffusion.yaml" ;;
     real50) ;;
     *) echo "tstr_dev: unknown source $src" >&2; exit 2 ;;
   esac

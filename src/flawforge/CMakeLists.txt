@@ -29,6 +29,9 @@ ff_module(learn            learn            DEPS dataset report EXTERNAL ${TORCH
 target_include_directories(ff_learn SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
 target_compile_options(ff_learn PRIVATE -Wno-old-style-cast -Wno-shadow -Wno-pedantic
                                         -Wno-unused-parameter -Wno-cast-align)
+# Route 3 samples through learn/diffusion.h (no torch in its headers), so it
+# is linked with learn, not with the other routes.
+ff_module(routes_generative routes/generative DEPS learn routes_surface)
 
 configure_file(version.h.in ${PROJECT_BINARY_DIR}/src/flawforge/version.h @ONLY)
 
@@ -48,7 +51,7 @@ set_source_files_properties(render/integrator.cc render/integrator_path.cc rende
 add_library(flawforge_lib STATIC)
 ff_target_defaults(flawforge_lib)
 foreach(m ${FF_MODULES})
-  if(NOT m STREQUAL "learn")
+  if(NOT m STREQUAL "learn" AND NOT m STREQUAL "routes_generative")
     target_link_libraries(flawforge_lib PUBLIC ff_${m})
   endif()
 endforeach()
@@ -57,7 +60,7 @@ target_link_libraries(flawforge::lib INTERFACE "$<LINK_LIBRARY:WHOLE_ARCHIVE,fla
 
 add_library(flawforge_learn STATIC)
 ff_target_defaults(flawforge_learn)
-target_link_libraries(flawforge_learn PUBLIC ff_learn flawforge::lib)
+target_link_libraries(flawforge_learn PUBLIC ff_learn ff_routes_generative flawforge::lib)
 add_library(flawforge::learn INTERFACE IMPORTED GLOBAL)
 target_link_libraries(flawforge::learn INTERFACE "$<LINK_LIBRARY:WHOLE_ARCHIVE,flawforge_learn>"
                                                  flawforge::lib ${TORCH_LIBRARIES})
@@ -76,7 +79,7 @@ if(FF_EXCLUDE_SRCS)
 endif()
 foreach(test_src ${FF_TEST_SRCS})
   get_filename_component(test_name ${test_src} NAME_WE)
-  if(test_src MATCHES "/learn/")
+  if(test_src MATCHES "/learn/|/routes/generative/")
     ff_test(${test_name} SRCS ${test_src} DEPS flawforge::learn)
   else()
     ff_test(${test_name} SRCS ${test_src} DEPS flawforge::lib)

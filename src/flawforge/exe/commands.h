@@ -24,5 +24,6 @@ void AddCompareOpticsCommand(CLI::App& app);
 void AddFitBrdfCommand(CLI::App& app);
 void AddFitMaterialCommand(CLI::App& app);
 void AddFitDefectsCommand(CLI::App& app);
+void AddTrainGeneratorCommand(CLI::App& app);
 
 }  // namespace flawforge::exe

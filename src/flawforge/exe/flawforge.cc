@@ -9,11 +9,13 @@
 
 #include "flawforge/exe/commands.h"
 #include "flawforge/util/error.h"
+#include "flawforge/util/huge_pages.h"
 #include "flawforge/util/log.h"
 #include "flawforge/util/registry.h"
 #include "flawforge/version.h"
 
 int main(int argc, char** argv) {
+  flawforge::KeepFreedMemoryForReuse();
   CLI::App app{"flawforge " FLAWFORGE_VERSION
                ": synthetic images of defective parts for visual-inspection AI"};
   app.require_subcommand(1);
@@ -45,6 +47,7 @@ int main(int argc, char** argv) {
   flawforge::exe::AddFitBrdfCommand(app);
   flawforge::exe::AddFitMaterialCommand(app);
   flawforge::exe::AddFitDefectsCommand(app);
+  flawforge::exe::AddTrainGeneratorCommand(app);
   // A first word that names no command: say which, and the nearest command
   // (CLI11 alone reports only that a subcommand is required).
   std::vector<std::string> commands;

@@ -1,5 +1,6 @@
 #include "flawforge/util/huge_pages.h"
 
+#include <malloc.h>
 #include <sys/mman.h>
 
 #include <cstdlib>
@@ -120,6 +121,11 @@ cv::Mat MakeHugePageMat(int rows, int cols, int type) {
   m.allocator = HugePageAllocator();
   m.create(rows, cols, type);
   return m;
+}
+
+void KeepFreedMemoryForReuse() {
+  (void)mallopt(M_MMAP_THRESHOLD, 32 << 20);
+  (void)mallopt(M_TRIM_THRESHOLD, 1 << 30);
 }
 
 }  // namespace flawforge

@@ -24,4 +24,17 @@ inline cv::Mat MakeHugePageMat(cv::Size size, int type) {
   return MakeHugePageMat(size.height, size.width, type);
 }
 
+// Asks glibc's malloc to keep freed memory for reuse: blocks up to 32 MiB
+// come from its heap instead of fresh mappings (M_MMAP_THRESHOLD), and the
+// heap is not handed back to the kernel while less than 1 GiB of it is free
+// (M_TRIM_THRESHOLD). libtorch allocates every activation and gradient of a
+// training step anew and frees them after it; with glibc's defaults the
+// large ones are mapped and unmapped each step, and every 4 KiB of them is a
+// page fault on first touch, which on virtual machines cost more than the
+// arithmetic: train-generator's step at 128 px went from 0.47 to 1.12 steps/s
+// (bench/compare_diffusion.sh). The process's resident memory stays at its
+// high-water mark. Called once by the flawforge executable and the benches
+// that time it.
+void KeepFreedMemoryForReuse();
+
 }  // namespace flawforge

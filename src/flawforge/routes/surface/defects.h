@@ -18,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "flawforge/image/io.h"
 #include "flawforge/recipe/dict.h"
 #include "flawforge/recipe/distribution.h"
 #include "flawforge/util/registry.h"
@@ -51,6 +52,9 @@ struct DefectContext {
   // Edge placement: unit vector from the part toward the background at
   // center_px (image axes, y down); (0, 0) for surface placement.
   cv::Point2d outward;
+  // How the photo's file values were decoded to `image` (models that work on
+  // the recorded values, as route 3's, encode back with it).
+  image::ColorSpace encoding = image::ColorSpace::kSrgb;
 };
 
 // One drawn instance in a local window. The generator applies, in this order:

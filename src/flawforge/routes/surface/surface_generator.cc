@@ -1,38 +1,17 @@
 // The `surface` generator (route 1): defects grown as depth fields on a photo
 // of a good part (or the built-in surface), shaded under the recipe's lights.
+#include "flawforge/routes/surface/surface_generator.h"
+
 #include <algorithm>
 #include <cmath>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "flawforge/photo/route.h"
-#include "flawforge/routes/surface/defects.h"
-#include "flawforge/routes/surface/shading.h"
 #include "flawforge/util/error.h"
 
 namespace flawforge::surface {
 namespace {
-
-// Everything the `surface:` section configures.
-struct SurfaceOptions {
-  // Lights and material of the shading.
-  ShadingOptions shading;
-  // The defect types and how many of each a sample gets.
-  std::vector<DefectEntry> defects;
-  // Fraction of the samples that get no defect at all (the OK images).
-  double defect_free_fraction = 0.0;
-  // Fraction of the defect-free samples that get one decoy: a defect's cut
-  // and blend with nothing defective inside (DefectModel::DrawDecoy), so that
-  // the seams of moved defects appear on OK images too and a judge cannot
-  // learn them as the defect. The sample stays OK; its params list the decoy.
-  double decoy_fraction = 0.0;
-  void Check() const {
-    FF_CHECK_OPTION(defect_free_fraction >= 0 && defect_free_fraction <= 1, "defect_free_fraction",
-                    "use a fraction in [0, 1], e.g. 0.5 for OK = NG");
-    FF_CHECK_OPTION(decoy_fraction >= 0 && decoy_fraction <= 1, "decoy_fraction",
-                    "use a fraction in [0, 1] of the defect-free samples");
-  }
-};
 
 SurfaceOptions ParseSurfaceOptions(const recipe::Dict& section) {
   SurfaceOptions o;
@@ -124,8 +103,11 @@ void ApplyAlbedo(cv::Mat& image, const cv::Rect& clip, const cv::Rect& local,
 class SurfaceGenerator : public dataset::Generator {
  public:
   SurfaceGenerator(SurfaceOptions options, const dataset::GeneratorContext& context,
-                   std::shared_ptr<const photo::InputSource> input)
-      : o_(std::move(options)), seed_(context.seed), input_(std::move(input)) {
+                   std::shared_ptr<const photo::InputSource> input, std::string name)
+      : o_(std::move(options)),
+        seed_(context.seed),
+        input_(std::move(input)),
+        name_(std::move(name)) {
     FF_CHECK_MSG(input_ != nullptr, "the surface generator needs an input source");
     pixel_size_um_ = input_->options().pixel_size_um;
     // An offset of the sequence that picks the defect-free samples, from the seed.
@@ -145,7 +127,8 @@ class SurfaceGenerator : public dataset::Generator {
     const cv::Size size = sample.image.size();
     const cv::Rect image_rect(0, 0, size.width, size.height);
     sample.depth_um = cv::Mat::zeros(size, CV_32FC1);
-    sample.params = {{"generator", "surface"}, {"lights", LightsToJson(o_.shading.lights)}};
+    sample.params = {{"generator", name_}};
+    if (!o_.shading.lights.empty()) sample.params["lights"] = LightsToJson(o_.shading.lights);
     if (DefectFree(idx)) {
       sample.params["num_defects"] = 0;
       sample.params["defect_free"] = true;
@@ -227,6 +210,7 @@ class SurfaceGenerator : public dataset::Generator {
     ctx.image_size = sample.image.size();
     ctx.image = &sample.image;
     ctx.foreground = base.foreground.empty() ? nullptr : &base.foreground;
+    ctx.encoding = base.encoding;
     if (entry.model->placement() == Placement::kEdge) {
       ctx.center_px = PlaceOnEdge(rng, base, &where.edge_points, entry.type);
       ctx.outward = OutwardNormal(base.foreground, ctx.center_px);
@@ -361,19 +345,25 @@ class SurfaceGenerator : public dataset::Generator {
   SurfaceOptions o_;
   uint64_t seed_;
   std::shared_ptr<const photo::InputSource> input_;
+  std::string name_;
   double pixel_size_um_ = 40.0;
   double defect_free_offset_ = 0.0;
 };
 
-std::unique_ptr<dataset::Generator> MakeSurfaceGenerator(
+std::unique_ptr<dataset::Generator> MakeSurfaceGeneratorFromRecipe(
     const recipe::Dict& section, const dataset::GeneratorContext& context,
     std::shared_ptr<const photo::InputSource> input) {
-  return std::make_unique<SurfaceGenerator>(ParseSurfaceOptions(section), context,
-                                            std::move(input));
+  return MakeSurfaceGenerator(ParseSurfaceOptions(section), context, std::move(input));
 }
 
 }  // namespace
 
-FF_REGISTER_PHOTO_GENERATOR("surface", MakeSurfaceGenerator);
+std::unique_ptr<dataset::Generator> MakeSurfaceGenerator(
+    SurfaceOptions options, const dataset::GeneratorContext& context,
+    std::shared_ptr<const photo::InputSource> input, const std::string& name) {
+  return std::make_unique<SurfaceGenerator>(std::move(options), context, std::move(input), name);
+}
+
+FF_REGISTER_PHOTO_GENERATOR("surface", MakeSurfaceGeneratorFromRecipe);
 
 }  // namespace flawforge::surface

@@ -1,0 +1,80 @@
+// Route 3's commands: train-generator.
+#include <cstdio>
+#include <memory>
+
+#include "flawforge/exe/commands.h"
+#include "flawforge/learn/diffusion.h"
+#include "flawforge/util/error.h"
+
+namespace flawforge::exe {
+namespace {
+
+template <typename T>
+void PresetUnlessGiven(const CLI::Option* flag, T& field, const T& value) {
+  if (flag->count() == 0) field = value;
+}
+
+}  // namespace
+
+void AddTrainGeneratorCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "train-generator",
+      "Train route 3's defect generator (a mask-conditioned inpainting diffusion model) on good "
+      "photos and a few real defects with masks");
+  auto o = std::make_shared<learn::GeneratorTrainOptions>();
+  auto preset = std::make_shared<std::string>("cpu");
+  auto seed = std::make_shared<int64_t>(0);
+  cmd->add_option("--good", o->good, "Good photos: a folder (recursive) or quoted glob")
+      ->required();
+  cmd->add_option("--defects", o->defects,
+                  "Real defect photos with masks: DIR/<type>/NAME.jpg + NAME.png (or "
+                  "NAME_mask.png), an MVTec AD category, or a list file")
+      ->required();
+  cmd->add_option("-o,--output", o->output_dir, "Model folder to write")->required();
+  cmd->add_option("--preset", *preset,
+                  "cpu (64-px crops, 32 channels, 3000 + 5000 steps: about an hour on 2 cores) "
+                  "or quality (96-px crops, 64 channels, 4 levels, 12k + 24k steps)");
+  auto* crop = cmd->add_option("--crop", o->crop, "Training crop side, pixels");
+  auto* base = cmd->add_option("--channels-base", o->base_channels, "UNet channels at level 1");
+  auto* batch = cmd->add_option("--batch", o->batch_size, "Crops per step");
+  auto* surface =
+      cmd->add_option("--surface-steps", o->surface_steps, "Steps of stage 1 (good photos)");
+  auto* defect = cmd->add_option("--defect-steps", o->defect_steps, "Steps of stage 2 (defects)");
+  auto* critic = cmd->add_option("--critic-steps", o->critic_steps, "Steps of the critic");
+  cmd->add_option("--lr", o->lr, "Peak AdamW learning rate");
+  cmd->add_option("--grow", o->grow_px, "Pixels the defect masks are grown by");
+  cmd->add_option("--seed", *seed, "Seed of weights, crops, masks and noise");
+  cmd->add_option("--threads", o->threads,
+                  "Threads (default: all cores; a model repeats for one thread count)");
+  cmd->add_option("--device", o->device, "cpu, or cuda when libtorch was built with CUDA");
+  cmd->add_flag("--resume", o->resume, "Continue the folder's interrupted training");
+  cmd->add_option("--max-steps", o->max_steps_this_run,
+                  "Stop after this many steps of this run, with a checkpoint to --resume from");
+  cmd->callback([=] {
+    if (*seed < 0) throw Error("--seed must be >= 0", {}, "use a non-negative integer");
+    o->seed = static_cast<uint64_t>(*seed);
+    const learn::GeneratorTrainOptions p = learn::ApplyGeneratorPreset(*preset, *o);
+    PresetUnlessGiven(crop, o->crop, p.crop);
+    PresetUnlessGiven(base, o->base_channels, p.base_channels);
+    PresetUnlessGiven(batch, o->batch_size, p.batch_size);
+    PresetUnlessGiven(surface, o->surface_steps, p.surface_steps);
+    PresetUnlessGiven(defect, o->defect_steps, p.defect_steps);
+    PresetUnlessGiven(critic, o->critic_steps, p.critic_steps);
+    o->mults = p.mults;
+    o->preset = p.preset;
+    const learn::GeneratorTrainResult r = learn::TrainGenerator(*o);
+    if (!r.finished) {
+      std::printf("stopped before the end; continue with the same command and --resume\n");
+      return;
+    }
+    std::printf(
+        "trained on %lld good photo(s) and %lld defect(s) of %zu type(s) in %.0f s; "
+        "critic accuracy %.3f\n",
+        static_cast<long long>(r.good_images), static_cast<long long>(r.defects), r.types.size(),
+        r.seconds, r.critic_accuracy);
+    std::printf("model in %s; use it with generator: diffusion (diffusion.model: %s)\n",
+                o->output_dir.c_str(), o->output_dir.c_str());
+  });
+}
+
+}  // namespace flawforge::exe
