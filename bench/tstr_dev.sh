@@ -10,7 +10,8 @@
 #   DATA      the development data (default ../shared/data/magnetic-tile-dev)
 #   SEEDS     training seeds (default "0 1 2")
 #   SOURCES   training data: fitted exemplar example draem cutpaste real50 diffusion
-#             (default all but diffusion, whose generator trains for about an hour)
+#             (default all but diffusion, whose generator trains for about an hour;
+#             GENERATOR_PRESET and GENERATOR_FLAGS pass train-generator options)
 #   JUDGES    cpu (--preset cpu: resnet_small on 96-px tiles, each image normalised)
 #             cpu_backbone (cpu from a backbone: pretrain --preset cpu on the good photos)
 #             fixed (whole image at 128 px) tiles (--tiles 128:96) backbone (tiles + pretrained)
@@ -170,7 +171,7 @@ PY
         [ ! -f "$W/generator/checkpoint.json" ] || resume=(--resume)
         "$FF" train-generator --good "$W/split/photos" --defects "$DATA/few_shot.txt" \
           -o "$W/generator" --preset "${GENERATOR_PRESET:-cpu}" --threads "$THREADS" --seed 0 \
-          "${resume[@]}" 2>&1 | tee "$W/generator.log" | tail -3
+          ${GENERATOR_FLAGS:-} "${resume[@]}" 2>&1 | tee "$W/generator.log" | tail -3
         echo "train-generator: $(($(date +%s) - t0)) s"
       fi
       recipe_from_example "$ROOT/examples/magnetic_tile_diffusion.yaml" "$W/diffusion.yaml"

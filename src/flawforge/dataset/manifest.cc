@@ -253,4 +253,46 @@ std::vector<SampleRecord> ReadManifestRecords(const fs::path& manifest_path) {
   return out;
 }
 
+namespace {
+constexpr const char* kReviewsTable =
+    "CREATE TABLE IF NOT EXISTS reviews (sample_index INTEGER PRIMARY KEY, decision TEXT NOT "
+    "NULL, decided_at TEXT NOT NULL)";
+}  // namespace
+
+std::map<int64_t, std::string> ReadReviews(const fs::path& manifest_path) {
+  SqliteDb db(manifest_path.string(), /*create=*/false, /*read_only=*/true);
+  std::map<int64_t, std::string> out;
+  {
+    SqliteStatement has(db,
+                        "SELECT count(*) FROM sqlite_master WHERE type='table' AND name='reviews'");
+    if (!has.Step() || has.ColumnInt(0) == 0) return out;
+  }
+  SqliteStatement q(db, "SELECT sample_index, decision FROM reviews ORDER BY sample_index");
+  while (q.Step()) out[q.ColumnInt(0)] = q.ColumnText(1);
+  return out;
+}
+
+void WriteReview(const fs::path& manifest_path, int64_t index, const std::string& decision) {
+  if (!decision.empty() && decision != "accept" && decision != "reject") {
+    throw Error("unknown review decision '" + decision + "'", manifest_path.string(),
+                "use accept, reject or an empty decision to clear");
+  }
+  SqliteDb db(manifest_path.string(), /*create=*/false);
+  // The manifest was written without a journal; a decision is a durable,
+  // all-or-nothing transaction.
+  db.Exec("PRAGMA journal_mode=DELETE; PRAGMA synchronous=FULL;");
+  db.Exec(kReviewsTable);
+  if (decision.empty()) {
+    SqliteStatement(db, "DELETE FROM reviews WHERE sample_index = ?").Bind(1, index).Run();
+    return;
+  }
+  SqliteStatement(db,
+                  "INSERT INTO reviews (sample_index, decision, decided_at) VALUES (?, ?, "
+                  "strftime('%Y-%m-%dT%H:%M:%SZ', 'now')) ON CONFLICT(sample_index) DO UPDATE SET "
+                  "decision = excluded.decision, decided_at = excluded.decided_at")
+      .Bind(1, index)
+      .Bind(2, decision)
+      .Run();
+}
+
 }  // namespace flawforge::dataset

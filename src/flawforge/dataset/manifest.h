@@ -10,6 +10,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -84,6 +85,15 @@ class Journal {
 void WriteManifest(const fs::path& root, const DatasetMeta& meta,
                    const std::vector<SampleRecord>& records,
                    const std::vector<FileRecord>& extra_files);
+
+// The experts' review of a finished dataset (flawforge review): "accept" or
+// "reject" per sample index, in manifest.sqlite's table `reviews` (created on
+// first use). Each decision is its own SQLite transaction, so a server killed
+// at any moment keeps every decision it answered.
+std::map<int64_t, std::string> ReadReviews(const fs::path& manifest_path);
+// Records `decision` ("accept", "reject", or "" to clear) for sample `index`.
+// Throws flawforge::Error for another decision or an unwritable manifest.
+void WriteReview(const fs::path& manifest_path, int64_t index, const std::string& decision);
 
 // Reads a finished manifest.sqlite.
 DatasetMeta ReadManifestMeta(const fs::path& manifest_path);

@@ -25,5 +25,7 @@ void AddFitBrdfCommand(CLI::App& app);
 void AddFitMaterialCommand(CLI::App& app);
 void AddFitDefectsCommand(CLI::App& app);
 void AddTrainGeneratorCommand(CLI::App& app);
+void AddReviewCommand(CLI::App& app);
+void AddExportCommand(CLI::App& app);
 
 }  // namespace flawforge::exe

@@ -3,6 +3,7 @@
 #include <iostream>
 
 #include "flawforge/exe/commands.h"
+#include "flawforge/pipeline/export.h"
 #include "flawforge/pipeline/generate.h"
 #include "flawforge/pipeline/info.h"
 #include "flawforge/pipeline/info_html.h"
@@ -79,6 +80,31 @@ void AddMergeCommand(CLI::App& app) {
     const auto r = pipeline::RunMerge(*shards, *out);
     std::printf("merged %lld sample(s), %lld file(s) into %s\n", static_cast<long long>(r.samples),
                 static_cast<long long>(r.files), out->c_str());
+  });
+}
+
+void AddExportCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "export",
+      "Write a new dataset of a dataset's samples (--reviewed: those accepted in review)");
+  auto o = std::make_shared<pipeline::ExportOptions>();
+  cmd->add_option("dataset", o->dataset, "Dataset folder")->required();
+  cmd->add_option("-o,--output", o->output_dir, "New dataset folder (new or empty)")->required();
+  auto* reviewed = cmd->add_flag("--reviewed", o->reviewed,
+                                 "Keep the defect samples accepted in flawforge review (and every "
+                                 "defect-free sample)");
+  cmd->add_flag("--include-unreviewed", o->include_unreviewed,
+                "With --reviewed, keep defect samples nobody decided on too");
+  cmd->callback([o, reviewed] {
+    o->reviewed = reviewed->count() > 0;
+    const auto r = pipeline::RunExport(*o);
+    std::printf("exported %lld sample(s), %lld file(s) to %s", static_cast<long long>(r.kept),
+                static_cast<long long>(r.files), o->output_dir.c_str());
+    if (o->reviewed) {
+      std::printf(" (left out: %lld rejected, %lld not reviewed)",
+                  static_cast<long long>(r.rejected), static_cast<long long>(r.unreviewed));
+    }
+    std::printf("\n");
   });
 }
 

@@ -1,9 +1,14 @@
-// Route 3's commands: train-generator.
+// Route 3's commands: train-generator, review.
+#include <pthread.h>
+
+#include <csignal>
 #include <cstdio>
 #include <memory>
+#include <thread>
 
 #include "flawforge/exe/commands.h"
 #include "flawforge/learn/diffusion.h"
+#include "flawforge/review/review_server.h"
 #include "flawforge/util/error.h"
 
 namespace flawforge::exe {
@@ -74,6 +79,40 @@ void AddTrainGeneratorCommand(CLI::App& app) {
         r.seconds, r.critic_accuracy);
     std::printf("model in %s; use it with generator: diffusion (diffusion.model: %s)\n",
                 o->output_dir.c_str(), o->output_dir.c_str());
+  });
+}
+
+void AddReviewCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "review",
+      "Serve the experts' review page of a dataset on 127.0.0.1 (accept / reject each sample; "
+      "decisions go to its manifest at once)");
+  auto o = std::make_shared<review::ReviewOptions>();
+  cmd->add_option("dataset", o->dataset, "Dataset folder (generate's output)")->required();
+  cmd->add_option("--port", o->port, "Port (default: a free one)");
+  cmd->add_option("--host", o->host, "Address to listen on: only 127.0.0.1 is allowed");
+  cmd->callback([o] {
+    // SIGINT / SIGTERM are waited for on a thread of their own, which stops
+    // the server: every decision it answered is already in the manifest.
+    sigset_t stop_signals;
+    sigemptyset(&stop_signals);
+    sigaddset(&stop_signals, SIGINT);
+    sigaddset(&stop_signals, SIGTERM);
+    pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+    review::ReviewServer server(*o);
+    std::printf(
+        "review %s at\n  %s\n(only on this machine; Ctrl-C stops it, decisions are saved "
+        "as they are made)\n",
+        o->dataset.c_str(), server.url().c_str());
+    std::fflush(stdout);
+    std::thread waiter([&] {
+      int sig = 0;
+      sigwait(&stop_signals, &sig);
+      server.Stop();
+    });
+    server.Serve();
+    pthread_kill(waiter.native_handle(), SIGTERM);
+    waiter.join();
   });
 }
 

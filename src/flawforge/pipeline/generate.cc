@@ -319,6 +319,25 @@ GenerateResult RunGenerate(const GenerateOptions& options) {
   return result;
 }
 
+std::vector<std::unique_ptr<dataset::Writer>> WritersOfDataset(dataset::DatasetMeta& meta,
+                                                               const std::string& where) {
+  // The aggregate files are made by the writers that wrote the dataset, as
+  // their manifests record, not by whatever this build would run for the
+  // recipe. Datasets from before the record ran what the recipe names, or,
+  // without `writers:`, every writer of their build: the default set.
+  const recipe::Recipe recipe = recipe::ParseRecipe(meta.recipe_text, meta.recipe_name, "");
+  if (!meta.writers) meta.writers = dataset::RecipeWriterNames(recipe.root);
+  const auto known = dataset::WriterNames();
+  for (const auto& name : *meta.writers) {
+    if (std::find(known.begin(), known.end(), name) == known.end()) {
+      throw UnknownNameError("writer", name, known, where,
+                             "use a flawforge build that has the writer '" + name +
+                                 "', as the one that wrote the dataset had");
+    }
+  }
+  return dataset::MakeWriters(recipe.root, *meta.writers);
+}
+
 MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::string& output_dir) {
   if (shard_dirs.empty())
     throw Error("no shard folders given", {}, "list the shard folders to merge");
@@ -403,21 +422,7 @@ MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::stri
                     std::to_string(merged.count),
                 {}, "regenerate the incomplete shard with --resume");
   }
-  // The aggregate files are made by the writers that wrote the shards, as
-  // their manifests record, not by whatever this build would run for the
-  // recipe. Shards from before the record ran what the recipe names, or,
-  // without `writers:`, every writer of their build: the default set.
-  const recipe::Recipe recipe = recipe::ParseRecipe(merged.recipe_text, merged.recipe_name, "");
-  if (!merged.writers) merged.writers = dataset::RecipeWriterNames(recipe.root);
-  const auto known = dataset::WriterNames();
-  for (const auto& name : *merged.writers) {
-    if (std::find(known.begin(), known.end(), name) == known.end()) {
-      throw UnknownNameError("writer", name, known, shard_dirs[0],
-                             "merge with a flawforge build that has the writer '" + name +
-                                 "', as the one that wrote the shards had");
-    }
-  }
-  const auto writers = dataset::MakeWriters(recipe.root, *merged.writers);
+  const auto writers = WritersOfDataset(merged, shard_dirs[0]);
   FinalizeDataset(out, merged, records, writers);
   result.samples = static_cast<int64_t>(records.size());
   return result;

@@ -82,6 +82,13 @@ struct MergeResult {
 };
 MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::string& output_dir);
 
+// The writers a finished dataset was written with (its manifest's record; a
+// dataset from before the record: what its recipe names, else the default
+// set, which is then stored in `meta`), to finalise a dataset made from its
+// files. Throws flawforge::Error naming `where` for a writer this build lacks.
+std::vector<std::unique_ptr<dataset::Writer>> WritersOfDataset(dataset::DatasetMeta& meta,
+                                                               const std::string& where);
+
 // "train", "val" or "test" for a sample.
 std::string SplitOf(uint64_t seed, int64_t index, const dataset::SplitOptions& options);
 

@@ -1,0 +1,207 @@
+#include "flawforge/review/review_server.h"
+
+#include <arpa/inet.h>
+#include <gtest/gtest.h>
+#include <httplib.h>
+#include <ifaddrs.h>
+#include <netinet/in.h>
+
+#include <nlohmann/json.hpp>
+#include <thread>
+
+#include "flawforge/dataset/manifest.h"
+#include "flawforge/pipeline/export.h"
+#include "flawforge/pipeline/generate.h"
+#include "flawforge/testing/chromium.h"
+#include "flawforge/testing/test_util.h"
+#include "flawforge/util/error.h"
+#include "flawforge/util/file.h"
+
+namespace flawforge::review {
+namespace {
+
+using flawforge::testing::ErrorOf;
+using flawforge::testing::ScratchDir;
+using nlohmann::json;
+namespace fs = std::filesystem;
+
+// A small route-1 dataset on the built-in surface: half of it defect-free.
+void MakeDataset(const fs::path& dir) {
+  WriteFileAtomic(dir / "recipe.yaml",
+                  "version: 1\nseed: 2\ncount: 6\n"
+                  "input: {builtin: {width: 64, height: 48}}\n"
+                  "generator: surface\n"
+                  "surface:\n  defect_free_fraction: 0.5\n"
+                  "  defects: [{type: pit, radius_mm: 0.3}]\n"
+                  "writers: {imagefolder: {}}\n");
+  pipeline::GenerateOptions g;
+  g.recipe_path = (dir / "recipe.yaml").string();
+  g.output_dir = (dir / "data").string();
+  g.threads = 1;
+  g.progress = false;
+  pipeline::RunGenerate(g);
+}
+
+// A server on a thread for the test's lifetime.
+struct Running {
+  explicit Running(const ReviewOptions& o) : server(o), thread([this] { server.Serve(); }) {
+    for (int i = 0; i < 100; ++i) {  // until it answers
+      httplib::Client c("127.0.0.1", server.port());
+      if (c.Get("/")) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  }
+  ~Running() {
+    server.Stop();
+    thread.join();
+  }
+  ReviewServer server;
+  std::thread thread;
+};
+
+std::string Q(const ReviewServer& s, const std::string& path, const std::string& extra = "") {
+  return path + "?token=" + s.token() + extra;
+}
+
+TEST(ReviewServerTest, RefusesRequestsWithoutTheTokenOtherHostsAndPathsOutside) {
+  ScratchDir dir;
+  MakeDataset(dir.path());
+  ReviewOptions o;
+  o.dataset = (dir / "data").string();
+  Running r(o);
+  httplib::Client c("127.0.0.1", r.server.port());
+  auto res = c.Get("/api/samples");
+  ASSERT_TRUE(res);
+  EXPECT_EQ(res->status, 403);
+  EXPECT_EQ(c.Get("/api/samples?token=0123456789abcdef0123456789abcdef")->status, 403);
+  EXPECT_EQ(c.Get(Q(r.server, "/api/samples"))->status, 200);
+  EXPECT_EQ(c.Get(Q(r.server, "/"))->status, 200);
+  // A page elsewhere that rebinds a name to 127.0.0.1 sends its own Host.
+  EXPECT_EQ(c.Get(Q(r.server, "/api/samples"),
+                  {{"Host", "evil.example:" + std::to_string(r.server.port())}})
+                ->status,
+            403);
+  // Files of the dataset only.
+  EXPECT_EQ(c.Get(Q(r.server, "/file", "&path=manifest.jsonl"))->status, 200);
+  EXPECT_EQ(c.Get(Q(r.server, "/file", "&path=../recipe.yaml"))->status, 404);
+  EXPECT_EQ(c.Get(Q(r.server, "/file", "&path=/etc/passwd"))->status, 404);
+  EXPECT_EQ(c.Get(Q(r.server, "/file", "&path=%2e%2e/%2e%2e/etc/passwd"))->status, 404);
+  // Listening anywhere but 127.0.0.1 is refused; no other address of this
+  // machine reaches the server.
+  ReviewOptions any = o;
+  any.host = "0.0.0.0";
+  EXPECT_NE(ErrorOf([&] { ReviewServer s(any); }).find("127.0.0.1 only"), std::string::npos);
+  ifaddrs* addrs = nullptr;
+  ASSERT_EQ(getifaddrs(&addrs), 0);
+  int others = 0;
+  for (ifaddrs* a = addrs; a != nullptr; a = a->ifa_next) {
+    if (a->ifa_addr == nullptr || a->ifa_addr->sa_family != AF_INET) continue;
+    char ip[INET_ADDRSTRLEN];
+    inet_ntop(AF_INET, &reinterpret_cast<sockaddr_in*>(a->ifa_addr)->sin_addr, ip, sizeof(ip));
+    if (std::string(ip).rfind("127.", 0) == 0) continue;
+    ++others;
+    httplib::Client other(ip, r.server.port());
+    other.set_connection_timeout(1);
+    EXPECT_FALSE(other.Get(Q(r.server, "/api/samples"))) << ip;
+  }
+  freeifaddrs(addrs);
+  RecordProperty("other_addresses_tried", others);
+}
+
+TEST(ReviewServerTest, DecisionsReachTheManifestAtOnceAndExportKeepsTheAccepted) {
+  ScratchDir dir;
+  MakeDataset(dir.path());
+  const fs::path data = dir / "data";
+  ReviewOptions o;
+  o.dataset = data.string();
+  std::vector<int64_t> defective;
+  {
+    Running r(o);
+    httplib::Client c("127.0.0.1", r.server.port());
+    const json list = json::parse(c.Get(Q(r.server, "/api/samples"))->body);
+    for (const auto& s : list["samples"]) {
+      if (!s["types"].empty()) defective.push_back(s["index"].get<int64_t>());
+    }
+    ASSERT_GE(defective.size(), 2u);
+    EXPECT_EQ(list["progress"]["total"], defective.size());
+    auto post = [&](int64_t index, const std::string& d) {
+      return c.Post(Q(r.server, "/api/review"), json{{"index", index}, {"decision", d}}.dump(),
+                    "application/json");
+    };
+    const auto accepted = post(defective[0], "accept");
+    ASSERT_EQ(accepted->status, 200);
+    EXPECT_EQ(json::parse(accepted->body)["progress"]["reviewed"], 1);
+    // In the manifest before the server stops (a kill now loses nothing).
+    EXPECT_EQ(dataset::ReadReviews(dataset::ManifestPath(data)).at(defective[0]), "accept");
+    EXPECT_EQ(post(defective[1], "reject")->status, 200);
+    EXPECT_EQ(post(defective[1], "maybe")->status, 400);
+    EXPECT_EQ(post(12345, "accept")->status, 400);
+    const auto image = c.Get(Q(r.server, "/image/" + std::to_string(defective[0]), "&size=64"));
+    ASSERT_EQ(image->status, 200);
+    EXPECT_EQ(image->get_header_value("Content-Type"), "image/png");
+  }
+  // A new server reads the decisions back.
+  {
+    Running r(o);
+    httplib::Client c("127.0.0.1", r.server.port());
+    const json list = json::parse(c.Get(Q(r.server, "/api/samples"))->body);
+    for (const auto& s : list["samples"]) {
+      if (s["index"] == defective[0]) {
+        EXPECT_EQ(s["decision"], "accept");
+      }
+      if (s["index"] == defective[1]) {
+        EXPECT_EQ(s["decision"], "reject");
+      }
+    }
+  }
+  pipeline::ExportOptions e;
+  e.dataset = data.string();
+  e.output_dir = (dir / "exported").string();
+  const pipeline::ExportResult r = pipeline::RunExport(e);
+  EXPECT_EQ(r.rejected, 1);
+  EXPECT_EQ(r.unreviewed, static_cast<int64_t>(defective.size()) - 2);
+  const auto records = dataset::ReadManifestRecords(dataset::ManifestPath(dir / "exported"));
+  EXPECT_EQ(static_cast<int64_t>(records.size()), r.kept);
+  int with_defects = 0;
+  for (const auto& rec : records) {
+    if (!rec.defects.empty()) {
+      ++with_defects;
+      EXPECT_EQ(rec.index, defective[0]);
+    }
+    for (const auto& f : rec.files) EXPECT_TRUE(fs::exists(dir / "exported" / f.path)) << f.path;
+  }
+  EXPECT_EQ(with_defects, 1);
+  EXPECT_NE(ErrorOf([&] { pipeline::RunExport(e); }).find("not empty"), std::string::npos);
+}
+
+TEST(ReviewServerTest, AcceptInChromiumSurvivesAReload) {
+  ScratchDir dir;
+  MakeDataset(dir.path());
+  ReviewOptions o;
+  o.dataset = (dir / "data").string();
+  Running r(o);
+  flawforge::testing::ChromiumSession chrome(dir.path());
+  ASSERT_TRUE(chrome.ok()) << "chromium did not start (scripts/setup installs it); see "
+                           << (dir / "chromium_stderr.txt");
+  chrome.Navigate(r.server.url());
+  ASSERT_TRUE(chrome.WaitFor("document.body && document.body.dataset.ready === '1'"));
+  const json first = chrome.Eval("Number(document.querySelector('.tile').dataset.index)");
+  ASSERT_TRUE(first.is_number());
+  EXPECT_EQ(chrome.Eval("document.querySelectorAll('.tile').length > 0"), true);
+  chrome.Eval("document.querySelector('.tile button.accept').click(); 1");
+  ASSERT_TRUE(chrome.WaitFor("document.getElementById('progress').textContent.startsWith('1 of')"));
+  // Reloaded: the decision is still there (shown with every sample listed).
+  chrome.Navigate(r.server.url());
+  ASSERT_TRUE(chrome.WaitFor("document.body && document.body.dataset.ready === '1'"));
+  EXPECT_EQ(chrome.Eval("document.getElementById('progress').textContent.startsWith('1 of')"),
+            true);
+  chrome.Eval("const f = document.getElementById('fstatus'); f.value = ''; f.onchange(); 1");
+  const std::string tile = "document.querySelector('.tile[data-index=\"" +
+                           std::to_string(first.get<int64_t>()) + "\"]')";
+  EXPECT_EQ(chrome.Eval(tile + ".classList.contains('accept')"), true);
+  EXPECT_EQ(dataset::ReadReviews(dataset::ManifestPath(dir / "data")).at(first.get<int64_t>()),
+            "accept");
+}
+
+}  // namespace
+}  // namespace flawforge::review
