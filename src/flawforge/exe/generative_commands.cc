@@ -1,6 +1,9 @@
 // Route 3's commands: train-generator, review.
 #include <pthread.h>
 
+#include <unistd.h>
+
+#include <atomic>
 #include <csignal>
 #include <cstdio>
 #include <memory>
@@ -105,13 +108,17 @@ void AddReviewCommand(CLI::App& app) {
         "as they are made)\n",
         o->dataset.c_str(), server.url().c_str());
     std::fflush(stdout);
+    std::atomic<bool> signalled{false};
     std::thread waiter([&] {
       int sig = 0;
       sigwait(&stop_signals, &sig);
+      signalled = true;
       server.Stop();
     });
     server.Serve();
-    pthread_kill(waiter.native_handle(), SIGTERM);
+    // Served to the end without a signal (listening failed): wake the waiter
+    // with the signal it waits for (blocked everywhere, so only it takes it).
+    if (!signalled) kill(getpid(), SIGTERM);
     waiter.join();
   });
 }

@@ -128,6 +128,7 @@ cv::Mat RandomMask(cv::Size size, const std::vector<TrainingMask>& masks, Rng& r
   } else if (kind == 1) {
     std::vector<cv::Point> pts;
     const int n = 2 + rng.UniformIndex(3);
+    pts.reserve(static_cast<size_t>(n));
     for (int i = 0; i < n; ++i) {
       pts.emplace_back(static_cast<int>(rng.Uniform(0.1, 0.9) * size.width),
                        static_cast<int>(rng.Uniform(0.1, 0.9) * size.height));

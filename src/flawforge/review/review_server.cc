@@ -283,9 +283,9 @@ ReviewServer::ReviewServer(const ReviewOptions& options) : impl_(std::make_uniqu
   });
 
   if (options.port == 0) {
-    s.port = svr.bind_to_any_port(options.host.c_str());
+    s.port = svr.bind_to_any_port(options.host);
   } else {
-    s.port = svr.bind_to_port(options.host.c_str(), options.port) ? options.port : -1;
+    s.port = svr.bind_to_port(options.host, options.port) ? options.port : -1;
   }
   if (s.port <= 0) {
     throw Error("cannot listen on " + options.host + ":" + std::to_string(options.port), {},

@@ -12,6 +12,8 @@
 //     types:                       #   for every type; each type may override them)
 //       - {type: Blowhole, weight: 2}
 //       - {type: Crack, masks: route1, shape: {type: crack, length_mm: 4}}
+#include <utility>
+
 #include "flawforge/photo/route.h"
 #include "flawforge/routes/generative/diffusion_defect.h"
 #include "flawforge/routes/surface/surface_generator.h"
@@ -47,7 +49,7 @@ std::unique_ptr<dataset::Generator> MakeDiffusionGenerator(
     surface::DefectEntry e;
     e.type = type;
     e.weight = weight;
-    e.count = count;
+    e.count = std::move(count);
     e.model = MakeDiffusionDefect(t, model, shape, item, "type");
     o.defects.push_back(std::move(e));
   };
