@@ -27,5 +27,6 @@ void AddFitDefectsCommand(CLI::App& app);
 void AddTrainGeneratorCommand(CLI::App& app);
 void AddReviewCommand(CLI::App& app);
 void AddExportCommand(CLI::App& app);
+void AddDefectQualityCommand(CLI::App& app);
 
 }  // namespace flawforge::exe

@@ -50,6 +50,7 @@ int main(int argc, char** argv) {
   flawforge::exe::AddTrainGeneratorCommand(app);
   flawforge::exe::AddReviewCommand(app);
   flawforge::exe::AddExportCommand(app);
+  flawforge::exe::AddDefectQualityCommand(app);
   // A first word that names no command: say which, and the nearest command
   // (CLI11 alone reports only that a subcommand is required).
   std::vector<std::string> commands;

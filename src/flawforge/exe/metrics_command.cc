@@ -7,6 +7,7 @@
 #include "flawforge/learn/feature_extractor.h"
 #include "flawforge/learn/train.h"
 #include "flawforge/metrics/compare.h"
+#include "flawforge/pipeline/defect_quality.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
 
@@ -98,6 +99,39 @@ void AddMetricsCommand(CLI::App& app) {
     const metrics::MetricsResult r = metrics::RunMetrics(o->metrics, MakeExtractor(*o));
     std::printf("%swrote %s\n", r.table.c_str(),
                 (fs::path(o->metrics.output_dir) / "metrics.json").string().c_str());
+  });
+}
+
+void AddDefectQualityCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "defect-quality",
+      "How close a dataset's defects are to real ones: FID / KID of defect crops, and the share "
+      "of generated defects that copy a real one (nearest by SSIM)");
+  auto q = std::make_shared<pipeline::DefectQualityOptions>();
+  auto o = std::make_shared<MetricsCommandOptions>();
+  cmd->add_option("dataset", q->dataset, "Generated dataset folder")->required();
+  cmd->add_option("--real", q->real,
+                  "Real defect photos with masks (for route 3: the generator's training defects)")
+      ->required();
+  cmd->add_option("-o,--output", q->output_dir, "Report folder")->required();
+  cmd->add_option("--model", o->model_dir,
+                  "flawforge model folder (train): its penultimate features for FID / KID");
+  cmd->add_option("--features", o->features.model_path, "Or a TorchScript feature extractor");
+  cmd->add_option("--input-size", o->features.input_size, "Extractor input side (default 299)");
+  cmd->add_option("--crop", q->crop, "Crop side, pixels (default 64)");
+  cmd->add_option("--copy-ssim", q->copy_ssim,
+                  "SSIM at which a generated crop counts as a copy (default 0.8)");
+  cmd->add_option("--threads", q->threads, "Worker threads (default: all cores)");
+  cmd->callback([q, o] {
+    o->metrics.threads = q->threads;
+    o->features.threads = q->threads;
+    const pipeline::DefectQualityResult r = pipeline::RunDefectQuality(*q, MakeExtractor(*o));
+    std::printf(
+        "%lld generated and %lld real defect crops: FID %.3f, KID %.5f; near-copies "
+        "(SSIM >= %.2f) %.1f %%, median nearest SSIM %.3f\nwrote %s\n",
+        static_cast<long long>(r.generated), static_cast<long long>(r.real), r.fid, r.kid,
+        q->copy_ssim, 100.0 * r.near_copy_share, r.median_nearest_ssim,
+        (fs::path(q->output_dir) / "metrics.json").string().c_str());
   });
 }
 
