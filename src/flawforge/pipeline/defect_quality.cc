@@ -109,6 +109,7 @@ DefectQualityResult RunDefectQuality(const DefectQualityOptions& o,
   }
   if (o.max_generated > 0 && static_cast<int>(instances.size()) > o.max_generated) {
     std::vector<Instance> spread;
+    spread.reserve(static_cast<size_t>(o.max_generated));
     for (int i = 0; i < o.max_generated; ++i) {
       spread.push_back(instances[static_cast<size_t>(i) * instances.size() / o.max_generated]);
     }
