@@ -1,6 +1,5 @@
 // Route 3's commands: train-generator, review.
 #include <pthread.h>
-
 #include <unistd.h>
 
 #include <atomic>
