@@ -1,8 +1,20 @@
 #include "flawforge/dataset/record.h"
 
 #include <cmath>
+#include <cstdio>
 
 namespace flawforge::dataset {
+
+std::string SampleMaskPath(const SampleRecord& r, size_t k) {
+  static const std::string kSuffix = "_image.png";
+  if (r.image_path.size() <= kSuffix.size() ||
+      r.image_path.compare(r.image_path.size() - kSuffix.size(), kSuffix.size(), kSuffix) != 0) {
+    return {};
+  }
+  char suffix[32];
+  std::snprintf(suffix, sizeof(suffix), "_mask_%02zu.png", k);
+  return r.image_path.substr(0, r.image_path.size() - kSuffix.size()) + suffix;
+}
 
 std::string PatchRecord::Category() const {
   if (label == "OK") return "good";

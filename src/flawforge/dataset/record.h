@@ -55,6 +55,11 @@ struct SampleRecord {
   nlohmann::json params = nlohmann::json::object();
 };
 
+// The full-size mask file of defect `k` of a sample that generate wrote:
+// beside its image (STEM_image.png), STEM_mask_KK.png, relative to the
+// dataset root; empty when the record has no full-size image.
+std::string SampleMaskPath(const SampleRecord& r, size_t k);
+
 nlohmann::json ToJson(const PatchRecord& p);
 PatchRecord PatchRecordFromJson(const nlohmann::json& j);
 nlohmann::json ToJson(const SampleRecord& r);

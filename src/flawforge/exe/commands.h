@@ -6,6 +6,12 @@
 
 namespace flawforge::exe {
 
+// Sets `field` to a preset's `value` unless the user gave its flag.
+template <typename T>
+void PresetUnlessGiven(const CLI::Option* flag, T& field, const T& value) {
+  if (flag->count() == 0) field = value;
+}
+
 // Adds a subcommand to `app`; `run` is set to the function to call after parsing.
 void AddGenerateCommand(CLI::App& app);
 void AddMergeCommand(CLI::App& app);

@@ -14,14 +14,6 @@
 #include "flawforge/util/error.h"
 
 namespace flawforge::exe {
-namespace {
-
-template <typename T>
-void PresetUnlessGiven(const CLI::Option* flag, T& field, const T& value) {
-  if (flag->count() == 0) field = value;
-}
-
-}  // namespace
 
 void AddTrainGeneratorCommand(CLI::App& app) {
   auto* cmd = app.add_subcommand(

@@ -13,12 +13,6 @@
 namespace flawforge::exe {
 namespace {
 
-// Sets `field` to a preset's `value` unless the user gave its flag.
-template <typename T>
-void PresetUnlessGiven(const CLI::Option* flag, T& field, const T& value) {
-  if (flag->count() == 0) field = value;
-}
-
 // The training flags shared by train and tstr. Returns a function that, after
 // parsing, applies --preset to the flags the user did not give.
 std::function<void()> AddTrainFlags(CLI::App* cmd, learn::TrainOptions* o) {

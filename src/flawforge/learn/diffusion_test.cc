@@ -36,7 +36,7 @@ class DiffusionTest : public ::testing::Test {
  protected:
   // One tiny model for the suite (the same seed trains the same model).
   static void SetUpTestSuite() {
-    root_ = new ScratchDir();
+    root_ = new ScratchDir("DiffusionTest.suite");
     WriteTinyData(root_->path());
     result_ = new GeneratorTrainResult(TrainGenerator(TinyOptions(root_->path(), model_dir())));
   }

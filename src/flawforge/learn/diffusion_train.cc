@@ -18,6 +18,7 @@
 #include "flawforge/learn/diffusion_masks.h"
 #include "flawforge/learn/diffusion_net.h"
 #include "flawforge/learn/models.h"
+#include "flawforge/learn/train_internal.h"
 #include "flawforge/metrics/compare.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
@@ -313,15 +314,6 @@ GeneratorLogEntry LogFromJson(const json& j) {
   return e;
 }
 
-void EnsureDir(const fs::path& dir) {
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) {
-    throw Error("could not create the folder: " + ec.message(), dir.string(),
-                "choose a model folder you can write to (-o)");
-  }
-}
-
 }  // namespace
 
 GeneratorTrainResult TrainGenerator(const GeneratorTrainOptions& o) {
@@ -350,7 +342,7 @@ GeneratorTrainResult TrainGenerator(const GeneratorTrainOptions& o) {
     }
     device = torch::Device(torch::kCUDA);
   }
-  torch::set_num_threads(o.threads > 0 ? o.threads : HardwareThreads());
+  train_internal::SetTorchThreads(o.threads);
 
   // The data.
   const dataset::RealDefectSet real = dataset::ReadRealDefects(o.defects);
@@ -436,16 +428,9 @@ GeneratorTrainResult TrainGenerator(const GeneratorTrainOptions& o) {
   const int64_t total = unet_steps + o.critic_steps;
   int64_t step = 0;
   const json fingerprint = Fingerprint(o);
-  EnsureDir(out);
+  train_internal::EnsureDir(out);
   if (o.resume) {
-    const json ck = [&] {
-      try {
-        return json::parse(ReadFile(out / "checkpoint.json"));
-      } catch (const json::exception& e) {
-        throw Error(std::string("bad JSON: ") + e.what(), (out / "checkpoint.json").string(),
-                    "start again in a new folder");
-      }
-    }();
+    const json ck = train_internal::ReadJsonFile(out / "checkpoint.json");
     if (ck.value("fingerprint", json()) != fingerprint) {
       throw Error("--resume: the options differ from those the checkpoint was trained with",
                   (out / "checkpoint.json").string(),
@@ -561,11 +546,7 @@ GeneratorTrainResult TrainGenerator(const GeneratorTrainOptions& o) {
       t.data_ptr<float>()[i] = static_cast<float>(ti);
       ab.data_ptr<float>()[i] = static_cast<float>(diffusion::AlphaBar(ti));
     }
-    torch::Tensor eps = torch::empty(x0.sizes(), torch::kFloat32);
-    {
-      float* p = eps.data_ptr<float>();
-      for (int64_t i = 0; i < eps.numel(); ++i) p[i] = static_cast<float>(noise.Normal());
-    }
+    torch::Tensor eps = diffusion::Normals(x0, noise);
     x0 = x0.to(device);
     mask = mask.to(device);
     type = type.to(device);
@@ -654,7 +635,7 @@ GeneratorTrainResult TrainGenerator(const GeneratorTrainOptions& o) {
   // The model folder: masks, weights, critic, then generator.json last.
   ema->to(torch::kCPU);
   critic->to(torch::kCPU);
-  EnsureDir(out / "masks");
+  train_internal::EnsureDir(out / "masks");
   json mask_list = json::array();
   for (size_t i = 0; i < masks.size(); ++i) {
     char name[32];

@@ -91,16 +91,10 @@ DefectQualityResult RunDefectQuality(const DefectQualityOptions& o,
   };
   std::vector<Instance> instances;
   for (const auto& r : dataset::ReadManifestRecords(dataset::ManifestPath(root))) {
-    std::string image;
-    std::vector<std::string> masks;
-    for (const auto& f : r.files) {
-      const std::string name = fs::path(f.path).filename().string();
-      if (name.find("_image.") != std::string::npos) image = f.path;
-      if (name.find("_mask_") != std::string::npos) masks.push_back(f.path);
-    }
-    std::sort(masks.begin(), masks.end());
-    for (size_t k = 0; k < r.defects.size() && k < masks.size() && !image.empty(); ++k) {
-      instances.push_back({image, masks[k], r.defects[k].type, r.index});
+    if (dataset::SampleMaskPath(r, 0).empty()) continue;  // no full-size sample
+    for (size_t k = 0; k < r.defects.size(); ++k) {
+      instances.push_back(
+          {r.image_path, dataset::SampleMaskPath(r, k), r.defects[k].type, r.index});
     }
   }
   if (instances.empty()) {

@@ -157,9 +157,7 @@ dataset::SampleRecord WriteSample(const fs::path& root, const Plan& plan,
   r.image_path = stem + "_image.png";
   dataset::WriteImageFile(root, r.image_path, image_fixed, &r);
   for (size_t k = 0; k < sample.masks.size(); ++k) {
-    char suffix[32];
-    std::snprintf(suffix, sizeof(suffix), "_mask_%02zu.png", k);
-    dataset::WriteImageFile(root, stem + suffix, sample.masks[k], &r);
+    dataset::WriteImageFile(root, dataset::SampleMaskPath(r, k), sample.masks[k], &r);
     r.rle.push_back(dataset::RleToString(dataset::RleCounts(sample.masks[k])));
   }
   if (!sample.depth_um.empty())

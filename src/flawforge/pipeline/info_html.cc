@@ -98,13 +98,10 @@ struct SamplePixels {
 };
 
 SamplePixels LoadSample(const fs::path& root, const SampleRecord& r) {
-  const std::string kSuffix = "_image.png";
-  if (r.image_path.size() <= kSuffix.size() ||
-      r.image_path.compare(r.image_path.size() - kSuffix.size(), kSuffix.size(), kSuffix) != 0) {
+  if (dataset::SampleMaskPath(r, 0).empty()) {
     throw Error("sample " + std::to_string(r.index) + " has no image file in the manifest",
                 root.string(), "give a dataset written by flawforge generate");
   }
-  const std::string stem = r.image_path.substr(0, r.image_path.size() - kSuffix.size());
   SamplePixels p;
   const fs::path image = root / r.image_path;
   std::error_code ec;
@@ -114,7 +111,7 @@ SamplePixels LoadSample(const fs::path& root, const SampleRecord& r) {
   }
   p.raw = image::Read(image.string());
   for (size_t k = 0; k < r.defects.size(); ++k) {
-    const fs::path mask = root / (stem + Fmt("_mask_%02zu.png", k));
+    const fs::path mask = root / dataset::SampleMaskPath(r, k);
     if (!fs::is_regular_file(mask, ec)) {
       throw Error("a defect mask of the dataset is missing", mask.string(),
                   "finish the run with flawforge generate --resume, or regenerate the dataset");

@@ -165,12 +165,9 @@ ReviewServer::ReviewServer(const ReviewOptions& options) : impl_(std::make_uniqu
     e.source = fs::path(r.source).filename().string();
     e.width = r.width;
     e.height = r.height;
-    for (const auto& f : r.files) {
-      const std::string name = fs::path(f.path).filename().string();
-      if (name.find("_image.") != std::string::npos) e.image = f.path;
-      if (name.find("_mask_") != std::string::npos) e.masks.push_back(f.path);
-    }
-    if (e.image.empty()) e.image = r.image_path;
+    if (dataset::SampleMaskPath(r, 0).empty()) continue;  // written without full-size samples
+    e.image = r.image_path;
+    for (size_t k = 0; k < r.defects.size(); ++k) e.masks.push_back(dataset::SampleMaskPath(r, k));
     for (const auto& d : r.defects) {
       if (std::find(e.types.begin(), e.types.end(), d.type) == e.types.end())
         e.types.push_back(d.type);
@@ -178,7 +175,6 @@ ReviewServer::ReviewServer(const ReviewOptions& options) : impl_(std::make_uniqu
         e.score = std::max(e.score, d.params["critic_score"].get<double>());
       }
     }
-    if (e.image.empty()) continue;  // a dataset written without full-size samples
     s.by_index[e.index] = s.entries.size();
     s.entries.push_back(std::move(e));
   }

@@ -18,11 +18,12 @@ namespace fs = std::filesystem;
 // A fresh folder for one test, removed at the end.
 class ScratchDir {
  public:
-  ScratchDir() {
+  ScratchDir() : ScratchDir(CurrentTestName()) {}
+  // A folder named `name`: for a suite's shared files (SetUpTestSuite runs
+  // outside any test), so that suites run in parallel do not share one.
+  explicit ScratchDir(std::string name) {
     const char* base = std::getenv("FF_TEST_TMP");
     fs::path root = base != nullptr ? fs::path(base) : fs::temp_directory_path() / "flawforge_test";
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    std::string name = info ? std::string(info->test_suite_name()) + "." + info->name() : "test";
     for (char& c : name) {
       if (c == '/') c = '_';
     }
@@ -40,6 +41,10 @@ class ScratchDir {
   fs::path operator/(const std::string& p) const { return path_ / p; }
 
  private:
+  static std::string CurrentTestName() {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    return info ? std::string(info->test_suite_name()) + "." + info->name() : "test";
+  }
   fs::path path_;
 };
 

@@ -23,7 +23,7 @@ namespace fs = std::filesystem;
 class DiffusionGeneratorTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    root_ = new ScratchDir();
+    root_ = new ScratchDir("DiffusionGeneratorTest.suite");
     learn::testing::WriteTinyData(root_->path());
     learn::GeneratorTrainOptions o =
         learn::testing::TinyOptions(root_->path(), root_->path() / "model");
