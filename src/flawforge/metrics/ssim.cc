@@ -4,6 +4,7 @@
 #include <array>
 #include <cmath>
 #include <cstring>
+#include <opencv2/imgproc.hpp>
 #include <vector>
 
 #include "flawforge/util/error.h"
@@ -348,6 +349,39 @@ double MsSsim(const cv::Mat& a, const cv::Mat& b, double data_range, ThreadPool*
     sum += value;
   }
   return sum / a.channels();
+}
+
+double MaskedSsim(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask, double data_range) {
+  CheckPair(a, b, data_range, 1, "masked SSIM");
+  if (a.channels() != 1) throw Error("masked SSIM takes one channel", {}, "compare grey images");
+  if (mask.type() != CV_8UC1 || mask.size() != a.size()) {
+    throw Error("masked SSIM needs an 8-bit one-channel mask of the images' size", {},
+                "resize the mask with the images");
+  }
+  const double count = cv::countNonZero(mask);
+  if (count == 0) throw Error("masked SSIM of an empty mask", {}, "give a mask with pixels set");
+  const cv::Mat x = Prepare(a, 0, data_range), y = Prepare(b, 0, data_range);
+  const cv::Size window(kSsimWindow, kSsimWindow);
+  const auto blur = [&](const cv::Mat& m) {
+    cv::Mat out;
+    cv::GaussianBlur(m, out, window, kSigma, kSigma, cv::BORDER_REFLECT_101);
+    return out;
+  };
+  const cv::Mat mx = blur(x), my = blur(y);
+  const cv::Mat vx = blur(x.mul(x)) - mx.mul(mx), vy = blur(y.mul(y)) - my.mul(my);
+  const cv::Mat vxy = blur(x.mul(y)) - mx.mul(my);
+  const double c1 = kK1 * kK1, c2 = kK2 * kK2;
+  double sum = 0.0;
+  for (int r = 0; r < a.rows; ++r) {
+    const uint8_t* m = mask.ptr<uint8_t>(r);
+    for (int c = 0; c < a.cols; ++c) {
+      if (m[c] == 0) continue;
+      const double ux = mx.at<float>(r, c) + 0.5, uy = my.at<float>(r, c) + 0.5;
+      sum += (2.0 * ux * uy + c1) * (2.0 * vxy.at<float>(r, c) + c2) /
+             ((ux * ux + uy * uy + c1) * (vx.at<float>(r, c) + vy.at<float>(r, c) + c2));
+    }
+  }
+  return sum / count;
 }
 
 double Psnr(const cv::Mat& a, const cv::Mat& b, double data_range) {

@@ -52,6 +52,14 @@ SsimTerms SsimChannel(const cv::Mat& a, const cv::Mat& b, double data_range, Thr
 // over channels.
 double MsSsim(const cv::Mat& a, const cv::Mat& b, double data_range, ThreadPool* pool = nullptr);
 
+// Mean of the SSIM map of one channel pair over the pixels where `mask`
+// (CV_8UC1, same size) is non-zero: for comparing two objects on a flat
+// backdrop (a defect cut out of its photo), where the backdrop's own SSIM of 1
+// would otherwise dominate. Same window and constants as Ssim; the local
+// moments are taken with the image mirrored past its border, so every masked
+// pixel counts. Throws for a mask of another size or with no pixel set.
+double MaskedSsim(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask, double data_range);
+
 // PSNR in dB, 10 log10(R^2 / MSE) with the MSE over every pixel and channel
 // (as skimage's peak_signal_noise_ratio); +infinity for identical images.
 double Psnr(const cv::Mat& a, const cv::Mat& b, double data_range);

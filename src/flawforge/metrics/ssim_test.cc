@@ -173,5 +173,35 @@ TEST(MsSsim, IdentityOrderAndChannels) {
   EXPECT_NEAR(MsSsim(a3, n3, 1.0), m1, 1e-9);
 }
 
+// The masked mean agrees with the plain one over the interior the plain one
+// averages (the window never leaves the image there), ignores pixels more than
+// the window's radius off the mask, and sees a difference under it.
+TEST(MaskedSsim, AgreesWithSsimAndIgnoresTheBackdrop) {
+  const cv::Mat a = Pattern(64, 80, CV_8UC1, 1, 0.0), b = Pattern(64, 80, CV_8UC1, 2, 0.4);
+  cv::Mat interior(a.size(), CV_8UC1, cv::Scalar(0));
+  interior(cv::Rect(kSsimWindow / 2, kSsimWindow / 2, a.cols - 2 * (kSsimWindow / 2),
+                    a.rows - 2 * (kSsimWindow / 2)))
+      .setTo(255);
+  EXPECT_NEAR(MaskedSsim(a, b, interior, 255.0), Ssim(a, b, 255.0), 1e-5);
+  EXPECT_NEAR(MaskedSsim(a, a, interior, 255.0), 1.0, 1e-6);
+
+  cv::Mat centre(a.size(), CV_8UC1, cv::Scalar(0));
+  centre(cv::Rect(30, 24, 20, 16)).setTo(255);
+  cv::Mat c = a.clone(), d = a.clone();
+  c(cv::Rect(0, 0, 20, 64)).setTo(0);  // > 5 px off the mask: no effect
+  EXPECT_DOUBLE_EQ(MaskedSsim(a, c, centre, 255.0), MaskedSsim(a, a, centre, 255.0));
+  d(cv::Rect(34, 28, 8, 8)).setTo(0);  // under the mask: seen
+  EXPECT_LT(MaskedSsim(a, d, centre, 255.0), 0.8);
+}
+
+TEST(MaskedSsim, BadMaskIsError) {
+  const cv::Mat a = Pattern(32, 32, CV_8UC1, 1, 0.0);
+  EXPECT_THROW(MaskedSsim(a, a, cv::Mat(32, 32, CV_8UC1, cv::Scalar(0)), 255.0), Error);
+  EXPECT_THROW(MaskedSsim(a, a, cv::Mat(16, 32, CV_8UC1, cv::Scalar(255)), 255.0), Error);
+  EXPECT_THROW(MaskedSsim(Pattern(32, 32, CV_8UC3, 1, 0.0), Pattern(32, 32, CV_8UC3, 1, 0.0),
+                          cv::Mat(32, 32, CV_8UC1, cv::Scalar(255)), 255.0),
+               Error);
+}
+
 }  // namespace
 }  // namespace flawforge::metrics

@@ -53,14 +53,32 @@ cv::Mat CropAround(const cv::Mat& image, const cv::Rect& box, int min_side, int 
 }
 
 // The tight crop of a defect alone: its bounding box with every pixel off its
-// mask set to mid-grey, so that a copy compares equal whatever it was set into.
-cv::Mat DefectOnly(const cv::Mat& image, const cv::Mat& mask, int side) {
+// mask set to mid-grey, so that a copy compares equal whatever it was set into,
+// and the mask cropped likewise; both `side` x `side`.
+struct DefectCrop {
+  cv::Mat grey, mask;
+};
+DefectCrop DefectOnly(const cv::Mat& image, const cv::Mat& mask, int side) {
   const cv::Rect box = cv::boundingRect(mask);
-  cv::Mat grey = CropAround(image, box, 1, box.width >= box.height ? box.width : box.height, 1.0);
-  const cv::Mat m = CropAround(mask, box, 1, grey.cols, 1.0) > 127;
-  grey.setTo(cv::Scalar(128), ~m);
-  cv::resize(grey, grey, cv::Size(side, side), 0, 0, cv::INTER_LINEAR);
-  return grey;
+  DefectCrop d;
+  d.grey = CropAround(image, box, 1, box.width >= box.height ? box.width : box.height, 1.0);
+  d.mask = CropAround(mask, box, 1, d.grey.cols, 1.0) > 127;
+  d.grey.setTo(cv::Scalar(128), ~d.mask);
+  cv::resize(d.grey, d.grey, cv::Size(side, side), 0, 0, cv::INTER_LINEAR);
+  cv::resize(d.mask, d.mask, cv::Size(side, side), 0, 0, cv::INTER_NEAREST);
+  return d;
+}
+
+// Similarity of two cut-out defects: SSIM over the union of their masks only,
+// the real one in each of its four flips (best of them), so that the grey
+// backdrop, which a thin defect such as a crack is mostly made of, does not
+// count as likeness.
+double DefectSimilarity(const DefectCrop& gen, const std::array<DefectCrop, 4>& real) {
+  double best = -1.0;
+  for (const DefectCrop& r : real) {
+    best = std::max(best, metrics::MaskedSsim(gen.grey, r.grey, gen.mask | r.mask, 255.0));
+  }
+  return best;
 }
 
 void WritePng(const fs::path& path, const cv::Mat& img) {
@@ -120,7 +138,7 @@ DefectQualityResult RunDefectQuality(const DefectQualityOptions& o,
   // defects alone (DefectOnly) for copies, since a copied defect sits in new
   // surroundings.
   std::vector<cv::Mat> gen(instances.size()), ref(real.items.size());
-  std::vector<cv::Mat> gen_tight(instances.size()), ref_tight(real.items.size());
+  std::vector<DefectCrop> gen_tight(instances.size()), ref_tight(real.items.size());
   std::vector<std::string> gen_paths(instances.size()), real_paths(real.items.size());
   ParallelFor(pool, 0, static_cast<int64_t>(instances.size()), [&](int64_t i) {
     const Instance& in = instances[static_cast<size_t>(i)];
@@ -145,23 +163,26 @@ DefectQualityResult RunDefectQuality(const DefectQualityOptions& o,
     WritePng(real_paths[static_cast<size_t>(i)], ref[static_cast<size_t>(i)]);
   });
 
-  // Memorisation: the nearest real defect of each generated one, by SSIM of
-  // the tight crops, the real one in each of its four flips.
-  std::vector<std::array<cv::Mat, 4>> flips(ref_tight.size());
+  // Memorisation: the nearest real defect of each generated one
+  // (DefectSimilarity of the tight crops).
+  std::vector<std::array<DefectCrop, 4>> flips(ref_tight.size());
   for (size_t k = 0; k < ref_tight.size(); ++k) {
-    flips[k][0] = ref_tight[k];
-    cv::flip(ref_tight[k], flips[k][1], 0);
-    cv::flip(ref_tight[k], flips[k][2], 1);
-    cv::flip(ref_tight[k], flips[k][3], -1);
+    for (int f = 0; f < 4; ++f) {
+      DefectCrop& d = flips[k][static_cast<size_t>(f)];
+      if (f == 0) {
+        d = ref_tight[k];
+        continue;
+      }
+      const int code = f == 1 ? 0 : f == 2 ? 1 : -1;
+      cv::flip(ref_tight[k].grey, d.grey, code);
+      cv::flip(ref_tight[k].mask, d.mask, code);
+    }
   }
   std::vector<double> nearest(gen.size(), -1.0);
   std::vector<size_t> nearest_at(gen.size(), 0);
   ParallelFor(pool, 0, static_cast<int64_t>(gen.size()), [&](int64_t i) {
     for (size_t k = 0; k < ref.size(); ++k) {
-      double s = -1.0;
-      for (const cv::Mat& f : flips[k]) {
-        s = std::max(s, metrics::Ssim(gen_tight[static_cast<size_t>(i)], f, 255.0));
-      }
+      const double s = DefectSimilarity(gen_tight[static_cast<size_t>(i)], flips[k]);
       if (s > nearest[static_cast<size_t>(i)]) {
         nearest[static_cast<size_t>(i)] = s;
         nearest_at[static_cast<size_t>(i)] = k;

@@ -10,9 +10,11 @@
 //     extractor given (flawforge's own judge or pretrained backbone).
 //   - Memorisation: for each generated defect, its nearest real one by SSIM
 //     of their bounding boxes with everything off the mask set to mid-grey
-//     (a copied defect sits in new surroundings), the real one flipped each way; at or above
-//     `copy_ssim` it counts as a near-copy. The report gives the share of near-copies and the
-//     nearest pairs.
+//     (a copied defect sits in new surroundings), averaged over the union of
+//     the two masks only (metrics::MaskedSsim: the grey backdrop that a thin
+//     defect is mostly made of is no likeness), the real one flipped each way;
+//     at or above `copy_ssim` it counts as a near-copy. The report gives the
+//     share of near-copies and the nearest pairs.
 #pragma once
 
 #include <nlohmann/json.hpp>
