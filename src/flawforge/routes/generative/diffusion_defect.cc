@@ -105,6 +105,7 @@ class DiffusionDefect : public surface::DefectModel {
   }
 
   surface::Placement placement() const override { return placement_; }
+  bool has_depth() const override { return false; }
 
   surface::DefectInstance Draw(const surface::DefectContext& ctx, Rng& rng) const override {
     FF_CHECK_MSG(ctx.image != nullptr, "a diffusion defect needs the photo");

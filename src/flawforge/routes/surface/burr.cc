@@ -46,6 +46,7 @@ class BurrModel : public DefectModel {
   explicit BurrModel(BurrOptions options) : o_(std::move(options)) {}
 
   Placement placement() const override { return Placement::kEdge; }
+  bool has_depth() const override { return false; }
 
   DefectInstance Draw(const DefectContext& ctx, Rng& rng) const override {
     FF_CHECK(ctx.image != nullptr);

@@ -48,6 +48,7 @@ class ChipModel : public DefectModel {
   explicit ChipModel(ChipOptions options) : o_(std::move(options)) {}
 
   Placement placement() const override { return Placement::kEdge; }
+  bool has_depth() const override { return false; }
 
   DefectInstance Draw(const DefectContext& ctx, Rng& rng) const override {
     const double width_mm = o_.width_mm.Sample(rng);

@@ -106,6 +106,10 @@ class DefectModel {
   virtual const TintOptions* tint() const { return nullptr; }
   // Where this type's instances are centred.
   virtual Placement placement() const { return Placement::kSurface; }
+  // Whether instances carry a depth (DefectInstance::depth_um). A recipe
+  // whose types all answer no writes no depth map: its zeros would claim that
+  // the defects are 0 µm deep, where their depth is unknown.
+  virtual bool has_depth() const { return true; }
   // Whether the model draws decoys (DrawDecoy): models that move pixels
   // into the photo. A decoy is the model's cut and blend with nothing
   // defective inside (the photo's own surface from elsewhere); the generator

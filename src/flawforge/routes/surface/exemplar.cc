@@ -148,6 +148,7 @@ class ExemplarModel : public DefectModel {
   // A decoy: an exemplar's mask, flips and seam with the photo's own surface
   // from another place inside, so that a judge sees seams on good images too.
   bool makes_decoys() const override { return true; }
+  bool has_depth() const override { return false; }
   DefectInstance DrawDecoy(const DefectContext& ctx, Rng& rng) const override {
     FF_CHECK_MSG(ctx.image != nullptr, "an exemplar decoy needs the photo");
     const Placed p = Place(ctx, rng);

@@ -43,6 +43,7 @@ class FrayModel : public DefectModel {
   explicit FrayModel(FrayOptions options) : o_(std::move(options)) {}
 
   Placement placement() const override { return Placement::kEdge; }
+  bool has_depth() const override { return false; }
 
   DefectInstance Draw(const DefectContext& ctx, Rng& rng) const override {
     const double length_mm = o_.length_mm.Sample(rng);

@@ -64,6 +64,8 @@ class StainModel : public DefectModel {
  public:
   explicit StainModel(StainOptions options) : o_(std::move(options)) {}
 
+  bool has_depth() const override { return false; }
+
   DefectInstance Draw(const DefectContext& ctx, Rng& rng) const override {
     const std::string& shape = o_.shape.SampleLabel(rng);
     const double size_mm = o_.size_mm.Sample(rng);

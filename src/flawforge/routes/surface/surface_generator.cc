@@ -112,6 +112,7 @@ class SurfaceGenerator : public dataset::Generator {
     pixel_size_um_ = input_->options().pixel_size_um;
     // An offset of the sequence that picks the defect-free samples, from the seed.
     defect_free_offset_ = Rng(seed_, 0, Stream::kPlacement).Fork(kDefectFreeFork).Uniform();
+    for (const DefectEntry& e : o_.defects) has_depth_ = has_depth_ || e.model->has_depth();
   }
 
   dataset::Sample Generate(int64_t index) const override {
@@ -126,7 +127,7 @@ class SurfaceGenerator : public dataset::Generator {
     sample.bit_depth = base.bit_depth;
     const cv::Size size = sample.image.size();
     const cv::Rect image_rect(0, 0, size.width, size.height);
-    sample.depth_um = cv::Mat::zeros(size, CV_32FC1);
+    if (has_depth_) sample.depth_um = cv::Mat::zeros(size, CV_32FC1);
     sample.params = {{"generator", name_}};
     if (!o_.shading.lights.empty()) sample.params["lights"] = LightsToJson(o_.shading.lights);
     if (DefectFree(idx)) {
@@ -152,6 +153,8 @@ class SurfaceGenerator : public dataset::Generator {
         Rng rng = defect_rng.Fork(sub);
         DefectInstance inst = entry.model->Draw(ctx, rng);
         CheckInstance(inst, sample.image);
+        FF_CHECK_MSG(entry.model->has_depth() || inst.depth_um.empty(),
+                     "a defect type without depth drew one");
         const cv::Rect clip = inst.window & image_rect;
         if (clip.empty()) continue;
         const cv::Rect local_rect = clip - inst.window.tl();
@@ -181,7 +184,7 @@ class SurfaceGenerator : public dataset::Generator {
         sample.masks.push_back(std::move(mask));
       }
     }
-    if (!sample.defects.empty()) {
+    if (!sample.defects.empty() && has_depth_) {
       ShadeDefects(sample.image, sample.depth_um, pixel_size_um_, o_.shading);
     }
     sample.params["num_defects"] = sample.defects.size();
@@ -347,6 +350,8 @@ class SurfaceGenerator : public dataset::Generator {
   std::shared_ptr<const photo::InputSource> input_;
   std::string name_;
   double pixel_size_um_ = 40.0;
+  // Whether any defect type models depth: else the samples carry no depth map.
+  bool has_depth_ = false;
   double defect_free_offset_ = 0.0;
 };
 

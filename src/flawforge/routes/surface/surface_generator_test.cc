@@ -240,8 +240,13 @@ TEST(SurfaceGeneratorTest, NewTypesChangeExactlyTheirMasks) {
         EXPECT_EQ(std::isnan(r.max_depth_um), std::string(type) != "blowhole");
         ++instances;
       }
+      // A recipe of depthless types carries no depth map (zeros would claim
+      // 0 µm); the blowhole's map holds its depth.
       if (std::string(type) != "blowhole") {
-        EXPECT_EQ(cv::countNonZero(s.depth_um), 0);
+        EXPECT_TRUE(s.depth_um.empty());
+      } else {
+        ASSERT_EQ(s.depth_um.size(), s.image.size());
+        if (!s.defects.empty()) EXPECT_GT(cv::countNonZero(s.depth_um), 0);
       }
     }
     EXPECT_GE(instances, 6);
