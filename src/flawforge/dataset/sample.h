@@ -45,6 +45,10 @@ struct Layer {
   int bit_depth = 16;
   // Unit of the values, for the docs and the record ("um", "1/um", "" for none).
   std::string unit;
+  // A fixed-point layer as it was written (8/16-bit), when read back from a
+  // dataset's files (export writing a new layout): written as is, not
+  // re-encoded from `image`, so that the bytes match the dataset's.
+  cv::Mat written;
   // The file extension the layer is written with: ".exr" or ".png".
   std::string Extension() const { return float_exr ? ".exr" : ".png"; }
 };

@@ -94,7 +94,8 @@ const std::string& SampleView::PatchMaskPng(size_t i, const cv::Rect& rect) cons
 const cv::Mat& SampleView::LayerFixed(size_t k) const {
   const Layer& layer = sample.layers.at(k);
   if (layer_fixed_.at(k).empty()) {
-    layer_fixed_[k] = layer.float_exr
+    layer_fixed_[k] = !layer.written.empty() ? layer.written
+                      : layer.float_exr
                           ? layer.image
                           : image::ToFixed(layer.image, layer.bit_depth, layer.encoding);
   }

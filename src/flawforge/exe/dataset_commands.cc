@@ -95,11 +95,18 @@ void AddExportCommand(CLI::App& app) {
                                  "defect-free sample)");
   cmd->add_flag("--include-unreviewed", o->include_unreviewed,
                 "With --reviewed, keep defect samples nobody decided on too");
+  cmd->add_option("--writers", o->writers,
+                  "Layouts of the new dataset, comma-separated (coco, imagefolder, mvtec); "
+                  "default: the dataset's own. A new one is written from the full-size samples")
+      ->delimiter(',');
   cmd->callback([o, reviewed] {
     o->reviewed = reviewed->count() > 0;
     const auto r = pipeline::RunExport(*o);
     std::printf("exported %lld sample(s), %lld file(s) to %s", static_cast<long long>(r.kept),
                 static_cast<long long>(r.files), o->output_dir.c_str());
+    for (size_t i = 0; i < r.new_writers.size(); ++i) {
+      std::printf("%s%s", i == 0 ? "; new layouts: " : ", ", r.new_writers[i].c_str());
+    }
     if (o->reviewed) {
       std::printf(" (left out: %lld rejected, %lld not reviewed)",
                   static_cast<long long>(r.rejected), static_cast<long long>(r.unreviewed));

@@ -8,6 +8,7 @@
 #include <chrono>
 #include <fstream>
 #include <optional>
+#include <set>
 #include <thread>
 
 #include "flawforge/dataset/manifest.h"
@@ -313,6 +314,58 @@ TEST(Generate, FullDiskKeepsCommittedSamplesAndResumes) {
   EXPECT_GT(r.reused, 0);
   EXPECT_EQ(r.reused + r.generated, 24);
   EXPECT_EQ(TreeHashes(dir / "clean"), TreeHashes(dir / "out"));
+}
+
+// A full disk wherever it strikes — the samples' own files, each writer's
+// per-sample files (extra layers included), the aggregate files at the end —
+// is a clear error, and --resume then gives the bytes of an uninterrupted run.
+TEST(Generate, FullDiskInEveryWriterResumes) {
+  ScratchDir dir;
+  std::string text = kRecipe;
+  text.replace(text.find("test_discs: {"), 13, "test_discs: {layers: true, ");
+  const auto recipe = WriteRecipe(dir, text);
+  RunGenerate(Options(recipe, dir / "clean"));
+  const auto clean = TreeHashes(dir / "clean");
+  int64_t total = 0;
+  for (const auto& [path, hash] : clean) {
+    if (path.rfind("manifest.sqlite", 0) != 0)
+      total += static_cast<int64_t>(fs::file_size(dir / "clean" / path));
+  }
+  // Spread over the run, then the last byte of the COCO annotations and of
+  // the manifest, written last.
+  std::vector<int64_t> budgets;
+  for (int k = 0; k < 14; ++k) budgets.push_back(total * (2 * k + 1) / 28);
+  budgets.push_back(total - static_cast<int64_t>(fs::file_size(dir / "clean" / "manifest.jsonl")) -
+                    1);
+  budgets.push_back(total - 1);
+  std::set<std::string> hit;
+  for (size_t k = 0; k < budgets.size(); ++k) {
+    const int64_t budget = budgets[k];
+    SCOPED_TRACE("fault after " + std::to_string(budget) + " of " + std::to_string(total) +
+                 " bytes");
+    const fs::path out = dir / ("out" + std::to_string(k));
+    SetWriteFaultAfterBytes(budget);
+    try {
+      RunGenerate(Options(recipe, out));
+      SetWriteFaultAfterBytes(-1);
+      ADD_FAILURE() << "expected ENOSPC";
+      continue;
+    } catch (const Error& e) {
+      SetWriteFaultAfterBytes(-1);
+      EXPECT_NE(e.what_text().find("No space left on device"), std::string::npos) << e.Format();
+      EXPECT_NE(e.fix().find("--resume"), std::string::npos) << e.Format();
+      const std::string where = fs::relative(e.where(), out).string();
+      hit.insert(where.substr(0, where.find('/')));
+    }
+    auto resume = Options(recipe, out);
+    resume.resume = true;
+    RunGenerate(resume);
+    EXPECT_EQ(TreeHashes(out), clean);
+  }
+  for (const char* folder : {"samples", "coco", "imagefolder", "mvtec", "manifest.jsonl"}) {
+    EXPECT_TRUE(hit.count(folder))
+        << folder << " never hit; hit: " << ::testing::PrintToString(hit);
+  }
 }
 
 // SIGKILL mid-run (in a child process), then --resume: complete, no duplicate,

@@ -1,11 +1,14 @@
 // A tiny generator for pipeline tests: a grey image with round "dents" of
 // known depth. Registered as "test_discs" by tests that include this header.
+// `layers: true` adds two extra layers as route 2's: "height" (float EXR, the
+// negated depth) and "capture_00" (an 8-bit sRGB PNG, the image brightened).
 #pragma once
 
 #include <chrono>
 #include <opencv2/imgproc.hpp>
 #include <thread>
 
+#include "flawforge/image/io.h"
 #include "flawforge/photo/route.h"
 
 namespace flawforge::testing {
@@ -19,6 +22,7 @@ class DiscGenerator : public dataset::Generator {
     depth_um_ = d.GetDist("depth_um", recipe::Distribution::Uniform(2, 60));
     radius_px_ = d.GetDist("radius_px", recipe::Distribution::Uniform(5, 30));
     sleep_ms_ = static_cast<int>(d.GetInt("sleep_ms", 0));
+    layers_ = d.GetBool("layers", false);
   }
 
   dataset::Sample Generate(int64_t index) const override {
@@ -49,6 +53,20 @@ class DiscGenerator : public dataset::Generator {
       s.defects.push_back(
           dataset::MakeDefectRecord(k, "disc", mask, depth_k, s.pixel_size_um, {{"radius_px", r}}));
     }
+    if (layers_) {
+      dataset::Layer height;
+      height.name = "height";
+      height.image = -s.depth_um;
+      height.unit = "um";
+      dataset::Layer capture;
+      capture.name = "capture_00";
+      capture.image = cv::min(s.image * 1.5, 1.0);
+      capture.float_exr = false;
+      capture.encoding = image::ColorSpace::kSrgb;
+      capture.bit_depth = 8;
+      s.layers.push_back(std::move(height));
+      s.layers.push_back(std::move(capture));
+    }
     return s;
   }
 
@@ -57,6 +75,7 @@ class DiscGenerator : public dataset::Generator {
   std::shared_ptr<const photo::InputSource> input_;
   recipe::Distribution discs_, depth_um_, radius_px_;
   int sleep_ms_ = 0;
+  bool layers_ = false;
 };
 
 inline std::unique_ptr<dataset::Generator> MakeDiscGenerator(

@@ -214,15 +214,26 @@ class OpticalGenerator : public dataset::Generator {
       integrate.pixel_size_um = pixel_size_um;
       const cv::Mat height = ps::HeightFromNormals(solved.normal, capture.mask, integrate);
       if (o_.output_height)
-        sample->layers.push_back({"height", height, true, image::ColorSpace::kLinear, 32, "um"});
+        sample->layers.push_back(
+            {"height", height, true, image::ColorSpace::kLinear, 32, "um", {}});
       if (o_.output_curvature) {
         ps::CurvatureOptions curvature;
         curvature.pixel_size = pixel_size_um;
         ps::CurvatureMaps maps = ps::ComputeCurvature(height, capture.mask, curvature);
-        sample->layers.push_back(
-            {"curvature_mean", std::move(maps.mean), true, image::ColorSpace::kLinear, 32, "1/um"});
-        sample->layers.push_back({"curvature_gauss", std::move(maps.gauss), true,
-                                  image::ColorSpace::kLinear, 32, "1/um^2"});
+        sample->layers.push_back({"curvature_mean",
+                                  std::move(maps.mean),
+                                  true,
+                                  image::ColorSpace::kLinear,
+                                  32,
+                                  "1/um",
+                                  {}});
+        sample->layers.push_back({"curvature_gauss",
+                                  std::move(maps.gauss),
+                                  true,
+                                  image::ColorSpace::kLinear,
+                                  32,
+                                  "1/um^2",
+                                  {}});
       }
     }
     if (o_.output_captures) {
@@ -230,7 +241,7 @@ class OpticalGenerator : public dataset::Generator {
         char name[32];
         std::snprintf(name, sizeof(name), "capture_%02zu", k);
         sample->layers.push_back(
-            {name, capture.images[k], false, image::ColorSpace::kLinear, 16, ""});
+            {name, capture.images[k], false, image::ColorSpace::kLinear, 16, "", {}});
       }
     }
   }
