@@ -293,7 +293,7 @@ json Fingerprint(const GeneratorTrainOptions& o) {
 }
 
 void SaveArchive(torch::serialize::OutputArchive& ar, const fs::path& path) {
-  WriteTorchFileAtomic([&](const std::string& tmp) { ar.save_to(tmp); }, path);
+  WriteTorchFileAtomic([&](std::ostream& os) { ar.save_to(os); }, path);
 }
 
 json ToJson(const GeneratorLogEntry& e) {

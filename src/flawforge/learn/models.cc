@@ -8,6 +8,7 @@
 #include <utility>
 
 #include "flawforge/util/error.h"
+#include "flawforge/util/file.h"
 
 namespace flawforge::learn {
 namespace {
@@ -288,31 +289,21 @@ torch::jit::Module ExportTorchScript(const ClassifierNet& net) {
   return m;
 }
 
-void WriteTorchFileAtomic(const std::function<void(const std::string&)>& write,
+void WriteTorchFileAtomic(const std::function<void(std::ostream&)>& write,
                           const std::filesystem::path& path) {
-  const std::filesystem::path tmp = path.string() + ".ff-tmp";
-  const auto fail = [&](const std::string& what) {
-    std::error_code ignored;
-    std::filesystem::remove(tmp, ignored);
-    throw Error(what, path.string(),
-                "check that the folder is writable and the disk not full, then rerun");
-  };
+  std::ostringstream bytes;
   try {
-    write(tmp.string());
+    write(bytes);
   } catch (const c10::Error& e) {
-    fail("could not write: " + std::string(e.what_without_backtrace()));
-  } catch (const std::exception& e) {
-    fail(std::string("could not write: ") + e.what());
+    throw Error("could not serialise: " + std::string(e.what_without_backtrace()), path.string());
   }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) fail("could not move the written file into place: " + ec.message());
+  WriteFileAtomic(path, bytes.view());
 }
 
 void SaveWeights(const ClassifierNet& net, const std::string& path) {
   torch::serialize::OutputArchive archive;
   net->save(archive);
-  WriteTorchFileAtomic([&](const std::string& tmp) { archive.save_to(tmp); }, path);
+  WriteTorchFileAtomic([&](std::ostream& os) { archive.save_to(os); }, path);
 }
 
 void LoadWeights(ClassifierNet& net, const std::string& path) {

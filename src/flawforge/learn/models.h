@@ -111,12 +111,13 @@ int64_t CountParameters(const torch::nn::Module& module);
 // torch.jit.load runs it without flawforge.
 torch::jit::Module ExportTorchScript(const ClassifierNet& net);
 
-// Writes a file with `write(temporary path)` (a torch archive's save_to, a
-// TorchScript module's save), then renames it to `path`, as every flawforge
-// file is written: a failed write (a full disk, an unwritable folder; torch
-// reports it as c10::Error) is a flawforge::Error naming `path`, and the file
-// that was there before is left as it was.
-void WriteTorchFileAtomic(const std::function<void(const std::string&)>& write,
+// Writes a file with `write(stream)` (a torch archive's save_to, a
+// TorchScript module's save) into memory, then to `path` by WriteFileAtomic,
+// as every flawforge file is written (fsync, rename, the full-disk test hook):
+// a failed write (a full disk, an unwritable folder) is a flawforge::Error
+// naming `path` with the fix, and the file that was there before is left as it
+// was.
+void WriteTorchFileAtomic(const std::function<void(std::ostream&)>& write,
                           const std::filesystem::path& path);
 
 // Saves / loads the C++ module's parameters and buffers (torch::save format).

@@ -550,7 +550,7 @@ PretrainResult Pretrain(const PretrainOptions& o) {
     for (const auto& b : net->named_buffers()) {
       if (IsBackboneKey(b.key())) archive.write(b.key(), b.value(), /*is_buffer=*/true);
     }
-    WriteTorchFileAtomic([&](const std::string& tmp) { archive.save_to(tmp); }, out / "weights.pt");
+    WriteTorchFileAtomic([&](std::ostream& os) { archive.save_to(os); }, out / "weights.pt");
   }
   json hist = json::array();
   for (const auto& e : result.history) hist.push_back(ToJson(e));

@@ -51,7 +51,7 @@ void Info(const std::string& s) { LogLine(LogLevel::kInfo, s); }
 
 // torch archives written to a temporary name and renamed, as every flawforge file.
 void SaveArchiveAtomic(torch::serialize::OutputArchive& archive, const fs::path& path) {
-  WriteTorchFileAtomic([&](const std::string& tmp) { archive.save_to(tmp); }, path);
+  WriteTorchFileAtomic([&](std::ostream& os) { archive.save_to(os); }, path);
 }
 
 // "Precise BN" (Wu & Johnson 2021, "Rethinking 'Batch' in BatchNorm"): the batch-norm
@@ -543,7 +543,7 @@ void WriteModelFolder(const fs::path& out, const TrainOptions& o, const Training
   }
   {
     const torch::jit::Module script = ExportTorchScript(net);
-    WriteTorchFileAtomic([&](const std::string& tmp) { script.save(tmp); }, out / "model.pt");
+    WriteTorchFileAtomic([&](std::ostream& os) { script.save(os); }, out / "model.pt");
   }
   json scores = json::array();
   for (const auto& s : val_items) {

@@ -65,6 +65,39 @@ TEST(Train, SameSeedGivesTheSameModelAndResumeEqualsOneRun) {
   EXPECT_TRUE(SameWeights(dir / "a", dir / "d"));
 }
 
+// A full disk while a checkpoint is written (torch's archive goes through
+// WriteFileAtomic like every file): a clear error naming the file, the last
+// checkpoint intact, and --resume then gives the model of one run.
+TEST(Train, FullDiskAtACheckpointIsAnErrorAndResumes) {
+  ScratchDir dir;
+  WriteToyImageFolder(dir / "data", 24, 1);
+  const TrainOptions a = TinyOptions(dir / "data", dir / "a");
+  TrainOptions one = a;
+  one.output_dir = (dir / "one").string();
+  one.max_epochs_this_run = 1;
+  Train(one);
+  const int64_t per_epoch = static_cast<int64_t>(fs::file_size(dir / "one" / "checkpoint.pt") +
+                                                 fs::file_size(dir / "one" / "checkpoint.json"));
+  Train(a);
+  TrainOptions d = a;
+  d.output_dir = (dir / "d").string();
+  SetWriteFaultAfterBytes(per_epoch + per_epoch / 2);  // fails in epoch 2's checkpoint.pt
+  try {
+    Train(d);
+    SetWriteFaultAfterBytes(-1);
+    FAIL() << "expected ENOSPC";
+  } catch (const Error& e) {
+    SetWriteFaultAfterBytes(-1);
+    EXPECT_NE(e.what_text().find("No space left on device"), std::string::npos) << e.Format();
+    EXPECT_NE(e.where().find("checkpoint.pt"), std::string::npos) << e.Format();
+    EXPECT_NE(e.fix().find("--resume"), std::string::npos) << e.Format();
+  }
+  EXPECT_EQ(nlohmann::json::parse(ReadFile(dir / "d" / "checkpoint.json")).at("epoch"), 1);
+  d.resume = true;
+  EXPECT_TRUE(Train(d).finished);
+  EXPECT_TRUE(SameWeights(dir / "a", dir / "d"));
+}
+
 TEST(Train, PreciseBnRecomputesTheStatisticsAfterEachEpoch) {
   ScratchDir dir;
   WriteToyImageFolder(dir / "data", 24, 2);

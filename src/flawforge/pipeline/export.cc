@@ -9,8 +9,10 @@
 #include "flawforge/dataset/writer.h"
 #include "flawforge/image/io.h"
 #include "flawforge/pipeline/generate.h"
+#include "flawforge/pipeline/output_folder.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
+#include "flawforge/util/log.h"
 #include "flawforge/util/registry.h"
 
 namespace flawforge::pipeline {
@@ -113,9 +115,6 @@ ExportResult RunExport(const ExportOptions& o) {
     throw Error("not a flawforge dataset (no manifest.sqlite)", in.string(),
                 "give generate's output folder");
   }
-  if (fs::exists(out, ec) && !fs::is_empty(out, ec)) {
-    throw Error("the export folder is not empty", out.string(), "choose a new or empty folder");
-  }
   if (fs::weakly_canonical(in, ec) == fs::weakly_canonical(out, ec)) {
     throw Error("the export folder is the dataset itself", out.string(), "choose a new folder");
   }
@@ -167,10 +166,9 @@ ExportResult RunExport(const ExportOptions& o) {
   for (const auto& name : had) {
     if (!new_set.count(name)) dropped.insert(name);
   }
-  fs::create_directories(out, ec);
-  if (ec) {
-    throw Error("cannot create the export folder: " + ec.message(), out.string(),
-                "check permissions");
+  OutputFolder folder(out, "export");
+  if (folder.started_over()) {
+    FF_LOG(Info) << "export: starting the unfinished export in " << out.string() << " over";
   }
   for (auto& r : kept) {
     std::vector<FileRecord> files;
@@ -193,6 +191,7 @@ ExportResult RunExport(const ExportOptions& o) {
   }
   meta.count = static_cast<int64_t>(kept.size());
   FinalizeDataset(out, meta, kept, writers);
+  folder.Done();
   result.kept = static_cast<int64_t>(kept.size());
   return result;
 }

@@ -111,6 +111,30 @@ TEST(ExportTest, NewLayoutsFromTheSamplesMatchWhatGenerateWrites) {
   }
 }
 
+// An export stopped midway (a full disk) is continued by rerunning it.
+TEST(ExportTest, InterruptedExportContinuesByRerunning) {
+  ScratchDir dir;
+  const fs::path one = Generate(dir, "one", "writers: {imagefolder: {}}\n");
+  ExportOptions o;
+  o.dataset = one.string();
+  o.reviewed = false;
+  o.writers = {"imagefolder", "mvtec"};
+  o.output_dir = (dir / "clean").string();
+  RunExport(o);
+  o.output_dir = (dir / "cut").string();
+  SetWriteFaultAfterBytes(20000);
+  const std::string full = ErrorOf([&] { RunExport(o); });
+  SetWriteFaultAfterBytes(-1);
+  EXPECT_NE(full.find("No space left"), std::string::npos) << full;
+  EXPECT_FALSE(fs::exists(dir / "cut" / "manifest.sqlite"));
+  // Another command's folder is refused.
+  WriteFileAtomic(dir / "cut" / ".flawforge" / "unfinished.json", R"({"command": "merge"})");
+  EXPECT_NE(ErrorOf([&] { RunExport(o); }).find("unfinished merge"), std::string::npos);
+  WriteFileAtomic(dir / "cut" / ".flawforge" / "unfinished.json", R"({"command": "export"})");
+  RunExport(o);
+  EXPECT_EQ(TreeHashes(dir / "cut"), TreeHashes(dir / "clean"));
+}
+
 TEST(ExportTest, BadLayoutsAndDamagedSamplesAreErrors) {
   ScratchDir dir;
   const fs::path one = Generate(dir, "one", "writers: {imagefolder: {}}\n");

@@ -11,6 +11,7 @@
 
 #include "flawforge/dataset/patcher.h"
 #include "flawforge/dataset/rle.h"
+#include "flawforge/pipeline/output_folder.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
 #include "flawforge/util/log.h"
@@ -340,10 +341,6 @@ MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::stri
   if (shard_dirs.empty())
     throw Error("no shard folders given", {}, "list the shard folders to merge");
   const fs::path out(output_dir);
-  if (!FolderIsEmpty(out)) {
-    throw Error("the merge output folder is not empty", out.string(),
-                "choose a new or empty folder");
-  }
   std::vector<DatasetMeta> metas;
   for (const auto& dir : shard_dirs) {
     std::error_code ec;
@@ -388,11 +385,10 @@ MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::stri
 
   std::vector<SampleRecord> records;
   MergeResult result;
-  std::error_code ec;
-  fs::create_directories(out, ec);
-  if (ec)
-    throw Error("cannot create the merge output folder: " + ec.message(), out.string(),
-                "check permissions");
+  const auto writers = WritersOfDataset(merged, shard_dirs[0]);
+  OutputFolder folder(out, "merge");
+  if (folder.started_over())
+    FF_LOG(Info) << "merge: starting the unfinished merge in " << out.string() << " over";
   for (const auto& dir : shard_dirs) {
     for (auto& r : dataset::ReadManifestRecords(dataset::ManifestPath(dir))) {
       for (const auto& f : r.files) {
@@ -420,8 +416,8 @@ MergeResult RunMerge(const std::vector<std::string>& shard_dirs, const std::stri
                     std::to_string(merged.count),
                 {}, "regenerate the incomplete shard with --resume");
   }
-  const auto writers = WritersOfDataset(merged, shard_dirs[0]);
   FinalizeDataset(out, merged, records, writers);
+  folder.Done();
   result.samples = static_cast<int64_t>(records.size());
   return result;
 }

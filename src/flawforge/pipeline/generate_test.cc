@@ -24,6 +24,7 @@ namespace {
 
 FF_REGISTER_PHOTO_GENERATOR("test_discs", testing::MakeDiscGenerator);
 
+using testing::ErrorOf;
 using testing::ScratchDir;
 using testing::TreeHashes;
 
@@ -211,6 +212,62 @@ TEST(Generate, MergeRefusesARecordedWriterThisBuildLacks) {
     EXPECT_EQ(e.what_text(), "unknown writer 'mvtecc' (did you mean 'mvtec'?)") << e.Format();
     EXPECT_NE(e.fix().find("has the writer 'mvtecc'"), std::string::npos) << e.Format();
   }
+}
+
+// A merge stopped by a full disk or killed outright leaves its folder marked
+// unfinished (no manifest); rerunning the same merge starts it over and gives
+// the bytes of an uninterrupted one. Any other non-empty folder is refused.
+TEST(Generate, InterruptedMergeContinuesByRerunning) {
+  ScratchDir dir;
+  const auto recipe = WriteRecipe(dir, kRecipe);
+  RunGenerate(Options(recipe, dir / "full", 2));
+  GenerateTwoShards(dir, recipe);
+  const std::vector<std::string> shards = {(dir / "shard0").string(), (dir / "shard1").string()};
+  const auto full = TreeHashes(dir / "full");
+
+  SetWriteFaultAfterBytes(100000);
+  EXPECT_NE(ErrorOf([&] { RunMerge(shards, (dir / "m1").string()); }).find("No space left"),
+            std::string::npos);
+  SetWriteFaultAfterBytes(-1);
+  EXPECT_FALSE(fs::exists(dir / "m1" / "manifest.sqlite"));
+  EXPECT_TRUE(fs::exists(dir / "m1" / ".flawforge" / "unfinished.json"));
+  // Not an unfinished merge of ours: refused, not cleared.
+  EXPECT_NE(ErrorOf([&] { RunMerge(shards, (dir / "shard0").string()); }).find("not empty"),
+            std::string::npos);
+  RunMerge(shards, (dir / "m1").string());
+  EXPECT_EQ(TreeHashes(dir / "m1"), full);
+  EXPECT_NE(ErrorOf([&] { RunMerge(shards, (dir / "m1").string()); }).find("not empty"),
+            std::string::npos);  // finished: refused as any dataset
+
+  // SIGKILL once some files are in place (a few tries, in case one merge
+  // finishes before the kill lands).
+  bool caught_midway = false;
+  for (int attempt = 0; attempt < 4 && !caught_midway; ++attempt) {
+    const fs::path out = dir / ("k" + std::to_string(attempt));
+    const pid_t child = fork();
+    ASSERT_GE(child, 0);
+    if (child == 0) {
+      try {
+        RunMerge(shards, out.string());
+      } catch (...) {
+      }
+      _exit(0);
+    }
+    for (int i = 0; i < 20000; ++i) {
+      std::error_code ec;
+      if (fs::exists(out / "samples" / "00000" / "00000003_image.png", ec)) break;
+      std::this_thread::sleep_for(std::chrono::microseconds(100));
+    }
+    kill(child, SIGKILL);
+    int status = 0;
+    waitpid(child, &status, 0);
+    caught_midway = !fs::exists(out / "manifest.sqlite");
+    if (caught_midway) {
+      RunMerge(shards, out.string());
+      EXPECT_EQ(TreeHashes(out), full);
+    }
+  }
+  EXPECT_TRUE(caught_midway) << "every merge finished before the kill";
 }
 
 TEST(Generate, UnknownGeneratorSuggestsTheClosest) {

@@ -246,7 +246,9 @@ TEST(SurfaceGeneratorTest, NewTypesChangeExactlyTheirMasks) {
         EXPECT_TRUE(s.depth_um.empty());
       } else {
         ASSERT_EQ(s.depth_um.size(), s.image.size());
-        if (!s.defects.empty()) EXPECT_GT(cv::countNonZero(s.depth_um), 0);
+        if (!s.defects.empty()) {
+          EXPECT_GT(cv::countNonZero(s.depth_um), 0);
+        }
       }
     }
     EXPECT_GE(instances, 6);
