@@ -297,7 +297,7 @@ void WriteTorchFileAtomic(const std::function<void(std::ostream&)>& write,
   } catch (const c10::Error& e) {
     throw Error("could not serialise: " + std::string(e.what_without_backtrace()), path.string());
   }
-  WriteFileAtomic(path, bytes.view());
+  WriteFileAtomic(path, bytes.str());
 }
 
 void SaveWeights(const ClassifierNet& net, const std::string& path) {

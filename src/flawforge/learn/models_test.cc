@@ -5,6 +5,7 @@
 
 #include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
+#include "flawforge/util/file.h"
 
 namespace flawforge::learn {
 namespace {
@@ -184,9 +185,9 @@ TEST(Models, WeightsRoundTrip) {
   EXPECT_THROW(LoadWeights(c, path), Error);
 }
 
-// A write torch cannot do (here its temporary name is taken by a folder; a
-// full disk fails the same way) is a flawforge::Error naming the file, not a
-// c10::Error, and the file written before stays as it was.
+// A failed write (a full disk, through WriteFileAtomic's test hook) is a
+// flawforge::Error naming the file with the fix, and the file written before
+// stays as it was.
 TEST(Models, FailedWeightWriteIsAnErrorAndKeepsTheOldFile) {
   testing::ScratchDir dir;
   ModelSpec s;
@@ -194,16 +195,18 @@ TEST(Models, FailedWeightWriteIsAnErrorAndKeepsTheOldFile) {
   ClassifierNet a = MakeClassifier(s);
   const std::string path = (dir / "w.pt").string();
   SaveWeights(a, path);
-  const auto before = std::filesystem::file_size(path);
-  std::filesystem::create_directories(path + ".ff-tmp");
+  const std::string before = ReadFile(path);
+  SetWriteFaultAfterBytes(1000);
   try {
     SaveWeights(a, path);
+    SetWriteFaultAfterBytes(-1);
     FAIL() << "no error";
   } catch (const Error& e) {
+    SetWriteFaultAfterBytes(-1);
     EXPECT_NE(e.where().find("w.pt"), std::string::npos) << e.where();
-    EXPECT_NE(e.fix().find("disk"), std::string::npos) << e.fix();
+    EXPECT_NE(e.fix().find("free space on the disk"), std::string::npos) << e.fix();
   }
-  EXPECT_EQ(std::filesystem::file_size(path), before);
+  EXPECT_EQ(ReadFile(path), before);
   ClassifierNet b = MakeClassifier(s);
   EXPECT_NO_THROW(LoadWeights(b, path));
 }

@@ -34,7 +34,7 @@ namespace {
 
 // The bytes of a sample's file, checked against the manifest's checksum.
 std::string ReadChecked(const fs::path& root, const FileRecord& f) {
-  const std::string bytes = ReadFile(root / f.path);
+  std::string bytes = ReadFile(root / f.path);
   if (Sha256Hex(bytes) != f.sha256) {
     throw Error("file does not match its checksum in the manifest", (root / f.path).string(),
                 "the dataset is damaged; regenerate it");
@@ -192,6 +192,14 @@ ExportResult RunExport(const ExportOptions& o) {
   meta.count = static_cast<int64_t>(kept.size());
   FinalizeDataset(out, meta, kept, writers);
   folder.Done();
+  for (const auto& name : result.new_writers) {
+    const bool any = fs::exists(out / name, ec) && !fs::is_empty(out / name, ec);
+    if (!any) {
+      FF_LOG(Warning) << "export: the new layout '" << name
+                      << "' holds no file (a layout of patches, in a dataset without patches, "
+                         "writes none)";
+    }
+  }
   result.kept = static_cast<int64_t>(kept.size());
   return result;
 }
