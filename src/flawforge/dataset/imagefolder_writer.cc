@@ -18,6 +18,7 @@ class ImageFolderWriter : public Writer {
  public:
   explicit ImageFolderWriter(ImageFolderOptions o) : options_(std::move(o)) {}
   std::string name() const override { return "imagefolder"; }
+  bool writes_patches() const override { return options_.unit == "patch"; }
 
   void WriteSample(const fs::path& root, const SampleView& view,
                    SampleRecord* record) const override {

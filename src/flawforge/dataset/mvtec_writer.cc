@@ -21,6 +21,7 @@ class MvtecWriter : public Writer {
  public:
   explicit MvtecWriter(MvtecOptions o) : options_(std::move(o)) {}
   std::string name() const override { return "mvtec"; }
+  bool writes_patches() const override { return options_.unit == "patch"; }
 
   void WriteSample(const fs::path& root, const SampleView& view,
                    SampleRecord* record) const override {

@@ -100,6 +100,9 @@ class Writer {
   // Writes the per-sample files of one sample. Thread-safe (const).
   virtual void WriteSample(const fs::path& root, const SampleView& view,
                            SampleRecord* record) const = 0;
+  // Whether the writer's items are patches, so that a dataset without patches
+  // (patches.enabled: false) gives it nothing to write.
+  virtual bool writes_patches() const { return false; }
   // Writes aggregate files from every record (sorted by index); appends them to `files`.
   virtual void Finalize(const fs::path& root, const std::vector<SampleRecord>& records,
                         std::vector<FileRecord>* files) const {

@@ -121,6 +121,20 @@ Plan BuildPlan(recipe::Recipe recipe) {
   plan.generator = dataset::MakeGenerator(recipe.generator, root.Child(recipe.generator), context);
   plan.dataset = dataset::ParseDatasetOptions(root);
   plan.writers = dataset::MakeWriters(root);
+  for (const auto& w : plan.writers) {
+    if (plan.dataset.patches.enabled || !w->writes_patches()) continue;
+    // A layout of patches in a dataset without them would be written empty.
+    const std::string fix =
+        "write whole samples with writers: {" + w->name() + ": {unit: sample}}, or enable patches";
+    const std::string what =
+        "the " + w->name() + " layout is made of patches (unit: patch), and patches are disabled";
+    if (root.Has("writers")) {
+      root.Child("writers").Fail(w->name(), what, fix);
+    }
+    root.Fail("patches",
+              what + " (writers: absent, so the default layouts, " + w->name() + " among them)",
+              fix + ", or name the layouts in writers:");
+  }
   root.ReportUnused();
   plan.recipe = std::move(recipe);
   return plan;

@@ -270,6 +270,32 @@ TEST(Generate, InterruptedMergeContinuesByRerunning) {
   EXPECT_TRUE(caught_midway) << "every merge finished before the kill";
 }
 
+// A layout of patches in a dataset without patches would be written empty:
+// an error at the writer (or at patches:, for the default layouts) saying how
+// to write whole samples instead.
+TEST(Generate, PatchLayoutsWithoutPatchesAreErrors) {
+  ScratchDir dir;
+  std::string text = kRecipe;
+  const std::string patches =
+      "patches: {size: 32, stride: 32, ng_min_pixels: 10, ng_min_depth_um: 5}\n";
+  text.replace(text.find(patches), patches.size(), "patches: {enabled: false}\n");
+  const std::string named = ErrorOf([&] {
+    RunGenerate(Options(WriteRecipe(dir, text + "writers: {mvtec: {}}\n", "a.yaml"), dir / "a"));
+  });
+  EXPECT_NE(named.find("mvtec layout is made of patches"), std::string::npos) << named;
+  EXPECT_NE(named.find("a.yaml:"), std::string::npos) << named;
+  EXPECT_NE(named.find("unit: sample"), std::string::npos) << named;
+  const std::string defaults =
+      ErrorOf([&] { RunGenerate(Options(WriteRecipe(dir, text, "b.yaml"), dir / "b")); });
+  EXPECT_NE(defaults.find("default layouts"), std::string::npos) << defaults;
+  EXPECT_FALSE(fs::exists(dir / "a" / "manifest.sqlite"));
+  const auto ok = RunGenerate(
+      Options(WriteRecipe(dir, text + "writers: {mvtec: {unit: sample}, coco: {}}\n", "c.yaml"),
+              dir / "c"));
+  EXPECT_EQ(ok.generated, 24);
+  EXPECT_FALSE(fs::is_empty(dir / "c" / "mvtec"));
+}
+
 TEST(Generate, UnknownGeneratorSuggestsTheClosest) {
   ScratchDir dir;
   std::string text = kRecipe;
