@@ -196,16 +196,9 @@ TEST(Models, FailedWeightWriteIsAnErrorAndKeepsTheOldFile) {
   const std::string path = (dir / "w.pt").string();
   SaveWeights(a, path);
   const std::string before = ReadFile(path);
-  SetWriteFaultAfterBytes(1000);
-  try {
-    SaveWeights(a, path);
-    SetWriteFaultAfterBytes(-1);
-    FAIL() << "no error";
-  } catch (const Error& e) {
-    SetWriteFaultAfterBytes(-1);
-    EXPECT_NE(e.where().find("w.pt"), std::string::npos) << e.where();
-    EXPECT_NE(e.fix().find("free space on the disk"), std::string::npos) << e.fix();
-  }
+  const Error e = testing::ErrorOnFullDisk(1000, [&] { SaveWeights(a, path); });
+  EXPECT_NE(e.where().find("w.pt"), std::string::npos) << e.where();
+  EXPECT_NE(e.fix().find("free space on the disk"), std::string::npos) << e.fix();
   EXPECT_EQ(ReadFile(path), before);
   ClassifierNet b = MakeClassifier(s);
   EXPECT_NO_THROW(LoadWeights(b, path));

@@ -18,6 +18,7 @@
 namespace flawforge::learn {
 namespace {
 
+using flawforge::testing::ErrorOnFullDisk;
 using flawforge::testing::ScratchDir;
 using toy::LoadNet;
 using toy::SameWeights;
@@ -81,17 +82,11 @@ TEST(Train, FullDiskAtACheckpointIsAnErrorAndResumes) {
   Train(a);
   TrainOptions d = a;
   d.output_dir = (dir / "d").string();
-  SetWriteFaultAfterBytes(per_epoch + per_epoch / 2);  // fails in epoch 2's checkpoint.pt
-  try {
-    Train(d);
-    SetWriteFaultAfterBytes(-1);
-    FAIL() << "expected ENOSPC";
-  } catch (const Error& e) {
-    SetWriteFaultAfterBytes(-1);
-    EXPECT_NE(e.what_text().find("No space left on device"), std::string::npos) << e.Format();
-    EXPECT_NE(e.where().find("checkpoint.pt"), std::string::npos) << e.Format();
-    EXPECT_NE(e.fix().find("--resume"), std::string::npos) << e.Format();
-  }
+  // Fails in epoch 2's checkpoint.pt.
+  const Error e = ErrorOnFullDisk(per_epoch + per_epoch / 2, [&] { Train(d); });
+  EXPECT_NE(e.what_text().find("No space left on device"), std::string::npos) << e.Format();
+  EXPECT_NE(e.where().find("checkpoint.pt"), std::string::npos) << e.Format();
+  EXPECT_NE(e.fix().find("--resume"), std::string::npos) << e.Format();
   EXPECT_EQ(nlohmann::json::parse(ReadFile(dir / "d" / "checkpoint.json")).at("epoch"), 1);
   d.resume = true;
   EXPECT_TRUE(Train(d).finished);

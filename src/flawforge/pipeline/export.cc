@@ -92,7 +92,6 @@ StoredSample ReadStoredSample(const fs::path& root, const dataset::SampleRecord&
     layer.name = name;
     layer.float_exr = fs::path(path).extension() == ".exr";
     (layer.float_exr ? layer.image : layer.written) = read(path);
-    if (!layer.float_exr) layer.bit_depth = layer.written.depth() == CV_16U ? 16 : 8;
     s.sample.layers.push_back(std::move(layer));
   }
   return s;
@@ -177,15 +176,13 @@ ExportResult RunExport(const ExportOptions& o) {
       WriteFileAtomic(out / f.path, ReadChecked(in, f));
       files.push_back(f);
     }
+    r.files = std::move(files);  // the samples' own files are never dropped
     if (!fresh.empty()) {
       const StoredSample s = ReadStoredSample(in, r);
-      r.files = std::move(files);
       const dataset::SampleView view(s.sample, s.image_fixed, s.union_mask, r.patches);
       for (const dataset::Writer* w : fresh) w->WriteSample(out, view, &r);
       std::sort(r.files.begin(), r.files.end(),
                 [](const FileRecord& a, const FileRecord& b) { return a.path < b.path; });
-    } else {
-      r.files = std::move(files);
     }
     result.files += static_cast<int64_t>(r.files.size());
   }

@@ -16,6 +16,7 @@ namespace {
 FF_REGISTER_PHOTO_GENERATOR("test_discs", testing::MakeDiscGenerator);
 
 using testing::ErrorOf;
+using testing::ErrorOnFullDisk;
 using testing::ScratchDir;
 using testing::TreeHashes;
 
@@ -122,9 +123,7 @@ TEST(ExportTest, InterruptedExportContinuesByRerunning) {
   o.output_dir = (dir / "clean").string();
   RunExport(o);
   o.output_dir = (dir / "cut").string();
-  SetWriteFaultAfterBytes(20000);
-  const std::string full = ErrorOf([&] { RunExport(o); });
-  SetWriteFaultAfterBytes(-1);
+  const std::string full = ErrorOnFullDisk(20000, [&] { RunExport(o); }).Format();
   EXPECT_NE(full.find("No space left"), std::string::npos) << full;
   EXPECT_FALSE(fs::exists(dir / "cut" / "manifest.sqlite"));
   // Another command's folder is refused.

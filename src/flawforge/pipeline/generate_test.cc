@@ -25,6 +25,7 @@ namespace {
 FF_REGISTER_PHOTO_GENERATOR("test_discs", testing::MakeDiscGenerator);
 
 using testing::ErrorOf;
+using testing::ErrorOnFullDisk;
 using testing::ScratchDir;
 using testing::TreeHashes;
 
@@ -225,10 +226,10 @@ TEST(Generate, InterruptedMergeContinuesByRerunning) {
   const std::vector<std::string> shards = {(dir / "shard0").string(), (dir / "shard1").string()};
   const auto full = TreeHashes(dir / "full");
 
-  SetWriteFaultAfterBytes(100000);
-  EXPECT_NE(ErrorOf([&] { RunMerge(shards, (dir / "m1").string()); }).find("No space left"),
+  EXPECT_NE(ErrorOnFullDisk(100000, [&] { RunMerge(shards, (dir / "m1").string()); })
+                .what_text()
+                .find("No space left"),
             std::string::npos);
-  SetWriteFaultAfterBytes(-1);
   EXPECT_FALSE(fs::exists(dir / "m1" / "manifest.sqlite"));
   EXPECT_TRUE(fs::exists(dir / "m1" / ".flawforge" / "unfinished.json"));
   // Not an unfinished merge of ours: refused, not cleared.
@@ -370,16 +371,9 @@ TEST(Generate, FullDiskKeepsCommittedSamplesAndResumes) {
   ScratchDir dir;
   const auto recipe = WriteRecipe(dir, kRecipe);
   RunGenerate(Options(recipe, dir / "clean"));
-  SetWriteFaultAfterBytes(60000);
-  try {
-    RunGenerate(Options(recipe, dir / "out"));
-    SetWriteFaultAfterBytes(-1);
-    FAIL() << "expected ENOSPC";
-  } catch (const Error& e) {
-    SetWriteFaultAfterBytes(-1);
-    EXPECT_NE(e.what_text().find("No space left on device"), std::string::npos) << e.Format();
-    EXPECT_NE(e.fix().find("--resume"), std::string::npos) << e.Format();
-  }
+  const Error e = ErrorOnFullDisk(60000, [&] { RunGenerate(Options(recipe, dir / "out")); });
+  EXPECT_NE(e.what_text().find("No space left on device"), std::string::npos) << e.Format();
+  EXPECT_NE(e.fix().find("--resume"), std::string::npos) << e.Format();
   {
     auto journal = dataset::Journal::Open(dir / "out");
     const auto records = journal->Records();
@@ -427,19 +421,12 @@ TEST(Generate, FullDiskInEveryWriterResumes) {
     SCOPED_TRACE("fault after " + std::to_string(budget) + " of " + std::to_string(total) +
                  " bytes");
     const fs::path out = dir / ("out" + std::to_string(k));
-    SetWriteFaultAfterBytes(budget);
-    try {
-      RunGenerate(Options(recipe, out));
-      SetWriteFaultAfterBytes(-1);
-      ADD_FAILURE() << "expected ENOSPC";
-      continue;
-    } catch (const Error& e) {
-      SetWriteFaultAfterBytes(-1);
-      EXPECT_NE(e.what_text().find("No space left on device"), std::string::npos) << e.Format();
-      EXPECT_NE(e.fix().find("--resume"), std::string::npos) << e.Format();
-      const std::string where = fs::relative(e.where(), out).string();
-      hit.insert(where.substr(0, where.find('/')));
-    }
+    const Error e = ErrorOnFullDisk(budget, [&] { RunGenerate(Options(recipe, out)); });
+    EXPECT_NE(e.what_text().find("No space left on device"), std::string::npos) << e.Format();
+    EXPECT_NE(e.fix().find("--resume"), std::string::npos) << e.Format();
+    if (e.where().empty()) continue;  // no error (a failure above): nothing to resume
+    const std::string where = fs::relative(e.where(), out).string();
+    hit.insert(where.substr(0, where.find('/')));
     auto resume = Options(recipe, out);
     resume.resume = true;
     RunGenerate(resume);

@@ -77,4 +77,23 @@ std::string ErrorOf(F&& f) {
   return {};
 }
 
+// The flawforge::Error that `f()` throws while the disk is "full": every
+// write after `bytes` more fails with ENOSPC (util/file.h's hook, reset
+// afterwards however `f` ends). A test failure, and an empty Error, when it
+// throws none.
+template <typename F>
+Error ErrorOnFullDisk(int64_t bytes, F&& f) {
+  struct Reset {
+    ~Reset() { SetWriteFaultAfterBytes(-1); }
+  } reset;
+  SetWriteFaultAfterBytes(bytes);
+  try {
+    f();
+  } catch (const Error& e) {
+    return e;
+  }
+  ADD_FAILURE() << "no flawforge::Error thrown with a full disk";
+  return Error("");
+}
+
 }  // namespace flawforge::testing

@@ -206,6 +206,16 @@ class OpticalGenerator : public dataset::Generator {
   }
 
  private:
+  // A float layer, written as EXR.
+  static dataset::Layer FloatLayer(std::string name, cv::Mat image, std::string unit) {
+    dataset::Layer layer;
+    layer.name = std::move(name);
+    layer.image = std::move(image);
+    layer.unit = std::move(unit);
+    layer.bit_depth = 32;
+    return layer;
+  }
+
   // The layers `outputs:` asks for, from the solved normals over the part's silhouette.
   void AddLayers(const ps::Capture& capture, const ps::SolverResult& solved, double pixel_size_um,
                  dataset::Sample* sample) const {
@@ -213,27 +223,13 @@ class OpticalGenerator : public dataset::Generator {
       ps::IntegrateOptions integrate;
       integrate.pixel_size_um = pixel_size_um;
       const cv::Mat height = ps::HeightFromNormals(solved.normal, capture.mask, integrate);
-      if (o_.output_height)
-        sample->layers.push_back(
-            {"height", height, true, image::ColorSpace::kLinear, 32, "um", {}});
+      if (o_.output_height) sample->layers.push_back(FloatLayer("height", height, "um"));
       if (o_.output_curvature) {
         ps::CurvatureOptions curvature;
         curvature.pixel_size = pixel_size_um;
         ps::CurvatureMaps maps = ps::ComputeCurvature(height, capture.mask, curvature);
-        sample->layers.push_back({"curvature_mean",
-                                  std::move(maps.mean),
-                                  true,
-                                  image::ColorSpace::kLinear,
-                                  32,
-                                  "1/um",
-                                  {}});
-        sample->layers.push_back({"curvature_gauss",
-                                  std::move(maps.gauss),
-                                  true,
-                                  image::ColorSpace::kLinear,
-                                  32,
-                                  "1/um^2",
-                                  {}});
+        sample->layers.push_back(FloatLayer("curvature_mean", std::move(maps.mean), "1/um"));
+        sample->layers.push_back(FloatLayer("curvature_gauss", std::move(maps.gauss), "1/um^2"));
       }
     }
     if (o_.output_captures) {
