@@ -22,6 +22,27 @@ endif()
 option(FF_WERROR "Treat warnings as errors (on in CI)" OFF)
 option(FF_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(FF_BUILD_BENCH "Build the benchmarks in bench/" ON)
+# FF_FUZZ=ON (clang only; scripts/fuzz configures it): every source is
+# compiled with libFuzzer's coverage instrumentation and ASan + UBSan, and
+# tests/fuzz/ builds one libFuzzer executable per parser of user input. The
+# plain build compiles the same targets with a replay main instead, and CTest
+# runs each over its seed corpus (so crashers found once stay fixed).
+option(FF_FUZZ "Build the libFuzzer targets of tests/fuzz with clang" OFF)
+if(FF_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "FF_FUZZ needs clang (configure with -DCMAKE_CXX_COMPILER=clang++)")
+  endif()
+  # -mavx2 -mfma -mavx512f: clang refuses (where GCC accepts) a call that
+  # passes 8- or 16-lane vectors from a function compiled for AVX2 or AVX-512
+  # (render's and ps's dispatched kernels) to a helper that is not, so this
+  # build is compiled for CPUs with AVX-512F (scripts/fuzz checks).
+  add_compile_options(-fsanitize=fuzzer-no-link -fsanitize=address,undefined
+                      -fno-sanitize-recover=undefined -fno-omit-frame-pointer
+                      -gline-tables-only -mavx2 -mfma -mavx512f)
+  add_link_options(-fsanitize=address,undefined)
+  set(FF_BUILD_TESTS OFF CACHE BOOL "" FORCE)
+  set(FF_BUILD_BENCH OFF CACHE BOOL "" FORCE)
+endif()
 set(FF_TEST_OPT "-O1" CACHE STRING "Optimisation of the test sources (the library keeps -O2)")
 
 # GNU gold links the test executables (each takes the whole library) about
@@ -70,6 +91,9 @@ if(FF_BUILD_TESTS)
 endif()
 
 add_subdirectory(src/flawforge)
+if(FF_BUILD_TESTS OR FF_FUZZ)
+  add_subdirectory(tests/fuzz)
+endif()
 if(FF_BUILD_BENCH)
   find_package(benchmark QUIET)
   add_subdirectory(bench)

@@ -1,6 +1,8 @@
 #include "flawforge/dataset/manifest.h"
 
 #include <algorithm>
+#include <charconv>
+#include <cstdint>
 #include <map>
 #include <nlohmann/json.hpp>
 
@@ -26,12 +28,29 @@ std::map<std::string, std::string> MetaMap(const DatasetMeta& m) {
   return kv;
 }
 
+constexpr const char* kDamagedFix =
+    "the database is not a flawforge manifest or journal, or is damaged: regenerate the "
+    "dataset (a run's journal: delete the output folder and generate again)";
+
+// A whole decimal number in [lo, hi], else flawforge::Error naming `key`.
+template <typename T>
+T MetaNumber(const std::string& text, const char* key, T lo, T hi, const std::string& where) {
+  T value{};
+  const char* end = text.data() + text.size();
+  const auto [ptr, ec] = std::from_chars(text.data(), end, value);
+  if (ec != std::errc() || ptr != end || value < lo || value > hi) {
+    throw Error(std::string("dataset metadata '") + key + "' is '" + text.substr(0, 40) +
+                    "', not a whole number in " + std::to_string(lo) + ".." + std::to_string(hi),
+                where, kDamagedFix);
+  }
+  return value;
+}
+
 DatasetMeta MetaFromMap(const std::map<std::string, std::string>& kv, const std::string& where) {
   auto get = [&](const char* key) {
     const auto it = kv.find(key);
     if (it == kv.end()) {
-      throw Error(std::string("dataset metadata lacks '") + key + "'", where,
-                  "the database is not a flawforge manifest, or is damaged");
+      throw Error(std::string("dataset metadata lacks '") + key + "'", where, kDamagedFix);
     }
     return it->second;
   };
@@ -41,10 +60,10 @@ DatasetMeta MetaFromMap(const std::map<std::string, std::string>& kv, const std:
   m.recipe_text = get("recipe_text");
   m.recipe_sha256 = get("recipe_sha256");
   m.generator = get("generator");
-  m.seed = std::stoull(get("seed"));
-  m.count = std::stoll(get("count"));
-  m.shard_index = std::stoi(get("shard_index"));
-  m.shard_count = std::stoi(get("shard_count"));
+  m.seed = MetaNumber<uint64_t>(get("seed"), "seed", 0, UINT64_MAX, where);
+  m.count = MetaNumber<int64_t>(get("count"), "count", 0, INT64_MAX, where);
+  m.shard_count = MetaNumber<int>(get("shard_count"), "shard_count", 1, INT32_MAX, where);
+  m.shard_index = MetaNumber<int>(get("shard_index"), "shard_index", 0, m.shard_count - 1, where);
   if (const auto it = kv.find("writers"); it != kv.end()) {
     const nlohmann::json names =
         nlohmann::json::parse(it->second, nullptr, /*allow_exceptions=*/false);
@@ -64,6 +83,29 @@ void WriteMeta(SqliteDb& db, const DatasetMeta& meta) {
     insert.Bind(1, k).Bind(2, v);
     insert.Run();
   }
+}
+
+// A sample's record as a journal or manifest stores it (JSON text) in the
+// row of `row_index`; flawforge::Error naming the database when it is not one.
+SampleRecord StoredRecord(const std::string& text, int64_t row_index, const std::string& where) {
+  SampleRecord r;
+  try {
+    r = SampleRecordFromJson(nlohmann::json::parse(text));
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(
+        "the record of sample " + std::to_string(row_index) + " is damaged (" + e.what() + ")",
+        where, kDamagedFix);
+  } catch (const Error& e) {
+    throw Error(
+        "the record of sample " + std::to_string(row_index) + " is damaged (" + e.what_text() + ")",
+        where, kDamagedFix);
+  }
+  if (r.index != row_index) {
+    throw Error("the record in the row of sample " + std::to_string(row_index) + " is sample " +
+                    std::to_string(r.index) + "'s",
+                where, kDamagedFix);
+  }
+  return r;
 }
 
 std::map<std::string, std::string> ReadMeta(SqliteDb& db) {
@@ -141,8 +183,8 @@ void Journal::Forget(int64_t index) {
 std::vector<SampleRecord> Journal::Records() {
   std::lock_guard<std::mutex> lock(mu_);
   std::vector<SampleRecord> out;
-  SqliteStatement q(*db_, "SELECT record FROM records ORDER BY sample_index");
-  while (q.Step()) out.push_back(SampleRecordFromJson(nlohmann::json::parse(q.ColumnText(0))));
+  SqliteStatement q(*db_, "SELECT sample_index, record FROM records ORDER BY sample_index");
+  while (q.Step()) out.push_back(StoredRecord(q.ColumnText(1), q.ColumnInt(0), db_->path()));
   return out;
 }
 
@@ -248,8 +290,9 @@ DatasetMeta ReadManifestMeta(const fs::path& manifest_path) {
 std::vector<SampleRecord> ReadManifestRecords(const fs::path& manifest_path) {
   SqliteDb db(manifest_path.string(), /*create=*/false, /*read_only=*/true);
   std::vector<SampleRecord> out;
-  SqliteStatement q(db, "SELECT record FROM samples ORDER BY sample_index");
-  while (q.Step()) out.push_back(SampleRecordFromJson(nlohmann::json::parse(q.ColumnText(0))));
+  SqliteStatement q(db, "SELECT sample_index, record FROM samples ORDER BY sample_index");
+  while (q.Step())
+    out.push_back(StoredRecord(q.ColumnText(1), q.ColumnInt(0), manifest_path.string()));
   return out;
 }
 

@@ -1,7 +1,11 @@
 #include "flawforge/dataset/record.h"
 
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
+#include <limits>
+
+#include "flawforge/util/error.h"
 
 namespace flawforge::dataset {
 
@@ -30,16 +34,21 @@ nlohmann::json ToJson(const PatchRecord& p) {
 }
 
 PatchRecord PatchRecordFromJson(const nlohmann::json& j) {
+  constexpr int64_t kIntMax = std::numeric_limits<int>::max();
+  constexpr int64_t kInt64Max = std::numeric_limits<int64_t>::max();
   PatchRecord p;
-  p.index = j.at("index").get<int>();
-  const auto& r = j.at("rect");
-  p.rect = cv::Rect(r[0].get<int>(), r[1].get<int>(), r[2].get<int>(), r[3].get<int>());
-  p.label = j.at("label").get<std::string>();
-  p.max_depth_um = JsonNumberOrNaN(j.at("max_depth_um"));
-  p.depth_bin = j.at("depth_bin").get<int>();
-  p.defect_px = j.at("defect_px").get<int64_t>();
-  p.ng_px = j.at("ng_px").get<int64_t>();
-  p.types = j.at("types").get<std::vector<std::string>>();
+  try {
+    p.index = static_cast<int>(JsonInt(j, "index", 0, kIntMax));
+    p.rect = JsonRect(j, "rect");
+    p.label = j.at("label").get<std::string>();
+    p.max_depth_um = JsonNumberOrNaN(j.at("max_depth_um"));
+    p.depth_bin = static_cast<int>(JsonInt(j, "depth_bin", -1, kIntMax));
+    p.defect_px = JsonInt(j, "defect_px", 0, kInt64Max);
+    p.ng_px = JsonInt(j, "ng_px", 0, kInt64Max);
+    p.types = j.at("types").get<std::vector<std::string>>();
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(std::string("a patch of the record is malformed: ") + e.what());
+  }
   return p;
 }
 
@@ -76,28 +85,34 @@ nlohmann::json ToJson(const SampleRecord& r) {
 }
 
 SampleRecord SampleRecordFromJson(const nlohmann::json& j) {
+  constexpr int64_t kIntMax = std::numeric_limits<int>::max();
   SampleRecord r;
-  r.index = j.at("index").get<int64_t>();
-  r.split = j.at("split").get<std::string>();
-  r.source = j.at("source").get<std::string>();
-  r.width = j.at("width").get<int>();
-  r.height = j.at("height").get<int>();
-  r.channels = j.at("channels").get<int>();
-  r.bit_depth = j.at("bit_depth").get<int>();
-  r.pixel_size_um = j.at("pixel_size_um").get<double>();
-  r.image_path = j.at("image").get<std::string>();
-  for (const auto& d : j.at("defects")) r.defects.push_back(DefectRecordFromJson(d));
-  for (const auto& p : j.at("patches")) r.patches.push_back(PatchRecordFromJson(p));
-  for (const auto& f : j.at("files")) {
-    r.files.push_back({f.at("path").get<std::string>(), f.at("sha256").get<std::string>(),
-                       f.at("bytes").get<int64_t>()});
-  }
-  r.rle = j.at("rle").get<std::vector<std::string>>();
-  r.params = j.value("params", nlohmann::json::object());
-  if (j.contains("layers")) {
-    for (const auto& l : j.at("layers")) {
-      r.layer_paths.emplace_back(l.at("name").get<std::string>(), l.at("path").get<std::string>());
+  try {
+    r.index = JsonInt(j, "index", 0, std::numeric_limits<int64_t>::max());
+    r.split = j.at("split").get<std::string>();
+    r.source = j.at("source").get<std::string>();
+    r.width = static_cast<int>(JsonInt(j, "width", 0, kIntMax));
+    r.height = static_cast<int>(JsonInt(j, "height", 0, kIntMax));
+    r.channels = static_cast<int>(JsonInt(j, "channels", 1, 4));
+    r.bit_depth = static_cast<int>(JsonInt(j, "bit_depth", 1, 32));
+    r.pixel_size_um = j.at("pixel_size_um").get<double>();
+    r.image_path = j.at("image").get<std::string>();
+    for (const auto& d : j.at("defects")) r.defects.push_back(DefectRecordFromJson(d));
+    for (const auto& p : j.at("patches")) r.patches.push_back(PatchRecordFromJson(p));
+    for (const auto& f : j.at("files")) {
+      r.files.push_back({f.at("path").get<std::string>(), f.at("sha256").get<std::string>(),
+                         JsonInt(f, "bytes", 0, std::numeric_limits<int64_t>::max())});
     }
+    r.rle = j.at("rle").get<std::vector<std::string>>();
+    r.params = j.value("params", nlohmann::json::object());
+    if (j.contains("layers")) {
+      for (const auto& l : j.at("layers")) {
+        r.layer_paths.emplace_back(l.at("name").get<std::string>(),
+                                   l.at("path").get<std::string>());
+      }
+    }
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(std::string("the record is malformed: ") + e.what());
   }
   return r;
 }

@@ -1,6 +1,9 @@
 #include "flawforge/dataset/sample.h"
 
 #include <cmath>
+#include <cstdint>
+#include <limits>
+#include <string>
 
 #include "flawforge/util/error.h"
 
@@ -68,17 +71,56 @@ nlohmann::json ToJson(const DefectRecord& r) {
           {"params", r.params}};
 }
 
+int64_t JsonInt(const nlohmann::json& j, const char* key, int64_t lo, int64_t hi) {
+  if (!j.is_object() || !j.contains(key)) {
+    throw Error(std::string("the record lacks '") + key + "'");
+  }
+  const nlohmann::json& v = j.at(key);
+  bool ok = false;
+  int64_t value = 0;
+  if (v.is_number_unsigned()) {
+    const uint64_t u = v.get<uint64_t>();
+    ok = u <= static_cast<uint64_t>(hi);
+    value = ok ? static_cast<int64_t>(u) : 0;
+  } else if (v.is_number_integer()) {
+    value = v.get<int64_t>();
+    ok = true;
+  }
+  if (!ok || value < lo || value > hi) {
+    throw Error(std::string("the record's '") + key + "' is " + v.dump().substr(0, 40) +
+                ", not a whole number in " + std::to_string(lo) + ".." + std::to_string(hi));
+  }
+  return value;
+}
+
+cv::Rect JsonRect(const nlohmann::json& j, const char* key) {
+  if (!j.is_object() || !j.contains(key) || !j.at(key).is_array() || j.at(key).size() != 4) {
+    throw Error(std::string("the record's '") + key + "' is not [x, y, width, height]");
+  }
+  const nlohmann::json xywh = {
+      {"x", j.at(key)[0]}, {"y", j.at(key)[1]}, {"width", j.at(key)[2]}, {"height", j.at(key)[3]}};
+  constexpr int64_t kMax = std::numeric_limits<int>::max();
+  return {static_cast<int>(JsonInt(xywh, "x", -kMax, kMax)),
+          static_cast<int>(JsonInt(xywh, "y", -kMax, kMax)),
+          static_cast<int>(JsonInt(xywh, "width", 0, kMax)),
+          static_cast<int>(JsonInt(xywh, "height", 0, kMax))};
+}
+
 DefectRecord DefectRecordFromJson(const nlohmann::json& j) {
+  constexpr int64_t kIntMax = std::numeric_limits<int>::max();
   DefectRecord r;
-  r.instance = j.at("instance").get<int>();
-  r.type = j.at("type").get<std::string>();
-  r.max_depth_um = JsonNumberOrNaN(j.at("max_depth_um"));
-  r.mean_depth_um = JsonNumberOrNaN(j.at("mean_depth_um"));
-  r.area_px = j.at("area_px").get<int64_t>();
-  r.area_mm2 = j.at("area_mm2").get<double>();
-  const auto& b = j.at("bbox");
-  r.bbox = cv::Rect(b[0].get<int>(), b[1].get<int>(), b[2].get<int>(), b[3].get<int>());
-  r.params = j.value("params", nlohmann::json::object());
+  try {
+    r.instance = static_cast<int>(JsonInt(j, "instance", 0, kIntMax));
+    r.type = j.at("type").get<std::string>();
+    r.max_depth_um = JsonNumberOrNaN(j.at("max_depth_um"));
+    r.mean_depth_um = JsonNumberOrNaN(j.at("mean_depth_um"));
+    r.area_px = JsonInt(j, "area_px", 0, std::numeric_limits<int64_t>::max());
+    r.area_mm2 = j.at("area_mm2").get<double>();
+    r.bbox = JsonRect(j, "bbox");
+    r.params = j.value("params", nlohmann::json::object());
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(std::string("a defect of the record is malformed: ") + e.what());
+  }
   return r;
 }
 

@@ -89,7 +89,17 @@ cv::Mat UnionMask(const Sample& sample);
 nlohmann::json JsonNumberOrNull(double v);
 double JsonNumberOrNaN(const nlohmann::json& j);
 
-// JSON of a record (NaN depths become null).
+// An integer member `key` of `j` in [lo, hi]. Throws flawforge::Error naming
+// the key for a missing member, another type, a fraction, or a value out of
+// range (JSON from a damaged file must not reach a narrowing conversion).
+int64_t JsonInt(const nlohmann::json& j, const char* key, int64_t lo, int64_t hi);
+// A member `key` of `j` holding [x, y, width, height], whole numbers with
+// width and height >= 0; flawforge::Error otherwise.
+cv::Rect JsonRect(const nlohmann::json& j, const char* key);
+
+// JSON of a record (NaN depths become null), and back: the reading side
+// throws flawforge::Error (naming the field, no `where`) for JSON that is not
+// a record.
 nlohmann::json ToJson(const DefectRecord& record);
 DefectRecord DefectRecordFromJson(const nlohmann::json& j);
 

@@ -4,12 +4,15 @@
 #include "flawforge/fit/material_fit.h"
 
 #include <gtest/gtest.h>
+#include <signal.h>
 
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
+#include <thread>
 
 #include "flawforge/fit/photo.h"
 #include "flawforge/image/io.h"
@@ -472,6 +475,43 @@ TEST(FitMaterialCommand, WritesMaterialReportAndImages) {
     EXPECT_EQ(im.size(), cv::Size(3 * 32, 32)) << k;
   }
   EXPECT_GT(report["renders_per_second"].get<double>(), 0.0);
+}
+
+// kill -9 at points spread over a fit, then the same command again (the
+// documented way on: every file is written atomically at the end, so a
+// killed fit leaves nothing half-written): the material of an uninterrupted
+// fit, to the byte.
+TEST(FitMaterialCommand, KilledAnywhereRerunsToTheSameMaterial) {
+  ScratchDir dir;
+  const std::string scene = (dir / "scene.yaml").string();
+  const std::vector<std::string> photos = WriteInputs(dir, scene);
+  auto args = [&](const std::string& name) {
+    std::vector<std::string> a = {"fit-material", scene};
+    a.insert(a.end(), photos.begin(), photos.end());
+    a.insert(a.end(), {"-o", (dir / name / "material.yaml").string(), "--threads", "1"});
+    return a;
+  };
+  const auto t0 = std::chrono::steady_clock::now();
+  ASSERT_EQ(testing::RunCli(args("clean"), dir.path()).exit_code, 0);
+  const auto clean_ms =
+      std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - t0)
+          .count();
+  const std::string clean = ReadFile(dir / "clean" / "material.yaml");
+  int killed = 0;
+  for (const double at : {0.25, 0.5, 0.75, 0.95}) {
+    const std::string name = "k" + std::to_string(static_cast<int>(at * 100));
+    const pid_t pid = testing::SpawnCli(args(name), dir.path());
+    std::this_thread::sleep_for(
+        std::chrono::milliseconds(static_cast<int64_t>(at * static_cast<double>(clean_ms))));
+    kill(pid, SIGKILL);  // a no-op when the fit has ended: its status then says so
+    killed += testing::WaitForExit(pid) == 128 + SIGKILL ? 1 : 0;
+    EXPECT_TRUE(!fs::exists(dir / name / "material.yaml") ||
+                ReadFile(dir / name / "material.yaml") == clean)
+        << "a killed fit left a material that is not the fit's, at " << at;
+    ASSERT_EQ(testing::RunCli(args(name), dir.path()).exit_code, 0) << at;
+    EXPECT_EQ(ReadFile(dir / name / "material.yaml"), clean) << at;
+  }
+  EXPECT_GE(killed, 2) << "the fits ended before the kills (clean fit " << clean_ms << " ms)";
 }
 
 TEST(FitMaterialCommand, UserErrorsExitWithTwo) {

@@ -9,10 +9,28 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
+#include <stdexcept>
+#include <string>
 
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
 #include "flawforge/util/log.h"
+
+// Debian builds Assimp with ASSIMP_BUILD_DEBUG, whose ai_assert ends the
+// process (print, then abort) when one of its post-processing steps meets
+// data it did not expect: a damaged mesh file would kill `flawforge` with
+// SIGABRT and no message (found by tests/fuzz/mesh_fuzz.cc). This
+// definition takes the place of Assimp's own (the executable's symbol wins
+// over the shared library's) and throws instead; Importer::ReadFile catches
+// it and returns no scene, so the file is reported as unreadable.
+namespace Assimp {
+void aiAssertViolation(const char* failed_expression, const char* file, int line);
+void aiAssertViolation(const char* failed_expression, const char* file, int line) {
+  throw std::runtime_error(std::string("Assimp's check '") + failed_expression + "' failed (" +
+                           file + ":" + std::to_string(line) + ")");
+}
+}  // namespace Assimp
 
 namespace flawforge::geometry {
 namespace {
@@ -69,6 +87,28 @@ std::string F(float v) {
   return buf;
 }
 
+// Assimp 5.2's PLY reader loops forever on a header without its
+// end_header line (found by tests/fuzz/mesh_fuzz.cc), so a file that starts
+// as a PLY must have one, whatever its extension (Assimp also picks readers
+// by content).
+void CheckPlyHeader(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::string head(1 << 16, '\0');
+  in.read(head.data(), static_cast<std::streamsize>(head.size()));
+  head.resize(static_cast<size_t>(in.gcount()));
+  if (head.compare(0, 3, "ply") != 0) return;
+  size_t at = 0;
+  while ((at = head.find("end_header", at)) != std::string::npos) {
+    const bool line_start = at > 0 && (head[at - 1] == '\n' || head[at - 1] == '\r');
+    const size_t after = at + std::string("end_header").size();
+    const bool line_end = after < head.size() && (head[after] == '\n' || head[after] == '\r');
+    if (line_start && line_end) return;
+    at = after;
+  }
+  throw Error("the PLY file's header has no end_header line (in its first 64 KiB)", path,
+              "give a complete PLY file (export it again), or an STL, OBJ or glTF");
+}
+
 }  // namespace
 
 void MeshReadOptions::Check() const {
@@ -85,6 +125,7 @@ TriangleMesh ReadMesh(const std::string& path, const MeshReadOptions& options) {
                 "check the path (relative paths are from the "
                 "working directory)");
   }
+  CheckPlyHeader(path);
   Assimp::Importer importer;
   importer.SetPropertyBool(AI_CONFIG_PP_FD_REMOVE, true);
   importer.SetPropertyInteger(AI_CONFIG_PP_SBP_REMOVE,

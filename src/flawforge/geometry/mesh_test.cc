@@ -252,7 +252,17 @@ TEST_F(MeshIoTest, DamagedFilesAreErrors) {
   const std::string obj_head = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n";
   WriteText(dir_ / "index.obj", obj_head + "f 1 2 3\nf 1 2 9\n");
   WriteText(dir_ / "nan.obj", "v 0 0 0\nv 1 nan 0\nv 0 1 0\nf 1 2 3\n");
-  for (const char* name : {"cut.stl", "index.obj", "nan.obj"}) {
+  // A PLY header without end_header (Assimp's reader would never return;
+  // found by tests/fuzz/mesh_fuzz.cc), also under another extension.
+  const std::string ply_head =
+      "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+      "property float z\nelement face 1\nproperty list uchar int vertex_indices\n";
+  const std::string ply_body = "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+  WriteText(dir_ / "noend.ply", ply_head + ply_body);
+  WriteText(dir_ / "noend_ply.stl", ply_head + ply_body);
+  WriteText(dir_ / "ok.ply", ply_head + "end_header\n" + ply_body);
+  EXPECT_EQ(ReadMesh((dir_ / "ok.ply").string()).num_triangles(), 1);
+  for (const char* name : {"cut.stl", "index.obj", "nan.obj", "noend.ply", "noend_ply.stl"}) {
     try {
       const TriangleMesh m = ReadMesh((dir_ / name).string());
       ADD_FAILURE() << name << " read as " << m.num_triangles() << " triangles";

@@ -127,6 +127,17 @@ TEST(ImageIo, TruncatedAndDamagedFilesAreErrors) {
   const std::string jpeg = Encode(NoisyImage(CV_8UC3), ".jpg");
   ASSERT_GT(jpeg.size(), 4000u);
   EXPECT_NE(message("cut.jpg", jpeg.substr(0, 2000)).find("JPEG"), std::string::npos);
+  // A header claiming 65000 x 65000 pixels is refused before anything is
+  // allocated (libjpeg itself would allocate 12 GB of rows for it).
+  std::string huge = jpeg;
+  const size_t sof = huge.find("\xFF\xC0");
+  ASSERT_NE(sof, std::string::npos);
+  for (const size_t at : {sof + 5, sof + 7}) {
+    huge[at] = static_cast<char>(0xFD);
+    huge[at + 1] = static_cast<char>(0xE8);
+  }
+  EXPECT_NE(message("huge.jpg", huge).find("65000 x 65000"), std::string::npos)
+      << message("huge.jpg", huge);
   const std::string png = Encode(NoisyImage(CV_8UC3), ".png");
   EXPECT_NE(message("cut.png", png.substr(0, png.size() / 2)).find("cut short"), std::string::npos);
   std::string flipped = png;

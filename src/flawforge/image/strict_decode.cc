@@ -6,11 +6,26 @@
 #include <csetjmp>
 #include <cstdint>
 #include <cstdio>
+#include <cstdlib>
 #include <opencv2/imgproc.hpp>
+#include <string>
 
 #include "flawforge/util/error.h"
 
 namespace flawforge::image {
+
+int64_t MaxImagePixels() {
+  static const int64_t limit = [] {
+    const char* env = std::getenv("OPENCV_IO_MAX_IMAGE_PIXELS");
+    if (env != nullptr) {
+      char* end = nullptr;
+      const long long v = std::strtoll(env, &end, 10);
+      if (end != env && *end == '\0' && v > 0) return static_cast<int64_t>(v);
+    }
+    return int64_t{1} << 30;  // OpenCV's default
+  }();
+  return limit;
+}
 namespace {
 
 struct JpegError {
@@ -61,6 +76,16 @@ std::optional<cv::Mat> DecodeJpegStrict(const std::string& bytes, const std::str
   jpeg_mem_src(&cinfo, reinterpret_cast<const unsigned char*>(bytes.data()),  // NOLINT
                static_cast<unsigned long>(bytes.size()));
   jpeg_read_header(&cinfo, TRUE);
+  const int64_t pixels = int64_t{cinfo.image_width} * cinfo.image_height;
+  if (pixels > MaxImagePixels()) {
+    jpeg_destroy_decompress(&cinfo);
+    throw Error("the JPEG claims " + std::to_string(cinfo.image_width) + " x " +
+                    std::to_string(cinfo.image_height) + " pixels, more than the " +
+                    std::to_string(MaxImagePixels()) + " an image may have",
+                what,
+                "replace a damaged file; for a real image this large, raise "
+                "OPENCV_IO_MAX_IMAGE_PIXELS (OpenCV's limit, which flawforge shares)");
+  }
   const J_COLOR_SPACE in = cinfo.jpeg_color_space;
   if (in != JCS_GRAYSCALE && in != JCS_YCbCr && in != JCS_RGB) {
     jpeg_destroy_decompress(&cinfo);

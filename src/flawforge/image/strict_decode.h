@@ -6,11 +6,17 @@
 // chunks are walked, each CRC checked, up to IEND.
 #pragma once
 
+#include <cstdint>
 #include <opencv2/core.hpp>
 #include <optional>
 #include <string>
 
 namespace flawforge::image {
+
+// The most pixels an image may have: OpenCV's decoders' limit,
+// OPENCV_IO_MAX_IMAGE_PIXELS (default 2^30), which the strict JPEG decoder
+// applies too, so that a damaged header cannot claim gigabytes.
+int64_t MaxImagePixels();
 
 // `bytes` decoded by libjpeg when they are a baseline or progressive 8-bit
 // JPEG in grey, YCbCr or RGB (CV_8UC1 or CV_8UC3 BGR); nullopt when they are

@@ -200,6 +200,10 @@ Dataset OpenManifest(const fs::path& manifest, bool whole_images) {
         throw Error(std::string("bad manifest line: ") + e.what(),
                     manifest.string() + ":" + std::to_string(line_no),
                     "regenerate the dataset with flawforge generate");
+      } catch (const Error& e) {
+        throw Error("bad manifest line: " + e.what_text(),
+                    manifest.string() + ":" + std::to_string(line_no),
+                    "regenerate the dataset with flawforge generate");
       }
     }
     ds.depth_edges_um = DepthEdgesFromRecipe("");

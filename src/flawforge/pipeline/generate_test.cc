@@ -504,5 +504,42 @@ TEST(Generate, CorruptInputImageIsNamedAndWorkKept) {
   EXPECT_EQ(journal->Committed().size(), 3u);  // samples 0..2 (1 thread, in order)
 }
 
+// A journal damaged on disk (a torn copy, a bad sector, a hand edit) is a
+// clear error naming it when --resume reads it, never a crash or a garbage
+// record; the fuzz target tests/fuzz/journal_fuzz.cc searches the rest.
+TEST(Generate, DamagedJournalIsAClearErrorOnResume) {
+  ScratchDir dir;
+  const auto recipe = WriteRecipe(dir, kRecipe);
+  ErrorOnFullDisk(60000, [&] { RunGenerate(Options(recipe, dir / "out")); });
+  const fs::path journal = dataset::JournalPath(dir / "out");
+  const std::string intact = ReadFile(journal);
+  auto resume = Options(recipe, dir / "out");
+  resume.resume = true;
+  const std::vector<std::pair<std::string, std::string>> damages = {
+      {"UPDATE meta SET value = '0' WHERE key = 'shard_count'", "shard_count"},
+      {"UPDATE meta SET value = 'x12' WHERE key = 'seed'", "seed"},
+      {"UPDATE meta SET value = '3' WHERE key = 'shard_index'", "shard_index"},
+      {"UPDATE records SET record = '{\"index\": 0, \"split\"' WHERE sample_index = 0",
+       "record of sample 0"},
+      {"UPDATE records SET record = replace(record, '\"width\":96', '\"width\":1e40') "
+       "WHERE sample_index = 0",
+       "width"},
+      {"UPDATE records SET sample_index = 1000 WHERE sample_index = 0", "sample 1000"},
+  };
+  for (const auto& [sql, named] : damages) {
+    WriteFileAtomic(journal, intact);
+    {
+      dataset::SqliteDb db(journal.string(), /*create=*/false);
+      db.Exec(sql);
+    }
+    const std::string message = ErrorOf([&] { RunGenerate(resume); });
+    EXPECT_NE(message.find(named), std::string::npos) << sql << "\n" << message;
+    EXPECT_NE(message.find("journal.sqlite"), std::string::npos) << sql << "\n" << message;
+  }
+  // Cut short: SQLite's own check.
+  WriteFileAtomic(journal, intact.substr(0, 3000));
+  EXPECT_NE(ErrorOf([&] { RunGenerate(resume); }).find("journal.sqlite"), std::string::npos);
+}
+
 }  // namespace
 }  // namespace flawforge::pipeline

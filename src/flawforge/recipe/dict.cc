@@ -22,6 +22,43 @@ std::string JoinPath(const std::string& parent, const std::string& key) {
   return parent.empty() ? key : parent + "." + key;
 }
 
+std::string MarkText(const std::string& file, const YAML::Mark& mark) {
+  if (mark.is_null()) return file;
+  return file + ":" + std::to_string(mark.line + 1) + ":" + std::to_string(mark.column + 1);
+}
+
+// Checks the whole tree once, so that every reader of a Dict may take a key
+// as text: each key of every mapping is a scalar (`{[a, b]: 1}` and `{{a:
+// 1}: 2}` are YAML, never a recipe), nesting stays below kMaxDepth, and the
+// tree, with aliases expanded, below kMaxNodes (a chain of aliases of
+// aliases is exponential).
+void CheckTree(const YAML::Node& node, const std::string& file, int depth, int64_t* visited) {
+  constexpr int kMaxDepth = 64;
+  constexpr int64_t kMaxNodes = 1'000'000;
+  if (depth > kMaxDepth) {
+    throw Error("the recipe nests deeper than " + std::to_string(kMaxDepth) + " levels",
+                MarkText(file, node.Mark()), "flatten the structure; no recipe key nests so deep");
+  }
+  if (++*visited > kMaxNodes) {
+    throw Error("the recipe expands to more than " + std::to_string(kMaxNodes) +
+                    " values (aliases of aliases?)",
+                file, "write the values out instead of through chains of YAML aliases");
+  }
+  if (node.IsMap()) {
+    for (const auto& kv : node) {
+      if (!kv.first.IsScalar()) {
+        throw Error("a key is a " + std::string(kv.first.IsMap() ? "mapping" : "list or null") +
+                        "; keys are words",
+                    MarkText(file, kv.first.Mark()),
+                    "write 'key: value' (quote a key that holds ':' or braces)");
+      }
+      CheckTree(kv.second, file, depth + 1, visited);
+    }
+  } else if (node.IsSequence()) {
+    for (const auto& item : node) CheckTree(item, file, depth + 1, visited);
+  }
+}
+
 }  // namespace
 
 Dict Dict::Parse(const std::string& text, const std::string& file) {
@@ -38,6 +75,8 @@ Dict Dict::Parse(const std::string& text, const std::string& file) {
     throw Error("the recipe must be a YAML mapping of keys to values", file,
                 "start the file with 'version: 1' and the sections of a recipe");
   }
+  int64_t visited = 0;
+  CheckTree(root, file, 0, &visited);
   auto state = std::make_shared<State>();
   state->node = root;
   state->file = file;
@@ -75,10 +114,7 @@ std::vector<std::string> Dict::Keys() const {
   return keys;
 }
 
-std::string Dict::MarkString(const YAML::Mark& mark) const {
-  if (mark.is_null()) return state_->file;
-  return state_->file + ":" + std::to_string(mark.line + 1) + ":" + std::to_string(mark.column + 1);
-}
+std::string Dict::MarkString(const YAML::Mark& mark) const { return MarkText(state_->file, mark); }
 
 std::string Dict::LocationOf(const std::string& key) const {
   if (!key.empty()) {

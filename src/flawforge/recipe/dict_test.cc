@@ -63,6 +63,40 @@ TEST(Dict, BadYamlGivesLineAndColumn) {
   }
 }
 
+// YAML allows keys that are mappings or lists; a recipe's keys are words,
+// checked once at parsing (found by tests/fuzz/capture_fuzz.cc: a rig file's
+// `{a: 1, b}: 2` escaped as yaml-cpp's exception). Nesting and alias
+// expansion are bounded.
+TEST(Dict, KeysAreWordsAndTreesAreBounded) {
+  auto message = [](const std::string& text) {
+    try {
+      const Dict d = Dict::Parse(text, "k.yaml");
+      d.ReportUnused();
+    } catch (const Error& e) {
+      EXPECT_FALSE(e.fix().empty());
+      return e.what_text() + " @ " + e.where();
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(message("a: 1\n{b: 1}: 2\n").find("a key is a mapping; keys are words @ k.yaml:2:1"),
+            std::string::npos)
+      << message("a: 1\n{b: 1}: 2\n");
+  EXPECT_NE(message("lights:\n  - {[1, 2]: 3}\n").find("list"), std::string::npos);
+  EXPECT_NE(message("a: " + std::string(100, '[') + std::string(100, ']') + "\n").find("deeper"),
+            std::string::npos);
+  // Ten levels of ten aliases each: 10^10 values once expanded.
+  std::string bomb = "l0: &l0 [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\n";
+  for (int i = 1; i < 10; ++i) {
+    const std::string p = "*l" + std::to_string(i - 1);
+    bomb += "l" + std::to_string(i) + ": &l" + std::to_string(i) + " [" + p;
+    for (int k = 1; k < 10; ++k) bomb += ", " + p;
+    bomb += "]\n";
+  }
+  EXPECT_NE(message(bomb).find("aliases"), std::string::npos) << message(bomb);
+  EXPECT_NE(message("'{b: 1}': 2\n").find("unknown or unused key '{b: 1}'"), std::string::npos)
+      << message("'{b: 1}': 2\n");
+}
+
 TEST(Dict, CheckedAddsFieldLocation) {
   const Dict d = Dict::Parse("a: 1\nsize: -4\n", "t.yaml");
   const int64_t size = d.GetInt("size", 1);
