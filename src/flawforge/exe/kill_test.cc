@@ -112,6 +112,40 @@ TEST(Kill, TrainKilledAnywhereContinuesToTheSameModel) {
   EXPECT_GE(killed, 2) << "the runs ended before the kills (clean run " << clean_ms << " ms)";
 }
 
+// A checkpoint damaged on disk (cut short, or its JSON edited) is a clear
+// error on --resume, exit 2, naming the file; before, a cut checkpoint.pt
+// was libtorch's "internal error" and exit 1.
+TEST(Kill, DamagedCheckpointIsAClearError) {
+  ScratchDir dir;
+  WriteDataset(dir);
+  std::vector<std::string> first = TrainArgs(dir, "m");
+  first.insert(first.end(), {"--max-epochs-this-run", "1"});
+  ASSERT_EQ(RunCli(first, dir.path()).exit_code, 0);
+  const std::string pt = ReadFile(dir / "m" / "checkpoint.pt");
+  const std::string js = ReadFile(dir / "m" / "checkpoint.json");
+  std::vector<std::string> resume = TrainArgs(dir, "m");
+  resume.push_back("--resume");
+  const std::vector<std::pair<std::string, std::string>> damages = {
+      {"checkpoint.pt", pt.substr(0, pt.size() / 2)},
+      {"checkpoint.json", js.substr(0, js.find("\"history\""))},
+  };
+  std::string key = js;
+  key.replace(key.find("\"best_epoch\""), std::string("\"best_epoch\"").size(), "\"best_epoc\"");
+  for (const auto& [file, bytes] : damages) {
+    WriteFileAtomic(dir / "m" / "checkpoint.pt", pt);
+    WriteFileAtomic(dir / "m" / "checkpoint.json", js);
+    WriteFileAtomic(dir / "m" / file, bytes);
+    const auto r = RunCli(resume, dir.path());
+    EXPECT_EQ(r.exit_code, 2) << file << ": " << r.err;
+    EXPECT_NE(r.err.find(file), std::string::npos) << r.err;
+  }
+  WriteFileAtomic(dir / "m" / "checkpoint.pt", pt);
+  WriteFileAtomic(dir / "m" / "checkpoint.json", key);
+  const auto r = RunCli(resume, dir.path());
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("checkpoint is damaged"), std::string::npos) << r.err;
+}
+
 TEST(Kill, EvaluateKilledAnywhereRerunsToTheSameReport) {
   ScratchDir dir;
   WriteDataset(dir);

@@ -353,20 +353,35 @@ void LoadCheckpoint(const fs::path& out, const json& fingerprint, ClassifierNet&
                 (out / "checkpoint.json").string(),
                 "resume with the same options (" + ck.value("fingerprint", json()).dump() + ")");
   }
-  torch::serialize::InputArchive archive;
-  archive.load_from((out / "checkpoint.pt").string());
-  torch::serialize::InputArchive model_ar, best_ar, optim_ar;
-  archive.read("model", model_ar);
-  archive.read("best", best_ar);
-  archive.read("optimizer", optim_ar);
-  net->load(model_ar);
-  best->load(best_ar);
-  optimizer.load(optim_ar);
-  for (const auto& e : ck.at("history")) result->history.push_back(EpochFromJson(e));
-  result->best_epoch = ck.at("best_epoch").get<int>();
-  progress->best_val_loss = ck.at("best_val_loss").get<double>();
-  progress->stopped = ck.at("stopped").get<bool>();
-  progress->epochs_done = ck.at("epoch").get<int>();
+  // A checkpoint cut short or damaged on disk (a torn copy, a bad sector; a
+  // kill cannot do it, the files are replaced atomically) is a user error.
+  try {
+    torch::serialize::InputArchive archive;
+    archive.load_from((out / "checkpoint.pt").string());
+    torch::serialize::InputArchive model_ar, best_ar, optim_ar;
+    archive.read("model", model_ar);
+    archive.read("best", best_ar);
+    archive.read("optimizer", optim_ar);
+    net->load(model_ar);
+    best->load(best_ar);
+    optimizer.load(optim_ar);
+    for (const auto& e : ck.at("history")) result->history.push_back(EpochFromJson(e));
+    result->best_epoch = ck.at("best_epoch").get<int>();
+    progress->best_val_loss = ck.at("best_val_loss").get<double>();
+    progress->stopped = ck.at("stopped").get<bool>();
+    progress->epochs_done = ck.at("epoch").get<int>();
+  } catch (const c10::Error& e) {
+    throw Error(
+        "--resume: the checkpoint is damaged (" + std::string(e.what_without_backtrace()) + ")",
+        (out / "checkpoint.pt").string(),
+        "restore the file, or delete checkpoint.json and checkpoint.pt and train again "
+        "without --resume");
+  } catch (const json::exception& e) {
+    throw Error("--resume: the checkpoint is damaged (" + std::string(e.what()) + ")",
+                (out / "checkpoint.json").string(),
+                "restore the file, or delete checkpoint.json and checkpoint.pt and train again "
+                "without --resume");
+  }
   Info("resuming after epoch " + std::to_string(progress->epochs_done));
 }
 
