@@ -2,7 +2,7 @@
 #include <pthread.h>
 #include <unistd.h>
 
-#include <atomic>
+#include <cerrno>
 #include <csignal>
 #include <cstdio>
 #include <memory>
@@ -14,6 +14,19 @@
 #include "flawforge/util/error.h"
 
 namespace flawforge::exe {
+namespace {
+
+// The review server's stop pipe (read end, write end) and its signal
+// handler, which only writes to it (async-signal-safe).
+int g_stop_pipe[2] = {-1, -1};  // NOLINT: shared with a signal handler
+
+extern "C" void OnStopSignal(int /*signal*/) {
+  const char byte = 1;
+  const ssize_t n = ::write(g_stop_pipe[1], &byte, 1);
+  (void)n;
+}
+
+}  // namespace
 
 void AddTrainGeneratorCommand(CLI::App& app) {
   auto* cmd = app.add_subcommand(
@@ -86,31 +99,39 @@ void AddReviewCommand(CLI::App& app) {
   cmd->add_option("--port", o->port, "Port (default: a free one)");
   cmd->add_option("--host", o->host, "Address to listen on: only 127.0.0.1 is allowed");
   cmd->callback([o] {
-    // SIGINT / SIGTERM are waited for on a thread of their own, which stops
-    // the server: every decision it answered is already in the manifest.
-    sigset_t stop_signals;
-    sigemptyset(&stop_signals);
-    sigaddset(&stop_signals, SIGINT);
-    sigaddset(&stop_signals, SIGTERM);
-    pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+    // SIGINT / SIGTERM stop the server through a pipe: the handler (process
+    // wide, so whichever thread the kernel picks runs it; blocking the
+    // signals with sigwait missed the threads libraries start before main,
+    // and SIGTERM then killed the process) writes a byte, a thread reads it
+    // and stops the server. Every decision it answered is already in the
+    // manifest either way.
+    if (::pipe(g_stop_pipe) != 0) {
+      throw Error("could not create a pipe for the stop signals", "review",
+                  "check the process's limit of open files (ulimit -n)");
+    }
+    struct sigaction on_stop {};
+    on_stop.sa_handler = OnStopSignal;
+    sigemptyset(&on_stop.sa_mask);
+    sigaction(SIGINT, &on_stop, nullptr);
+    sigaction(SIGTERM, &on_stop, nullptr);
     review::ReviewServer server(*o);
     std::printf(
         "review %s at\n  %s\n(only on this machine; Ctrl-C stops it, decisions are saved "
         "as they are made)\n",
         o->dataset.c_str(), server.url().c_str());
     std::fflush(stdout);
-    std::atomic<bool> signalled{false};
     std::thread waiter([&] {
-      int sig = 0;
-      sigwait(&stop_signals, &sig);
-      signalled = true;
+      char byte = 0;
+      while (::read(g_stop_pipe[0], &byte, 1) < 0 && errno == EINTR) {
+      }
       server.Stop();
     });
     server.Serve();
-    // Served to the end without a signal (listening failed): wake the waiter
-    // with the signal it waits for (blocked everywhere, so only it takes it).
-    if (!signalled) kill(getpid(), SIGTERM);
+    // Served to the end without a signal (listening failed): wake the waiter.
+    OnStopSignal(0);
     waiter.join();
+    signal(SIGINT, SIG_DFL);
+    signal(SIGTERM, SIG_DFL);
   });
 }
 

@@ -5,14 +5,19 @@
 #include <httplib.h>
 #include <ifaddrs.h>
 #include <netinet/in.h>
+#include <signal.h>
 
+#include <map>
 #include <nlohmann/json.hpp>
+#include <regex>
+#include <set>
 #include <thread>
 
 #include "flawforge/dataset/manifest.h"
 #include "flawforge/pipeline/export.h"
 #include "flawforge/pipeline/generate.h"
 #include "flawforge/testing/chromium.h"
+#include "flawforge/testing/cli_runner.h"
 #include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
@@ -201,6 +206,102 @@ TEST(ReviewServerTest, AcceptInChromiumSurvivesAReload) {
   EXPECT_EQ(chrome.Eval(tile + ".classList.contains('accept')"), true);
   EXPECT_EQ(dataset::ReadReviews(dataset::ManifestPath(dir / "data")).at(first.get<int64_t>()),
             "accept");
+}
+
+// `flawforge review` killed with SIGKILL while decisions stream in: every
+// decision it answered is in the manifest (at most the one in flight is
+// lost or kept), the manifest still reads, and a new server started on the
+// same dataset (the documented way on) continues to the decisions of an
+// uninterrupted session.
+TEST(ReviewServerTest, KilledServerKeepsEveryAnsweredDecision) {
+  ScratchDir dir;
+  MakeDataset(dir.path());
+  const fs::path data = dir / "data";
+  std::vector<int64_t> indices;
+  for (const auto& r : dataset::ReadManifestRecords(dataset::ManifestPath(data))) {
+    if (!r.defects.empty()) indices.push_back(r.index);
+  }
+  ASSERT_GE(indices.size(), 2u);
+  // The session: 300 decisions, cycling over the samples and flipping.
+  std::vector<std::pair<int64_t, std::string>> session;
+  for (int k = 0; k < 300; ++k) {
+    session.emplace_back(indices[static_cast<size_t>(k) % indices.size()],
+                         (k / indices.size()) % 2 == 0 ? "accept" : "reject");
+  }
+  std::map<int64_t, std::string> expected;
+  for (const auto& [i, d] : session) expected[i] = d;
+
+  struct Server {
+    pid_t pid = 0;
+    int port = 0;
+    std::string token;
+  };
+  auto start = [&](const std::string& name) {
+    fs::create_directories(dir / name);
+    Server s;
+    s.pid = testing::SpawnCli({"review", data.string()}, dir / name);
+    const std::regex url(R"(http://127\.0\.0\.1:(\d+)/\?token=(\w+))");
+    for (int i = 0; i < 500 && s.port == 0; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      std::smatch m;
+      std::error_code ec;
+      if (!fs::exists(dir / name / "stdout.txt", ec)) continue;  // not yet opened by the child
+      const std::string out = ReadFile(dir / name / "stdout.txt");
+      if (std::regex_search(out, m, url)) {
+        s.port = std::stoi(m[1]);
+        s.token = m[2];
+      }
+    }
+    EXPECT_NE(s.port, 0) << "no URL printed";
+    return s;
+  };
+  auto post = [](const Server& s, int64_t index, const std::string& d) {
+    httplib::Client c("127.0.0.1", s.port);
+    c.set_read_timeout(5, 0);
+    const auto r = c.Post("/api/review?token=" + s.token,
+                          json{{"index", index}, {"decision", d}}.dump(), "application/json");
+    return r && r->status == 200;
+  };
+
+  Server first = start("first");
+  ASSERT_NE(first.port, 0);
+  std::atomic<size_t> answered{0};
+  std::thread client([&] {
+    for (size_t k = 0; k < session.size(); ++k) {
+      if (!post(first, session[k].first, session[k].second)) return;
+      answered = k + 1;
+    }
+  });
+  while (answered < 40) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  kill(first.pid, SIGKILL);
+  EXPECT_EQ(testing::WaitForExit(first.pid), 128 + SIGKILL);
+  client.join();
+  const size_t done = answered;
+  ASSERT_LT(done, session.size()) << "the session ended before the kill";
+
+  // What the manifest holds: each sample's last answered decision, or the
+  // one in flight when the server died.
+  EXPECT_NO_THROW(dataset::ReadManifestRecords(dataset::ManifestPath(data)));
+  const std::map<int64_t, std::string> kept = dataset::ReadReviews(dataset::ManifestPath(data));
+  std::map<int64_t, std::string> answered_last;
+  for (size_t k = 0; k < done; ++k) answered_last[session[k].first] = session[k].second;
+  for (const auto& [i, d] : answered_last) {
+    const auto& in_flight = session[done];
+    const bool ok = kept.count(i) != 0 &&
+                    (kept.at(i) == d || (in_flight.first == i && kept.at(i) == in_flight.second));
+    EXPECT_TRUE(ok) << "sample " << i << ": answered " << d << ", manifest "
+                    << (kept.count(i) ? kept.at(i) : "nothing");
+  }
+
+  // A new server takes the rest of the session.
+  Server second = start("second");
+  ASSERT_NE(second.port, 0);
+  for (size_t k = done; k < session.size(); ++k) {
+    ASSERT_TRUE(post(second, session[k].first, session[k].second)) << k;
+  }
+  kill(second.pid, SIGTERM);
+  EXPECT_EQ(testing::WaitForExit(second.pid), 0);
+  EXPECT_EQ(dataset::ReadReviews(dataset::ManifestPath(data)), expected);
 }
 
 }  // namespace
