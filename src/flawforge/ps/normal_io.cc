@@ -6,8 +6,10 @@
 #include <cmath>
 #include <filesystem>
 #include <memory>
+#include <mutex>
 #include <numbers>
 #include <opencv2/imgproc.hpp>
+#include <string>
 #include <vector>
 
 #include "flawforge/image/io.h"
@@ -47,6 +49,42 @@ struct VarFreer {
 using MatFile = std::unique_ptr<mat_t, MatCloser>;
 using MatVar = std::unique_ptr<matvar_t, VarFreer>;
 
+// matio reports damage (a compressed variable cut short, a bad header)
+// through its log and may still return a variable, its data partly zeros:
+// what it logs at warning level or worse while this thread reads a file is
+// collected here, and the read fails if there is any.
+thread_local std::string* t_matio_log = nullptr;
+
+void MatioLog(int level, char* message) {
+  // matio's levels: 1 error, 2 critical, 4 warning, 8 message, 16 debug.
+  if (t_matio_log != nullptr && level <= 4 && message != nullptr) {
+    if (!t_matio_log->empty()) *t_matio_log += "; ";
+    *t_matio_log += message;
+  }
+}
+
+// Collects matio's complaints during its lifetime (see MatioLog).
+class MatioComplaints {
+ public:
+  MatioComplaints() {
+    static std::once_flag once;
+    std::call_once(once, [] { Mat_LogInitFunc("flawforge", MatioLog); });
+    t_matio_log = &text_;
+  }
+  ~MatioComplaints() { t_matio_log = nullptr; }
+  MatioComplaints(const MatioComplaints&) = delete;
+  MatioComplaints& operator=(const MatioComplaints&) = delete;
+  // Throws flawforge::Error naming `path` when matio complained.
+  void Check(const std::string& path) const {
+    if (text_.empty()) return;
+    throw Error("the MATLAB file is damaged or cut short (matio: " + text_.substr(0, 300) + ")",
+                path, "replace it with a complete copy (save it again from MATLAB)");
+  }
+
+ private:
+  std::string text_;
+};
+
 bool IsNormalArray(const matvar_t* v) {
   return v != nullptr && v->rank == 3 && v->dims[2] == 3 && v->isComplex == 0 &&
          (v->class_type == MAT_C_DOUBLE || v->class_type == MAT_C_SINGLE);
@@ -71,6 +109,7 @@ cv::Mat ReadNormalsMat(const std::string& path) {
   if (!std::filesystem::is_regular_file(path, ec)) {
     throw Error("normal file does not exist", path, "check the --gt path");
   }
+  MatioComplaints complaints;
   MatFile file(Mat_Open(path.c_str(), MAT_ACC_RDONLY));
   if (!file) {
     throw Error("not a readable MATLAB file", path,
@@ -97,6 +136,7 @@ cv::Mat ReadNormalsMat(const std::string& path) {
     }
     var.reset(Mat_VarRead(file.get(), found.c_str()));
   }
+  complaints.Check(path);
   if (!var || !IsNormalArray(var.get()) || var->data == nullptr) {
     throw Error("'Normal_gt' is not an H x W x 3 real single or double array", path,
                 "store the normals as an H x W x 3 double array named Normal_gt");

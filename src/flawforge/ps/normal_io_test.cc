@@ -97,6 +97,22 @@ TEST(NormalIo, MatV5CompressedRoundTrip) {
   } catch (const Error& e) {
     EXPECT_NE(e.where().find("flat.mat"), std::string::npos);
   }
+  // Cut short, and with its compressed data damaged: errors naming the file
+  // (matio's own reports; the fuzz target tests/fuzz/normals_fuzz.cc tries more).
+  const std::string mat = ReadFile(dir / "Normal_gt.mat");
+  WriteFileAtomic(dir / "cut.mat", mat.substr(0, mat.size() / 2));
+  std::string flipped = mat;
+  for (size_t i = 200; i < flipped.size(); i += 97)
+    flipped[i] = static_cast<char>(flipped[i] ^ 0x5a);
+  WriteFileAtomic(dir / "flipped.mat", flipped);
+  for (const char* name : {"cut.mat", "flipped.mat"}) {
+    try {
+      const cv::Mat m = ReadNormals((dir / name).string());
+      ADD_FAILURE() << name << " read as " << m.rows << " x " << m.cols;
+    } catch (const Error& e) {
+      EXPECT_NE(e.where().find(name), std::string::npos) << e.Format();
+    }
+  }
   WriteFileAtomic(dir / "junk.mat", "not a mat file");
   EXPECT_THROW(ReadNormals((dir / "junk.mat").string()), Error);
   EXPECT_THROW(ReadNormals((dir / "missing.mat").string()), Error);
