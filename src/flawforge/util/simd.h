@@ -20,8 +20,17 @@
 #define FF_ALWAYS_INLINE inline __attribute__((always_inline))
 
 // One clone per listed target, chosen by the loader from the CPU (GCC ifunc).
+// Not under ThreadSanitizer: the loader runs an ifunc's resolver while it
+// relocates, before TSan's runtime is up, and TSan's instrumentation of the
+// resolver then crashes every program at startup (scripts/test
+// --sanitize=thread); that build keeps the default clone only.
+#if defined(__SANITIZE_THREAD__)
+#define FF_CLONES_AVX512_AVX2
+#define FF_CLONES_AVX2
+#else
 #define FF_CLONES_AVX512_AVX2 __attribute__((target_clones("avx512f", "avx2", "default")))
 #define FF_CLONES_AVX2 __attribute__((target_clones("avx2", "default")))
+#endif
 
 // FF_TARGET_BEGIN("avx2") ... FF_TARGET_END: the functions defined between
 // them are built for that target (GCC's push_options / target pragmas;
