@@ -1,5 +1,5 @@
 # One fuzz target per parser of user input: NAME_fuzz.cc, with its seed
-# corpus in corpus/NAME/ (fuzz_util.h holds the oracle). FF_FUZZ=ON links
+# corpus in corpus/NAME/ (and crashers/NAME/, see below) (fuzz_util.h holds the oracle). FF_FUZZ=ON links
 # each with libFuzzer (scripts/fuzz runs them); the plain build links the
 # replay main and CTest replays the corpus (fuzz_replay_NAME).
 file(GLOB FF_FUZZ_SRCS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_fuzz.cc)
@@ -25,6 +25,14 @@ foreach(src ${FF_FUZZ_SRCS})
     target_compile_options(${target} PRIVATE ${FF_TEST_OPT})
     add_test(NAME fuzz_replay_${name}
              COMMAND ${target} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${name})
+    # crashers/NAME/: fixed findings that must run in a process of their own
+    # (an Assimp assertion leaves Assimp's heap unsafe for a later import in
+    # the same process), one test each, kept out of libFuzzer's seed corpus.
+    file(GLOB crashers ${CMAKE_CURRENT_SOURCE_DIR}/crashers/${name}/*)
+    foreach(crasher ${crashers})
+      get_filename_component(crasher_name ${crasher} NAME)
+      add_test(NAME fuzz_crasher_${name}_${crasher_name} COMMAND ${target} ${crasher})
+    endforeach()
   endif()
   add_dependencies(fuzz ${target})
 endforeach()
