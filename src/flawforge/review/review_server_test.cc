@@ -7,9 +7,9 @@
 #include <netinet/in.h>
 #include <signal.h>
 
+#include <cctype>
 #include <map>
 #include <nlohmann/json.hpp>
-#include <regex>
 #include <set>
 #include <thread>
 
@@ -240,17 +240,23 @@ TEST(ReviewServerTest, KilledServerKeepsEveryAnsweredDecision) {
     fs::create_directories(dir / name);
     Server s;
     s.pid = testing::SpawnCli({"review", data.string()}, dir / name);
-    const std::regex url(R"(http://127\.0\.0\.1:(\d+)/\?token=(\w+))");
+    // The URL it prints: http://127.0.0.1:PORT/?token=TOKEN (parsed by hand:
+    // GCC 12 warns falsely inside std::regex under ASan, an error with -Werror).
+    const std::string prefix = "http://127.0.0.1:";
     for (int i = 0; i < 500 && s.port == 0; ++i) {
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
-      std::smatch m;
       std::error_code ec;
       if (!fs::exists(dir / name / "stdout.txt", ec)) continue;  // not yet opened by the child
       const std::string out = ReadFile(dir / name / "stdout.txt");
-      if (std::regex_search(out, m, url)) {
-        s.port = std::stoi(m[1]);
-        s.token = m[2];
+      const size_t at = out.find(prefix);
+      const size_t token_at = out.find("/?token=", at);
+      if (at == std::string::npos || token_at == std::string::npos) continue;
+      size_t token_end = token_at + 8;
+      while (token_end < out.size() && std::isalnum(static_cast<unsigned char>(out[token_end]))) {
+        ++token_end;
       }
+      s.port = std::stoi(out.substr(at + prefix.size(), token_at - at - prefix.size()));
+      s.token = out.substr(token_at + 8, token_end - token_at - 8);
     }
     EXPECT_NE(s.port, 0) << "no URL printed";
     return s;
