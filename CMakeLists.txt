@@ -22,6 +22,7 @@ endif()
 option(FF_WERROR "Treat warnings as errors (on in CI)" OFF)
 option(FF_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(FF_BUILD_BENCH "Build the benchmarks in bench/" ON)
+option(FF_BUILD_PYTHON "Build the Python package (python/, pybind11)" ON)
 # FF_FUZZ=ON (clang only; scripts/fuzz configures it): every source is
 # compiled with libFuzzer's coverage instrumentation and ASan + UBSan, and
 # tests/fuzz/ builds one libFuzzer executable per parser of user input. The
@@ -42,6 +43,7 @@ if(FF_FUZZ)
   add_link_options(-fsanitize=address,undefined)
   set(FF_BUILD_TESTS OFF CACHE BOOL "" FORCE)
   set(FF_BUILD_BENCH OFF CACHE BOOL "" FORCE)
+  set(FF_BUILD_PYTHON OFF CACHE BOOL "" FORCE)
 endif()
 set(FF_TEST_OPT "-O1" CACHE STRING "Optimisation of the test sources (the library keeps -O2)")
 
@@ -93,6 +95,14 @@ endif()
 add_subdirectory(src/flawforge)
 if(FF_BUILD_TESTS OR FF_FUZZ)
   add_subdirectory(tests/fuzz)
+endif()
+if(FF_BUILD_PYTHON)
+  add_subdirectory(python)
+endif()
+# The installed C++ package, found and used by a project outside flawforge.
+if(FF_BUILD_TESTS)
+  add_test(NAME package COMMAND ${PROJECT_SOURCE_DIR}/tests/package/run ${CMAKE_BINARY_DIR}
+                                ${CMAKE_BINARY_DIR}/test_tmp/package)
 endif()
 if(FF_BUILD_BENCH)
   find_package(benchmark QUIET)

@@ -66,3 +66,9 @@ target_link_libraries(fit_material_bench PRIVATE flawforge::lib)
 add_executable(diffusion_bench diffusion_bench.cc)
 ff_target_defaults(diffusion_bench)
 target_link_libraries(diffusion_bench PRIVATE flawforge::learn)
+
+# One sample in memory as flawforge.Recipe.sample makes it, one thread: the
+# C++ side of bench/python_overhead.sh.
+add_executable(sample_bench sample_bench.cc)
+ff_target_defaults(sample_bench)
+target_link_libraries(sample_bench PRIVATE flawforge::lib)

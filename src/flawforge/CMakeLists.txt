@@ -96,3 +96,31 @@ endforeach()
 if(FF_BUILD_TESTS)
   add_test(NAME layers COMMAND ${PROJECT_SOURCE_DIR}/scripts/layers --quiet)
 endif()
+
+# `cmake --install build [--prefix P]`: the command, the headers, both
+# archives and flawforgeConfig.cmake (find_package(flawforge); tests/package
+# builds a project against it).
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+install(TARGETS flawforge RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(FILES $<TARGET_FILE:flawforge_lib> $<TARGET_FILE:flawforge_learn>
+        DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/flawforge
+        FILES_MATCHING PATTERN "*.h" PATTERN "*.inc"
+        PATTERN "exe" EXCLUDE PATTERN "testing" EXCLUDE PATTERN "*_testing.h" EXCLUDE
+        PATTERN "*_test_util.h" EXCLUDE)
+install(FILES ${PROJECT_BINARY_DIR}/src/flawforge/version.h
+        DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/flawforge)
+# What the archive's objects link against, by the imported targets' names
+# that the config's find_dependency calls define again.
+set(FF_CONFIG_LINK_LIBRARIES ${FF_EXTERNAL} PkgConfig::HTTPLIB)
+list(JOIN FF_CONFIG_LINK_LIBRARIES ";" FF_CONFIG_LINK_LIBRARIES)
+set(FF_CONFIG_EXTRA_DEPENDENCIES "")
+configure_package_config_file(${PROJECT_SOURCE_DIR}/cmake/flawforgeConfig.cmake.in
+                              ${PROJECT_BINARY_DIR}/flawforgeConfig.cmake
+                              INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/flawforge)
+write_basic_package_version_file(${PROJECT_BINARY_DIR}/flawforgeConfigVersion.cmake
+                                 COMPATIBILITY SameMinorVersion)
+install(FILES ${PROJECT_BINARY_DIR}/flawforgeConfig.cmake
+              ${PROJECT_BINARY_DIR}/flawforgeConfigVersion.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/flawforge)

@@ -34,6 +34,12 @@ std::string Bucket(int64_t index) {
   return buf;
 }
 
+// Where a sample's full-size files go, relative to the dataset root, less
+// their "_image.png"-style suffixes.
+std::string SampleFileStem(int64_t index) {
+  return "samples/" + Bucket(index) + "/" + dataset::SampleStem(index);
+}
+
 bool FolderIsEmpty(const fs::path& p) {
   std::error_code ec;
   return !fs::exists(p, ec) || (fs::is_directory(p, ec) && fs::is_empty(p, ec));
@@ -142,6 +148,10 @@ Plan BuildPlan(recipe::Recipe recipe) {
 
 void GenerateOptions::Check() const {
   FF_CHECK_OPTION(!recipe_path.empty(), "recipe", "give the recipe file");
+  CheckRunOptions();
+}
+
+void GenerateOptions::CheckRunOptions() const {
   FF_CHECK_OPTION(!output_dir.empty(), "output", "give the output folder with -o");
   FF_CHECK_OPTION(threads >= 0 && threads <= 1024, "threads", "use --threads 1..1024 (0 = all)");
   FF_CHECK_OPTION(shard_count >= 1 && shard_index >= 0 && shard_index < shard_count, "shard",
@@ -150,8 +160,7 @@ void GenerateOptions::Check() const {
                   "use --count between 1 and 1e9");
 }
 
-dataset::SampleRecord WriteSample(const fs::path& root, const Plan& plan,
-                                  const dataset::Sample& sample) {
+dataset::SampleRecord DescribeSample(const Plan& plan, const dataset::Sample& sample) {
   SampleRecord r;
   r.index = sample.index;
   r.split = SplitOf(plan.recipe.seed, sample.index, plan.dataset.split);
@@ -163,22 +172,27 @@ dataset::SampleRecord WriteSample(const fs::path& root, const Plan& plan,
   r.pixel_size_um = sample.pixel_size_um;
   r.defects = sample.defects;
   r.params = sample.params;
-  FF_CHECK_MSG(sample.masks.size() == sample.defects.size(), "one mask per defect record");
+  const std::string stem = SampleFileStem(sample.index);
+  r.image_path = stem + "_image.png";
+  for (const cv::Mat& mask : sample.masks)
+    r.rle.push_back(dataset::RleToString(dataset::RleCounts(mask)));
+  r.patches = dataset::CutPatches(sample, plan.dataset.patches, plan.recipe.seed);
+  for (const dataset::Layer& layer : sample.layers)
+    r.layer_paths.emplace_back(layer.name, stem + "_" + layer.name + layer.Extension());
+  return r;
+}
 
+dataset::SampleRecord WriteSample(const fs::path& root, const Plan& plan,
+                                  const dataset::Sample& sample) {
+  FF_CHECK_MSG(sample.masks.size() == sample.defects.size(), "one mask per defect record");
+  SampleRecord r = DescribeSample(plan, sample);
   const cv::Mat image_fixed = image::ToFixed(sample.image, sample.bit_depth, sample.encoding);
   const cv::Mat union_mask = dataset::UnionMask(sample);
-  const std::string stem =
-      "samples/" + Bucket(sample.index) + "/" + dataset::SampleStem(sample.index);
-  r.image_path = stem + "_image.png";
   dataset::WriteImageFile(root, r.image_path, image_fixed, &r);
-  for (size_t k = 0; k < sample.masks.size(); ++k) {
+  for (size_t k = 0; k < sample.masks.size(); ++k)
     dataset::WriteImageFile(root, dataset::SampleMaskPath(r, k), sample.masks[k], &r);
-    r.rle.push_back(dataset::RleToString(dataset::RleCounts(sample.masks[k])));
-  }
   if (!sample.depth_um.empty())
-    dataset::WriteImageFile(root, stem + "_depth.exr", sample.depth_um, &r);
-
-  r.patches = dataset::CutPatches(sample, plan.dataset.patches, plan.recipe.seed);
+    dataset::WriteImageFile(root, SampleFileStem(sample.index) + "_depth.exr", sample.depth_um, &r);
   const dataset::SampleView view(sample, image_fixed, union_mask, r.patches);
   for (size_t k = 0; k < sample.layers.size(); ++k) {
     const dataset::Layer& layer = sample.layers[k];
@@ -188,9 +202,7 @@ dataset::SampleRecord WriteSample(const fs::path& root, const Plan& plan,
                      layer.name.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_") ==
                          std::string::npos,
                  "layer names are [a-z0-9_] and not image, depth or mask*");
-    const std::string path = stem + "_" + layer.name + layer.Extension();
-    dataset::WriteEncodedFile(root, path, view.LayerBytes(k), &r);
-    r.layer_paths.emplace_back(layer.name, path);
+    dataset::WriteEncodedFile(root, r.layer_paths[k].second, view.LayerBytes(k), &r);
   }
   for (const auto& w : plan.writers) w->WriteSample(root, view, &r);
   std::sort(r.files.begin(), r.files.end(),
@@ -208,7 +220,11 @@ void FinalizeDataset(const fs::path& root, const DatasetMeta& meta,
 
 GenerateResult RunGenerate(const GenerateOptions& options) {
   options.Check();
-  recipe::Recipe recipe = recipe::LoadRecipe(options.recipe_path);
+  return RunGenerate(options, recipe::LoadRecipe(options.recipe_path));
+}
+
+GenerateResult RunGenerate(const GenerateOptions& options, recipe::Recipe recipe) {
+  options.CheckRunOptions();
   if (options.count) recipe.count = *options.count;
   if (options.seed) recipe.seed = *options.seed;
   Plan plan = BuildPlan(std::move(recipe));
@@ -312,8 +328,9 @@ GenerateResult RunGenerate(const GenerateOptions& options) {
         FF_CHECK_MSG(sample.index == todo[static_cast<size_t>(k)],
                      "generator returned the wrong index");
         journal->Commit(WriteSample(root, plan, sample));
-        done.fetch_add(1);
+        const int64_t finished = done.fetch_add(1) + 1;
         if (progress) progress->Add(1);
+        if (options.on_progress) options.on_progress(result.reused + finished, result.total);
       });
     } catch (const Error& e) {
       if (progress) progress->Finish();

@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -48,7 +49,13 @@ struct GenerateOptions {
   bool resume = false;
   // Show progress on stderr.
   bool progress = true;
+  // Called after each sample this run commits, from the worker that made it,
+  // with (samples of the shard done, including reused ones; shard size);
+  // calls may come from several threads at once. May be empty.
+  std::function<void(int64_t done, int64_t total)> on_progress;
+  // Check() is CheckRunOptions() plus a recipe path.
   void Check() const;
+  void CheckRunOptions() const;
 };
 
 struct GenerateResult {
@@ -61,6 +68,14 @@ struct GenerateResult {
 // Runs a generation. On a flawforge::Error mid-run, the samples committed so
 // far stay intact and `--resume` continues from them.
 GenerateResult RunGenerate(const GenerateOptions& options);
+// The same for a recipe already loaded (options.recipe_path is not read; the
+// recipe's count and seed are overridden by the options' where they are set).
+GenerateResult RunGenerate(const GenerateOptions& options, recipe::Recipe recipe);
+
+// The record WriteSample would return for `sample`, without writing a file:
+// split, defects (with their RLE), patches, params, and the paths the files
+// would have; `files` stays empty (their bytes exist only once written).
+dataset::SampleRecord DescribeSample(const Plan& plan, const dataset::Sample& sample);
 
 // Writes the per-sample files of one sample (full-size layers, patches,
 // writer items) under `root` and returns its record; a pure function of

@@ -54,78 +54,49 @@ void RenderCommandOptions::Check() const {
   FF_CHECK_OPTION(!output_dir.empty(), "output", "give the output folder with -o");
 }
 
-RenderSummary RunRender(const RenderCommandOptions& opts) {
-  opts.Check();
-  const fs::path out(opts.output_dir);
-  std::error_code ec;
-  if (fs::exists(out, ec) && !(fs::is_directory(out, ec) && fs::is_empty(out, ec))) {
-    throw Error("the output folder is not empty", out.string(),
-                "choose a new or empty folder for -o so that nothing in it is overwritten");
-  }
-  render::SceneOptions scene_options =
-      opts.load_scene ? opts.load_scene(opts.scene_path) : render::LoadScene(opts.scene_path);
-  if (opts.threads >= 0) scene_options.render.threads = opts.threads;
+SceneImages RenderSceneImages(render::SceneOptions scene_options, int threads) {
+  if (threads >= 0) scene_options.render.threads = threads;
   render::BuiltScene built = render::BuildScene(scene_options);
   ThreadPool pool(scene_options.render.threads);
-
+  SceneImages s;
+  s.num_triangles = built.num_triangles;
   // The geometry pass first: it throws if the camera sees nothing.
-  const render::AovImages aov = render::RenderAov(*built.scene, *built.camera, pool);
+  s.aov = render::RenderAov(*built.scene, *built.camera, pool);
+  const render::AovImages& aov = s.aov;
   render::WarnUnlitLights(aov, built.lights);
-  const render::RenderedImages rendered =
+  render::RenderedImages rendered =
       render::RenderDirect(*built.scene, *built.camera, built.lights, scene_options.material,
                            render::MakeIntegratorOptions(scene_options), pool, &built.textures);
-
-  fs::create_directories(out, ec);
-  if (ec) throw Error("cannot create the output folder: " + ec.message(), out.string());
-  for (size_t k = 0; k < rendered.images.size(); ++k) {
-    char name[32];
-    std::snprintf(name, sizeof(name), "light_%02zu", k);
-    image::Write((out / (std::string(name) + ".exr")).string(), rendered.images[k]);
-    const cv::Mat digital = render::ApplySensor(rendered.images[k], scene_options.sensor, k);
-    image::Write((out / (std::string(name) + ".png")).string(),
-                 render::SensorToFixed(digital, scene_options.sensor.bit_depth));
+  s.linear = std::move(rendered.images);
+  for (size_t k = 0; k < s.linear.size(); ++k) {
+    const cv::Mat digital = render::ApplySensor(s.linear[k], scene_options.sensor, k);
+    s.digital.push_back(render::SensorToFixed(digital, scene_options.sensor.bit_depth));
   }
-  // Normal maps follow the project's file convention (RGB = x, y, z), which
-  // ps/normal_io writes; so `flawforge ps --gt OUT/normal.exr` reads them back.
-  ps::WriteNormalExr((out / "normal.exr").string(), aov.normal_camera);
-  ps::WriteNormalPng((out / "normal.png").string(), aov.normal_camera);
-  image::Write((out / "depth.exr").string(), aov.depth_mm);
-  image::Write((out / "position.exr").string(), aov.position_mm);
-  image::Write((out / "albedo.exr").string(),
-               AlbedoImage(aov, scene_options.material, built.textures));
-  image::Write((out / "defect_depth_um.exr").string(), aov.defect_depth_um);
-
-  cv::Mat mask(aov.mask.size(), CV_8U, cv::Scalar(0));
-  cv::Mat ids(aov.mask.size(), CV_16U, cv::Scalar(0));
+  s.albedo = AlbedoImage(aov, scene_options.material, built.textures);
+  s.defect_mask = cv::Mat(aov.mask.size(), CV_8U, cv::Scalar(0));
+  s.defect_id = cv::Mat(aov.mask.size(), CV_16U, cv::Scalar(0));
   std::vector<int64_t> pixel_count(built.defects.size(), 0);
   for (int y = 0; y < aov.defect_id.rows; ++y) {
     for (int x = 0; x < aov.defect_id.cols; ++x) {
       const int32_t id = aov.defect_id.at<int32_t>(y, x);
       if (id < 0) continue;
-      mask.at<uint8_t>(y, x) = 255;
-      ids.at<uint16_t>(y, x) = static_cast<uint16_t>(std::min(id + 1, 65535));
+      s.defect_mask.at<uint8_t>(y, x) = 255;
+      s.defect_id.at<uint16_t>(y, x) = static_cast<uint16_t>(std::min(id + 1, 65535));
       if (static_cast<size_t>(id) < pixel_count.size()) ++pixel_count[id];
     }
   }
-  image::Write((out / "defect_mask.png").string(), mask);
-  image::Write((out / "defect_id.png").string(), ids);
-
-  nlohmann::json defects = nlohmann::json::array();
   for (size_t i = 0; i < built.defects.size(); ++i) {
     const auto& d = built.defects[i];
-    defects.push_back({{"id", i},
-                       {"type", d.type},
-                       {"max_depth_um", d.max_depth_um},
-                       {"area_mm2", d.area_mm2},
-                       {"pixel_count", pixel_count[i]},
-                       {"center_mm", {d.center.x(), d.center.y(), d.center.z()}},
-                       {"params", d.params}});
+    s.defects.push_back({{"id", i},
+                         {"type", d.type},
+                         {"max_depth_um", d.max_depth_um},
+                         {"area_mm2", d.area_mm2},
+                         {"pixel_count", pixel_count[i]},
+                         {"center_mm", {d.center.x(), d.center.y(), d.center.z()}},
+                         {"params", d.params}});
   }
-  WriteFileAtomic(out / "defects.json", nlohmann::json{{"defects", defects}}.dump(2) + "\n");
-
   const Eigen::Matrix3f camera_from_world =
       built.camera->camera_from_world().rotation().cast<float>();
-  nlohmann::json lights = nlohmann::json::array();
   for (size_t k = 0; k < built.lights.size(); ++k) {
     const render::Light& l = built.lights[k];
     nlohmann::json j = {
@@ -151,25 +122,65 @@ RenderSummary RunRender(const RenderCommandOptions& opts) {
         j["type"] = "dome";
         break;
     }
-    lights.push_back(j);
+    s.lights.push_back(j);
   }
-  WriteFileAtomic(out / "lights.json", nlohmann::json{{"lights", lights}}.dump(2) + "\n");
-
-  // With directional lights only, the folder is also a DiLiGenT-layout capture
-  // that `flawforge ps OUT` reads: one direction (toward the light, camera
-  // frame) and one RGB intensity per image, the image names, and the part's mask.
   const bool all_directional =
       std::all_of(built.lights.begin(), built.lights.end(),
                   [](const render::Light& l) { return l.kind == render::LightKind::kDirectional; });
   if (all_directional) {
-    std::string directions, intensities, names;
-    for (size_t k = 0; k < built.lights.size(); ++k) {
-      const render::Light& l = built.lights[k];
+    for (const render::Light& l : built.lights) {
       const Eigen::Vector3f d = (camera_from_world * l.direction).normalized();
+      s.light_directions_camera.emplace_back(d.x(), d.y(), d.z());
+      s.light_intensities.emplace_back(l.power[0], l.power[1], l.power[2]);
+    }
+  }
+  return s;
+}
+
+RenderSummary RunRender(const RenderCommandOptions& opts) {
+  opts.Check();
+  const fs::path out(opts.output_dir);
+  std::error_code ec;
+  if (fs::exists(out, ec) && !(fs::is_directory(out, ec) && fs::is_empty(out, ec))) {
+    throw Error("the output folder is not empty", out.string(),
+                "choose a new or empty folder for -o so that nothing in it is overwritten");
+  }
+  const SceneImages s = RenderSceneImages(
+      opts.load_scene ? opts.load_scene(opts.scene_path) : render::LoadScene(opts.scene_path),
+      opts.threads);
+  const render::AovImages& aov = s.aov;
+  fs::create_directories(out, ec);
+  if (ec) throw Error("cannot create the output folder: " + ec.message(), out.string());
+  for (size_t k = 0; k < s.linear.size(); ++k) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "light_%02zu", k);
+    image::Write((out / (std::string(name) + ".exr")).string(), s.linear[k]);
+    image::Write((out / (std::string(name) + ".png")).string(), s.digital[k]);
+  }
+  // Normal maps follow the project's file convention (RGB = x, y, z), which
+  // ps/normal_io writes; so `flawforge ps --gt OUT/normal.exr` reads them back.
+  ps::WriteNormalExr((out / "normal.exr").string(), aov.normal_camera);
+  ps::WriteNormalPng((out / "normal.png").string(), aov.normal_camera);
+  image::Write((out / "depth.exr").string(), aov.depth_mm);
+  image::Write((out / "position.exr").string(), aov.position_mm);
+  image::Write((out / "albedo.exr").string(), s.albedo);
+  image::Write((out / "defect_depth_um.exr").string(), aov.defect_depth_um);
+  image::Write((out / "defect_mask.png").string(), s.defect_mask);
+  image::Write((out / "defect_id.png").string(), s.defect_id);
+  WriteFileAtomic(out / "defects.json", nlohmann::json{{"defects", s.defects}}.dump(2) + "\n");
+  WriteFileAtomic(out / "lights.json", nlohmann::json{{"lights", s.lights}}.dump(2) + "\n");
+  // With directional lights only, the folder is also a DiLiGenT-layout capture
+  // that `flawforge ps OUT` reads: one direction (toward the light, camera
+  // frame) and one RGB intensity per image, the image names, and the part's mask.
+  if (!s.light_directions_camera.empty()) {
+    std::string directions, intensities, names;
+    for (size_t k = 0; k < s.light_directions_camera.size(); ++k) {
+      const cv::Vec3d& d = s.light_directions_camera[k];
+      const cv::Vec3d& p = s.light_intensities[k];
       char line[160];
-      std::snprintf(line, sizeof(line), "%.9g %.9g %.9g\n", d.x(), d.y(), d.z());
+      std::snprintf(line, sizeof(line), "%.9g %.9g %.9g\n", d[0], d[1], d[2]);
       directions += line;
-      std::snprintf(line, sizeof(line), "%.9g %.9g %.9g\n", l.power[0], l.power[1], l.power[2]);
+      std::snprintf(line, sizeof(line), "%.9g %.9g %.9g\n", p[0], p[1], p[2]);
       intensities += line;
       std::snprintf(line, sizeof(line), "light_%02zu.png\n", k);
       names += line;
@@ -180,11 +191,11 @@ RenderSummary RunRender(const RenderCommandOptions& opts) {
     image::Write((out / "mask.png").string(), aov.mask);
   }
 
-  RenderSummary s;
-  s.num_lights = static_cast<int>(built.lights.size());
-  s.hit_pixels = aov.num_hits;
-  s.num_defects = built.defects.size();
-  return s;
+  RenderSummary summary;
+  summary.num_lights = static_cast<int>(s.linear.size());
+  summary.hit_pixels = aov.num_hits;
+  summary.num_defects = s.defects.size();
+  return summary;
 }
 
 }  // namespace flawforge::pipeline

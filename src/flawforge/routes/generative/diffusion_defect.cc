@@ -40,8 +40,11 @@ DiffusionDefectOptions ParseDiffusionDefectOptions(const recipe::Dict& dict,
 }
 
 std::string RecipePath(const recipe::Dict& dict, const std::string& path) {
+  // As exemplar.cc: against the recipe's folder, which a recipe given as
+  // text names by its base folder.
   fs::path p(path);
-  if (p.is_relative() && fs::exists(dict.file())) p = fs::path(dict.file()).parent_path() / p;
+  const fs::path recipe_dir = fs::path(dict.file()).parent_path();
+  if (p.is_relative() && !recipe_dir.empty()) p = recipe_dir / p;
   return p.lexically_normal().string();
 }
 

@@ -363,11 +363,12 @@ std::unique_ptr<DefectModel> MakeExemplarModel(const recipe::Dict& dict) {
   o.blend = dict.GetString("blend", o.blend);
   o.border_px = static_cast<int>(dict.GetInt("border_px", o.border_px));
   dict.Checked([&] { o.Check(); });
-  // Relative to the recipe's folder, as the recipe's other paths.
+  // Relative to the recipe's folder, as the recipe's other paths (a recipe
+  // given as text is named BASE_DIR/<recipe text>, so it resolves against
+  // BASE_DIR; a bare name, as in tests, against the working folder).
   std::filesystem::path path(o.real);
-  if (path.is_relative() && std::filesystem::exists(dict.file())) {
-    path = std::filesystem::path(dict.file()).parent_path() / path;
-  }
+  const std::filesystem::path recipe_dir = std::filesystem::path(dict.file()).parent_path();
+  if (path.is_relative() && !recipe_dir.empty()) path = recipe_dir / path;
   dataset::RealDefectSet set;
   try {
     set = dataset::ReadRealDefects(path.lexically_normal().string());
