@@ -80,6 +80,19 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(assimp REQUIRED)
 find_package(embree 3 REQUIRED)
 find_package(NLopt REQUIRED)
+# Open CASCADE (LGPL-2.1 with exception, linked dynamically): STEP and IGES
+# import in geometry/cad_io.cc. Debian's config file sets no include
+# directory on its targets; FF_OCCT_INCLUDE_DIR is added as SYSTEM. Its
+# DataExchange targets refer to ApplicationFramework and Visualization ones
+# (libocct-data-exchange-dev depends on their packages), so those are
+# imported too; nothing links them.
+find_package(OpenCASCADE REQUIRED COMPONENTS FoundationClasses ModelingData ModelingAlgorithms
+             Visualization ApplicationFramework DataExchange)
+set(FF_OCCT_INCLUDE_DIR ${OpenCASCADE_INCLUDE_DIR})
+# What cad_io.cc (reading, sewing, meshing) and cad_io_test.cc (boxes,
+# fillets, writing) call; the others come with these.
+set(FF_OCCT_LIBS TKernel TKMath TKG3d TKGeomBase TKBRep TKTopAlgo TKShHealing TKPrim TKFillet
+    TKMesh TKXSBase TKSTEPBase TKSTEP TKIGES)
 # Debian's libtorch 1.13 (CPU); only src/flawforge/learn/ includes it.
 find_package(Torch REQUIRED)
 

@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "flawforge/geometry/cad_io.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
 #include "flawforge/util/log.h"
@@ -114,10 +115,18 @@ void CheckPlyHeader(const std::string& path) {
 void MeshReadOptions::Check() const {
   FF_CHECK_OPTION(crease_angle_deg >= 0 && crease_angle_deg <= 180, "crease_angle_deg",
                   "use an angle in [0, 180] degrees");
+  // Below 0.1 µm a part of centimetres takes billions of triangles; above
+  // 100 mm nothing curved is left.
+  FF_CHECK_OPTION(chord_deflection_mm >= 1e-4 && chord_deflection_mm <= 100.0,
+                  "chord_deflection_mm",
+                  "use a distance in [0.0001, 100] mm (0.01 suits parts of centimetres)");
+  FF_CHECK_OPTION(angular_deflection_deg >= 0.1 && angular_deflection_deg <= 90.0,
+                  "angular_deflection_deg", "use an angle in [0.1, 90] degrees");
   check.Check();
 }
 
 TriangleMesh ReadMesh(const std::string& path, const MeshReadOptions& options) {
+  if (IsCadPath(path)) return ReadCad(path, options);
   options.Check();
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec)) {

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 
+#include "flawforge/geometry/cad_io.h"
 #include "flawforge/util/error.h"
 
 namespace flawforge::geometry {
@@ -444,9 +445,32 @@ PartOptions ParsePart(const recipe::Dict& d) {
         fs::exists(rel, ec)) {
       o.mesh_path = rel.string();
     }
-    const std::string units = m.GetEnum("units", "mm", {"mm", "m", "inch"});
-    o.read.units = ParseUnits(units, m.LocationOf("units"));
-    o.read.crease_angle_deg = m.GetDouble("crease_angle_deg", o.read.crease_angle_deg);
+    if (IsCadPath(o.mesh_path)) {
+      // STEP/IGES: the unit comes from the file, normals from the exact
+      // surfaces; the tessellation is ours to choose.
+      for (const char* key : {"units", "crease_angle_deg"}) {
+        if (m.Has(key)) {
+          m.Fail(key, "does not apply to a STEP/IGES file",
+                 std::string("leave it out: ") +
+                     (std::string(key) == "units"
+                          ? "the file's own length unit is converted to mm"
+                          : "normals come from the exact surfaces, faces meet in creases"));
+        }
+      }
+      o.read.chord_deflection_mm = m.GetDouble("chord_deflection_mm", o.read.chord_deflection_mm);
+      o.read.angular_deflection_deg =
+          m.GetDouble("angular_deflection_deg", o.read.angular_deflection_deg);
+    } else {
+      for (const char* key : {"chord_deflection_mm", "angular_deflection_deg"}) {
+        if (m.Has(key)) {
+          m.Fail(key, "applies only to STEP/IGES files",
+                 "leave it out for a mesh file, or give a .step/.stp/.iges/.igs path");
+        }
+      }
+      const std::string units = m.GetEnum("units", "mm", {"mm", "m", "inch"});
+      o.read.units = ParseUnits(units, m.LocationOf("units"));
+      o.read.crease_angle_deg = m.GetDouble("crease_angle_deg", o.read.crease_angle_deg);
+    }
     o.read.check.max_extent_mm = m.GetDouble("max_extent_mm", o.read.check.max_extent_mm);
     o.read.check.max_triangles = m.GetInt("max_triangles", o.read.check.max_triangles);
     o.read.check.allow_non_manifold =
