@@ -12,8 +12,10 @@ ff_module(recipe           recipe           DEPS util)
 ff_module(metrics          metrics          DEPS image)
 ff_module(report           report           DEPS metrics)
 ff_module(geometry         geometry         DEPS image recipe EXTERNAL ${FF_OCCT_LIBS})
-# Open CASCADE's headers are not warning-clean under our flags.
-target_include_directories(ff_geometry SYSTEM PUBLIC ${FF_OCCT_INCLUDE_DIR})
+# Open CASCADE's headers are not warning-clean under our flags. Only
+# geometry/cad_io.cc and its test include them (cad_io.h does not), so the
+# other modules compile without them.
+target_include_directories(ff_geometry SYSTEM PRIVATE ${FF_OCCT_INCLUDE_DIR})
 ff_module(render           render           DEPS geometry)
 ff_module(ps               ps               DEPS render)
 ff_module(dataset          dataset          DEPS image recipe)
@@ -93,6 +95,11 @@ foreach(test_src ${FF_TEST_SRCS})
     add_dependencies(${test_name} flawforge)
   endif()
 endforeach()
+
+# cad_io_test writes its STEP and IGES parts through Open CASCADE.
+if(TARGET cad_io_test)
+  target_include_directories(cad_io_test SYSTEM PRIVATE ${FF_OCCT_INCLUDE_DIR})
+endif()
 
 # The layers, listed and checked whole (includes against them, include cycles).
 if(FF_BUILD_TESTS)

@@ -1,9 +1,11 @@
 #include "flawforge/geometry/cad_io.h"
 
+#include <BRepBndLib.hxx>
 #include <BRepBuilderAPI_Sewing.hxx>
 #include <BRepMesh_IncrementalMesh.hxx>
 #include <BRepTools.hxx>
 #include <BRep_Tool.hxx>
+#include <Bnd_Box.hxx>
 #include <GeomLProp_SLProps.hxx>
 #include <Geom_Surface.hxx>
 #include <IFSelect_ReturnStatus.hxx>
@@ -38,6 +40,7 @@
 #include <XSControl_WorkSession.hxx>
 #include <algorithm>
 #include <cctype>
+#include <cmath>
 #include <filesystem>
 #include <memory>
 #include <mutex>
@@ -370,6 +373,19 @@ TriangleMesh ReadCad(const std::string& path, const MeshReadOptions& options) {
       for (TopExp_Explorer face(solid.Current(), TopAbs_FACE); face.More(); face.Next()) {
         solid_of_face.emplace(face.Current().TShape().get(), it->second);
       }
+    }
+    // The size is checked before tessellating: a part kilometres across
+    // (a wrong unit in the file) would take billions of triangles first.
+    Bnd_Box box;
+    BRepBndLib::AddOptimal(shape, box, /*useTriangulation=*/Standard_False,
+                           /*useShapeTolerance=*/Standard_False);
+    const double extent_mm = box.IsVoid() ? 0.0 : std::sqrt(box.SquareExtent());
+    if (extent_mm > options.check.max_extent_mm) {
+      throw Error("the CAD part is " + std::to_string(extent_mm) + " mm across, more than " +
+                      std::to_string(options.check.max_extent_mm) + " mm",
+                  path,
+                  "check the length unit the CAD program exported (the file's own unit is "
+                  "converted to mm), or raise max_extent_mm");
     }
     BRepTools::Clean(shape);
     IMeshTools_Parameters params;

@@ -6,6 +6,7 @@
 #include <BRepBuilderAPI_Transform.hxx>
 #include <BRepFilletAPI_MakeFillet.hxx>
 #include <BRepPrimAPI_MakeBox.hxx>
+#include <BRepPrimAPI_MakeCylinder.hxx>
 #include <BRep_Tool.hxx>
 #include <IGESControl_Controller.hxx>
 #include <IGESControl_Writer.hxx>
@@ -319,6 +320,26 @@ TEST_F(CadIoTest, SewsIgesTrimmedSurfacesIntoAClosedMesh) {
   EXPECT_EQ(MeasureFillets(m).fillet_faces, 4);
 }
 
+// A cylinder's wall is one periodic face with a seam edge (used twice by
+// the face) and circular edges: still a closed mesh, through STEP and IGES.
+TEST_F(CadIoTest, ClosesSeamsOfPeriodicFaces) {
+  const TopoDS_Shape cylinder = BRepPrimAPI_MakeCylinder(3.0, 5.0).Shape();
+  const std::string step = (dir_ / "cylinder.step").string();
+  const std::string iges = (dir_ / "cylinder.iges").string();
+  WriteStep(cylinder, step, "MM");
+  WriteIges(cylinder, iges, "MM");
+  for (const std::string& path : {step, iges}) {
+    SCOPED_TRACE(path);
+    const TriangleMesh m = ReadCad(path);
+    const TopologyStats topo = ComputeTopology(m);
+    EXPECT_TRUE(topo.watertight()) << topo.boundary_edges << " boundary edges";
+    EXPECT_EQ(topo.flipped_edges, 0);
+    const double volume = std::numbers::pi * 9.0 * 5.0;
+    EXPECT_NEAR(SignedVolume(m), volume, 0.01 * volume);
+    EXPECT_EQ(m.region_names.size(), 3u);
+  }
+}
+
 TEST_F(CadIoTest, BadFilesAreErrorsThatSayWhereAndHowToFix) {
   const std::string good = (dir_ / "plate.step").string();
   WriteStep(Plate(), good, "MM");
@@ -361,6 +382,11 @@ TEST_F(CadIoTest, BadFilesAreErrorsThatSayWhereAndHowToFix) {
   flat.angular_deflection_deg = 120.0;
   EXPECT_NE(testing::ErrorOf([&] { ReadCad(good, flat); }).find("angular_deflection_deg"),
             std::string::npos);
+  // Too large (checked before tessellating) or too many triangles: the
+  // limits of the mesh checks apply.
+  MeshReadOptions small;
+  small.check.max_extent_mm = 50.0;
+  EXPECT_NE(testing::ErrorOf([&] { ReadCad(good, small); }).find("mm across"), std::string::npos);
   // Too many triangles for the limit: the existing mesh checks apply.
   MeshReadOptions few;
   few.check.max_triangles = 100;
