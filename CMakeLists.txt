@@ -80,6 +80,11 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(assimp REQUIRED)
 find_package(embree 3 REQUIRED)
 find_package(NLopt REQUIRED)
+# OpenMPI (Debian's): `mpirun -n N flawforge generate` (src/flawforge/cluster/),
+# through its C interface: MPI_CXX_SKIP_MPICXX leaves out the deprecated C++
+# bindings that <mpi.h> would otherwise pull into C++ code.
+set(MPI_CXX_SKIP_MPICXX ON)
+find_package(MPI REQUIRED COMPONENTS CXX)
 # Debian's libtorch 1.13 (CPU); only src/flawforge/learn/ includes it.
 find_package(Torch REQUIRED)
 

@@ -22,6 +22,8 @@ ff_module(routes_optical   routes/optical   DEPS ps dataset)
 ff_module(pipeline         pipeline         DEPS dataset report ps)
 ff_module(fit              fit              DEPS pipeline routes_surface render)
 ff_module(review           review           DEPS pipeline EXTERNAL PkgConfig::HTTPLIB)
+# cluster/ is the only module that includes <mpi.h>.
+ff_module(cluster          cluster          DEPS pipeline EXTERNAL MPI::MPI_CXX)
 # learn/ is the only module that includes libtorch, so that no other source
 # compiles against torch's headers and the tests of other modules do not link
 # it; the project as a whole still needs libtorch (the executable links learn).

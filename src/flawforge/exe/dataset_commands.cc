@@ -2,6 +2,7 @@
 #include <filesystem>
 #include <iostream>
 
+#include "flawforge/cluster/mpi_generate.h"
 #include "flawforge/exe/commands.h"
 #include "flawforge/pipeline/export.h"
 #include "flawforge/pipeline/generate.h"
@@ -28,6 +29,40 @@ void ParseShard(const std::string& text, int* index, int* count) {
     throw Error("--shard must be k/n, e.g. 0/4, got '" + text + "'", {},
                 "write --shard k/n with 0 <= k < n");
   }
+}
+
+// What a finished generate prints; `ranks` > 1 for a run over MPI.
+void PrintGenerated(const pipeline::GenerateOptions& opts, const pipeline::GenerateResult& r,
+                    int ranks) {
+  if (r.already_complete) {
+    std::printf("%s is already complete (%lld samples); nothing to do\n", opts.output_dir.c_str(),
+                static_cast<long long>(r.total));
+    return;
+  }
+  std::printf("wrote %lld sample(s) to %s", static_cast<long long>(r.generated),
+              opts.output_dir.c_str());
+  if (ranks > 1) std::printf(" with %d MPI ranks", ranks);
+  if (r.reused) std::printf(" (%lld were already done)", static_cast<long long>(r.reused));
+  std::printf("\nsee what it holds: flawforge info %s\n", opts.output_dir.c_str());
+}
+
+// generate under mpirun or srun --mpi: MPI lives for this call. Every rank
+// fails with the same error; rank 0 alone prints it (and the result), the
+// others end with its exit status in silence, so that it shows once.
+void RunGenerateOverMpi(pipeline::GenerateOptions opts) {
+  const cluster::Mpi mpi;
+  if (mpi.rank() != 0) opts.progress = false;
+  pipeline::GenerateResult r;
+  try {
+    r = cluster::RunGenerateMpi(opts, mpi);
+  } catch (const Error&) {
+    if (mpi.rank() != 0) throw CLI::RuntimeError(2);
+    throw;
+  } catch (const InternalError&) {
+    if (mpi.rank() != 0) throw CLI::RuntimeError(1);
+    throw;
+  }
+  if (mpi.rank() == 0) PrintGenerated(opts, r, mpi.size());
 }
 
 }  // namespace
@@ -57,16 +92,12 @@ void AddGenerateCommand(CLI::App& app) {
     }
     if (!shard->empty()) ParseShard(*shard, &opts->shard_index, &opts->shard_count);
     if (GetLogLevel() >= LogLevel::kWarning) opts->progress = false;  // --quiet
-    const auto r = pipeline::RunGenerate(*opts);
-    if (r.already_complete) {
-      std::printf("%s is already complete (%lld samples); nothing to do\n",
-                  opts->output_dir.c_str(), static_cast<long long>(r.total));
+    if (cluster::LaunchedByMpi()) {
+      RunGenerateOverMpi(*opts);
       return;
     }
-    std::printf("wrote %lld sample(s) to %s", static_cast<long long>(r.generated),
-                opts->output_dir.c_str());
-    if (r.reused) std::printf(" (%lld were already done)", static_cast<long long>(r.reused));
-    std::printf("\nsee what it holds: flawforge info %s\n", opts->output_dir.c_str());
+    cluster::CheckNotUnconnectedTasks();
+    PrintGenerated(*opts, pipeline::RunGenerate(*opts), 1);
   });
 }
 

@@ -76,6 +76,8 @@ int main(int argc, char** argv) {
     return app.exit(e);
   } catch (const CLI::CallForVersion& e) {
     return app.exit(e);
+  } catch (const CLI::RuntimeError& e) {
+    return e.get_exit_code();  // a command that printed its outcome already
   } catch (const CLI::ParseError& e) {
     app.exit(e);
     return 2;

@@ -206,15 +206,19 @@ void FinalizeDataset(const fs::path& root, const DatasetMeta& meta,
   dataset::WriteManifest(root, meta, records, extra);
 }
 
-GenerateResult RunGenerate(const GenerateOptions& options) {
-  options.Check();
-  recipe::Recipe recipe = recipe::LoadRecipe(options.recipe_path);
+Plan BuildGeneratePlan(const GenerateOptions& options, recipe::Recipe recipe) {
   if (options.count) recipe.count = *options.count;
   if (options.seed) recipe.seed = *options.seed;
-  Plan plan = BuildPlan(std::move(recipe));
-  const recipe::Recipe& rc = plan.recipe;
+  return BuildPlan(std::move(recipe));
+}
 
-  DatasetMeta meta;
+GenerateRun StartGenerate(const GenerateOptions& options) {
+  options.Check();
+  GenerateRun run;
+  run.plan = BuildGeneratePlan(options, recipe::LoadRecipe(options.recipe_path));
+  const recipe::Recipe& rc = run.plan.recipe;
+
+  DatasetMeta& meta = run.meta;
   meta.flawforge_version = FLAWFORGE_VERSION;
   meta.recipe_name = fs::path(rc.path).filename().string();
   meta.recipe_text = rc.text;
@@ -224,10 +228,11 @@ GenerateResult RunGenerate(const GenerateOptions& options) {
   meta.count = rc.count;
   meta.shard_index = options.shard_index;
   meta.shard_count = options.shard_count;
-  meta.writers = NamesOf(plan.writers);
+  meta.writers = NamesOf(run.plan.writers);
 
-  const fs::path root(options.output_dir);
-  GenerateResult result;
+  run.root = fs::path(options.output_dir);
+  const fs::path& root = run.root;
+  GenerateResult& result = run.result;
   result.total = meta.ShardSize();
   std::error_code ec;
   const bool has_journal = fs::exists(dataset::JournalPath(root), ec);
@@ -236,13 +241,13 @@ GenerateResult RunGenerate(const GenerateOptions& options) {
     throw Error("the output path exists and is not a folder", root.string(),
                 "choose a folder for -o");
   }
-  std::unique_ptr<Journal> journal;
+  std::unique_ptr<Journal>& journal = run.journal;
   if (options.resume) {
     if (!has_journal && has_manifest) {
       CheckSameRun(dataset::ReadManifestMeta(dataset::ManifestPath(root)), meta, root);
       result.already_complete = true;
       result.reused = result.total;
-      return result;
+      return run;
     }
     if (!has_journal) {
       if (!FolderIsEmpty(root)) {
@@ -291,12 +296,37 @@ GenerateResult RunGenerate(const GenerateOptions& options) {
       }
     }
   }
-  std::vector<int64_t> todo;
   for (int64_t i = options.shard_index; i < rc.count; i += options.shard_count) {
-    if (!committed.count(i)) todo.push_back(i);
+    if (!committed.count(i)) run.todo.push_back(i);
   }
-  result.reused = result.total - static_cast<int64_t>(todo.size());
+  result.reused = result.total - static_cast<int64_t>(run.todo.size());
   if (result.reused > 0) FF_LOG(Info) << "resuming: " << result.reused << " sample(s) already done";
+  return run;
+}
+
+dataset::SampleRecord MakeSample(const fs::path& root, const Plan& plan, int64_t index) {
+  const dataset::Sample sample = plan.generator->Generate(index);
+  FF_CHECK_MSG(sample.index == index, "generator returned the wrong index");
+  return WriteSample(root, plan, sample);
+}
+
+Error KeptSamplesError(const Error& e, int64_t kept, const fs::path& root) {
+  return Error(e.what_text(), e.where(),
+               (e.fix().empty() ? std::string() : e.fix() + "; ") + "the " + std::to_string(kept) +
+                   " sample(s) already written in " + root.string() +
+                   " are kept, and --resume continues from them");
+}
+
+void FinishGenerate(GenerateRun& run) {
+  FinalizeDataset(run.root, run.meta, run.journal->Records(), run.plan.writers);
+  run.journal.reset();
+  std::error_code ec;
+  fs::remove_all(run.root / ".flawforge", ec);
+}
+
+GenerateResult RunGenerate(const GenerateOptions& options) {
+  GenerateRun run = StartGenerate(options);
+  if (run.result.already_complete) return run.result;
 
   // Samples run in parallel; OpenCV's own pool competing with ours only slows both.
   cv::setNumThreads(1);
@@ -304,32 +334,22 @@ GenerateResult RunGenerate(const GenerateOptions& options) {
   std::atomic<int64_t> done{0};
   {
     std::unique_ptr<Progress> progress;
-    if (options.progress) progress = std::make_unique<Progress>("samples", result.total);
-    if (progress && result.reused) progress->Add(result.reused);
+    if (options.progress) progress = std::make_unique<Progress>("samples", run.result.total);
+    if (progress && run.result.reused) progress->Add(run.result.reused);
     try {
-      ParallelFor(pool, 0, static_cast<int64_t>(todo.size()), [&](int64_t k) {
-        const dataset::Sample sample = plan.generator->Generate(todo[static_cast<size_t>(k)]);
-        FF_CHECK_MSG(sample.index == todo[static_cast<size_t>(k)],
-                     "generator returned the wrong index");
-        journal->Commit(WriteSample(root, plan, sample));
+      ParallelFor(pool, 0, static_cast<int64_t>(run.todo.size()), [&](int64_t k) {
+        run.journal->Commit(MakeSample(run.root, run.plan, run.todo[static_cast<size_t>(k)]));
         done.fetch_add(1);
         if (progress) progress->Add(1);
       });
     } catch (const Error& e) {
       if (progress) progress->Finish();
-      const int64_t kept = result.reused + done.load();
-      throw Error(e.what_text(), e.where(),
-                  (e.fix().empty() ? std::string() : e.fix() + "; ") + "the " +
-                      std::to_string(kept) + " sample(s) already written in " + root.string() +
-                      " are kept, and --resume continues from them");
+      throw KeptSamplesError(e, run.result.reused + done.load(), run.root);
     }
   }
-  result.generated = done.load();
-
-  FinalizeDataset(root, meta, journal->Records(), plan.writers);
-  journal.reset();
-  fs::remove_all(root / ".flawforge", ec);
-  return result;
+  run.result.generated = done.load();
+  FinishGenerate(run);
+  return run.result;
 }
 
 std::vector<std::unique_ptr<dataset::Writer>> WritersOfDataset(dataset::DatasetMeta& meta,

@@ -14,6 +14,7 @@
 #include "flawforge/dataset/options.h"
 #include "flawforge/dataset/writer.h"
 #include "flawforge/recipe/recipe.h"
+#include "flawforge/util/error.h"
 
 namespace flawforge::pipeline {
 
@@ -61,6 +62,44 @@ struct GenerateResult {
 // Runs a generation. On a flawforge::Error mid-run, the samples committed so
 // far stay intact and `--resume` continues from them.
 GenerateResult RunGenerate(const GenerateOptions& options);
+
+// The plan of `recipe` with the count and seed of `options` applied (what
+// every process of a distributed run builds from the same recipe text).
+Plan BuildGeneratePlan(const GenerateOptions& options, recipe::Recipe recipe);
+
+// A generation as RunGenerate runs it, in its three steps (StartGenerate,
+// MakeSample for each of `todo`, FinishGenerate), for a driver that spreads
+// the samples over processes (cluster/).
+struct GenerateRun {
+  Plan plan;
+  dataset::DatasetMeta meta;
+  fs::path root;
+  // Null when the folder already holds the finished dataset
+  // (result.already_complete).
+  std::unique_ptr<dataset::Journal> journal;
+  // The samples of this shard not yet committed, ascending.
+  std::vector<int64_t> todo;
+  // total and reused are set; generated counts what the driver commits.
+  GenerateResult result;
+};
+
+// Loads the recipe and checks the output folder (new and empty, or the
+// interrupted run of the same recipe and options when resuming), then
+// opens or creates its journal and lists what is left to make. Throws
+// flawforge::Error naming the folder or the recipe.
+GenerateRun StartGenerate(const GenerateOptions& options);
+
+// Generates sample `index` and writes its files under `root`; its record
+// (not yet committed).
+dataset::SampleRecord MakeSample(const fs::path& root, const Plan& plan, int64_t index);
+
+// The error a run stopped by `e` ends with: `e`, and that the `kept`
+// samples in `root` stay and --resume continues from them.
+Error KeptSamplesError(const Error& e, int64_t kept, const fs::path& root);
+
+// Writes the aggregate files and the manifest from the journal's records,
+// then removes the journal.
+void FinishGenerate(GenerateRun& run);
 
 // Writes the per-sample files of one sample (full-size layers, patches,
 // writer items) under `root` and returns its record; a pure function of

@@ -2,13 +2,16 @@
 // programs from tests.
 #pragma once
 
+#include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "flawforge/util/file.h"
@@ -27,15 +30,19 @@ inline std::string CliPath() {
 
 // Starts `program` (looked up on PATH when it has no '/') with `args` and
 // extra environment `env` ("NAME=value"); its stdout and stderr go to the
-// files named.
+// files named. With `own_process_group`, the program leads a process group
+// of its own (id: its pid), which kill(-pid, ...) signals whole with every
+// process it starts (mpirun's ranks).
 inline pid_t SpawnProgram(const std::string& program, const std::vector<std::string>& args,
                           const std::filesystem::path& stdout_path,
                           const std::filesystem::path& stderr_path,
-                          const std::vector<std::string>& env = {}) {
+                          const std::vector<std::string>& env = {},
+                          bool own_process_group = false) {
   std::fflush(stdout);  // else the child flushes our buffered output a second time
   std::fflush(stderr);
   const pid_t pid = fork();
   if (pid == 0) {
+    if (own_process_group) setpgid(0, 0);
     const std::string out = stdout_path.string(), err = stderr_path.string();
     if (!freopen(out.c_str(), "w", stdout) || !freopen(err.c_str(), "w", stderr)) _exit(127);
     for (const auto& e : env) putenv(const_cast<char*>(e.c_str()));
@@ -53,6 +60,23 @@ inline pid_t SpawnProgram(const std::string& program, const std::vector<std::str
 inline int WaitForExit(pid_t pid) {
   int status = 0;
   waitpid(pid, &status, 0);
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+}
+
+// Waits at most `timeout_s` seconds for `pid`, started with its own process
+// group, to end: its exit code (128 + N for a death by signal N), or -1
+// when it ran too long, after which the whole group has been killed.
+inline int WaitForExitWithin(pid_t pid, double timeout_s) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  int status = 0;
+  while (waitpid(pid, &status, WNOHANG) == 0) {
+    if (std::chrono::steady_clock::now() > deadline) {
+      kill(-pid, SIGKILL);
+      waitpid(pid, &status, 0);
+      return -1;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
   return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
 }
 
