@@ -42,7 +42,7 @@ reference=""
 for config in "${configs[@]}"; do
   IFS='|' read -r label launcher threads <<<"$config"
   rates=()
-  for run in $(seq "$RUNS"); do
+  for _ in $(seq "$RUNS"); do
     rm -rf "$work/out"
     t0=$(date +%s.%N)
     # shellcheck disable=SC2086  # the launcher is words
