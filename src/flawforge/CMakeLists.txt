@@ -22,8 +22,11 @@ ff_module(routes_optical   routes/optical   DEPS ps dataset)
 ff_module(pipeline         pipeline         DEPS dataset report ps)
 ff_module(fit              fit              DEPS pipeline routes_surface render)
 ff_module(review           review           DEPS pipeline EXTERNAL PkgConfig::HTTPLIB)
-# cluster/ is the only module that includes <mpi.h>.
-ff_module(cluster          cluster          DEPS pipeline EXTERNAL MPI::MPI_CXX)
+# cluster/ is the only module that includes <mpi.h>: it compiles with MPI's
+# flags, and what links it links MPI without them (LINK_ONLY), so that no
+# other source is compiled against MPI's headers and definitions.
+ff_module(cluster          cluster          DEPS pipeline EXTERNAL $<LINK_ONLY:MPI::MPI_CXX>)
+target_link_libraries(ff_cluster PRIVATE MPI::MPI_CXX)
 # learn/ is the only module that includes libtorch, so that no other source
 # compiles against torch's headers and the tests of other modules do not link
 # it; the project as a whole still needs libtorch (the executable links learn).
