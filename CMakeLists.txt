@@ -95,6 +95,11 @@ set(FF_OCCT_INCLUDE_DIR ${OpenCASCADE_INCLUDE_DIR})
 # fillets, writing) call; the others come with these.
 set(FF_OCCT_LIBS TKernel TKMath TKG3d TKGeomBase TKBRep TKTopAlgo TKShHealing TKPrim TKFillet
     TKMesh TKXSBase TKSTEPBase TKSTEP TKIGES)
+# OpenMPI (Debian's): `mpirun -n N flawforge generate` (src/flawforge/cluster/),
+# through its C interface: MPI_CXX_SKIP_MPICXX leaves out the deprecated C++
+# bindings that <mpi.h> would otherwise pull into C++ code.
+set(MPI_CXX_SKIP_MPICXX ON)
+find_package(MPI REQUIRED COMPONENTS CXX)
 # Debian's libtorch 1.13 (CPU); only src/flawforge/learn/ includes it.
 find_package(Torch REQUIRED)
 
