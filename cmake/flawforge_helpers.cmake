@@ -74,13 +74,16 @@ function(ff_module name folder)
   endif()
   add_library(ff_${name} OBJECT ${srcs})
   ff_target_defaults(ff_${name})
-  # Position-independent, so that the Python module (python/, a shared
-  # object) can link the same archives as the executables. Without semantic
-  # interposition GCC still inlines and calls the library's own functions
-  # directly, as in an executable: -fpic then costs only a GOT load for
-  # another library's data.
-  set_target_properties(ff_${name} PROPERTIES POSITION_INDEPENDENT_CODE ON)
-  target_compile_options(ff_${name} PRIVATE -fno-semantic-interposition)
+  # Position-independent when the Python module (python/, a shared object)
+  # is built, so that it links the same archives as the executables. Without
+  # semantic interposition GCC still inlines and calls the library's own
+  # functions directly, as in an executable: -fpic then costs only a GOT load
+  # for another library's data. (The fuzz and sanitizer builds, which leave
+  # the module out, keep Debian's -fpie.)
+  if(FF_BUILD_PYTHON)
+    set_target_properties(ff_${name} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+    target_compile_options(ff_${name} PRIVATE -fno-semantic-interposition)
+  endif()
   foreach(dep ${ARG_DEPS})
     target_link_libraries(ff_${name} PUBLIC ff_${dep})
   endforeach()
