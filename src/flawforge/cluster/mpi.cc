@@ -1,8 +1,11 @@
 #include "flawforge/cluster/mpi.h"
 
 #include <mpi.h>
+#include <sys/prctl.h>
+#include <unistd.h>
 
 #include <chrono>
+#include <csignal>
 #include <cstdio>
 #include <cstdlib>
 #include <thread>
@@ -36,6 +39,14 @@ void CheckNotUnconnectedTasks() {
 }
 
 Mpi::Mpi() {
+  // A rank outlives its launcher when the launcher is killed with SIGKILL
+  // (it cannot pass the signal on), and would go on writing into the output
+  // folder under a --resume started meanwhile. The kernel ends it with its
+  // parent (mpirun, orted or slurmstepd) instead; a parent already gone
+  // before this line is seen as a new parent process.
+  const pid_t launcher = getppid();
+  prctl(PR_SET_PDEATHSIG, SIGKILL);
+  if (getppid() != launcher) std::_Exit(128 + SIGKILL);
   int provided = 0;
   MPI_Init_thread(nullptr, nullptr, MPI_THREAD_FUNNELED, &provided);
   MPI_Comm_rank(MPI_COMM_WORLD, &rank_);

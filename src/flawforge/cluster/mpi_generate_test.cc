@@ -165,6 +165,46 @@ TEST(MpiGenerate, KilledJobResumesUnderAnyRankCount) {
   }
 }
 
+// kill -9 of mpirun alone, as a user ends it from another terminal: it
+// cannot pass SIGKILL on, yet its ranks stop with it (and write nothing
+// more), and --resume completes the dataset.
+TEST(MpiGenerate, RanksStopWhenMpirunIsKilled) {
+  ScratchDir dir;
+  const std::string recipe = WriteRecipe(dir, 384, 48);
+  auto r = RunCli(Generate(recipe, dir / "clean", "2"), dir.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const fs::path out = dir / "out";
+  const pid_t pid = SpawnMpi(3, Generate(recipe, out, "1"), dir.path());
+  size_t committed = 0;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  while (committed < 2 && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    std::error_code ec;
+    if (!fs::exists(dataset::JournalPath(out), ec)) continue;
+    try {
+      committed = dataset::Journal::Open(out)->Committed().size();
+    } catch (const Error&) {
+    }
+  }
+  kill(pid, SIGKILL);
+  ASSERT_EQ(testing::WaitForExitWithin(pid, 30), 128 + SIGKILL);
+  ASSERT_GE(committed, 2U) << "no samples committed within 120 s";
+  // Every rank is gone within seconds (they are still in mpirun's process
+  // group, so the group's existence is theirs).
+  bool gone = false;
+  for (int i = 0; i < 500 && !gone; ++i) {
+    gone = kill(-pid, 0) != 0;
+    if (!gone) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  ASSERT_TRUE(gone) << "ranks still run 10 s after mpirun was killed";
+  ASSERT_FALSE(fs::exists(dataset::ManifestPath(out))) << "the ranks finished the dataset";
+  std::vector<std::string> resume = Generate(recipe, out, "1");
+  resume.push_back("--resume");
+  r = RunMpi(2, resume, dir.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(TreeHashes(out), TreeHashes(dir / "clean"));
+}
+
 // Every rank's disk fills mid-run: the job ends with status 2 and the error
 // once, the samples made are kept, and --resume with 3 ranks completes them.
 TEST(MpiGenerate, FailureOnTheRanksIsOneClearErrorAndResumes) {
