@@ -1,13 +1,35 @@
 #include "flawforge/dataset/sqlite.h"
 
+#include <unistd.h>
+
 #include <cmath>
+#include <filesystem>
 
 #include "flawforge/util/error.h"
 
 namespace flawforge::dataset {
 
+namespace {
+
+// Whether a process writing `path` died mid-transaction, leaving a hot
+// rollback journal beside it (a killed `review` server, say).
+bool HasHotJournal(const std::string& path) {
+  std::error_code ec;
+  const std::filesystem::path journal(path + "-journal");
+  return std::filesystem::is_regular_file(journal, ec) &&
+         std::filesystem::file_size(journal, ec) > 0 && !ec;
+}
+
+}  // namespace
+
 SqliteDb::SqliteDb(const std::string& path, bool create, bool read_only) : path_(path) {
-  int flags = read_only ? SQLITE_OPEN_READONLY : SQLITE_OPEN_READWRITE;
+  // SQLite rolls a hot journal back on the first read, which a read-only
+  // connection may not do (SQLITE_READONLY_ROLLBACK): a reader that may
+  // write the folder opens it writable, then promises not to write.
+  const std::string folder = std::filesystem::path(path).parent_path().string();
+  const bool recover = read_only && HasHotJournal(path) && ::access(path.c_str(), W_OK) == 0 &&
+                       ::access(folder.empty() ? "." : folder.c_str(), W_OK) == 0;
+  int flags = read_only && !recover ? SQLITE_OPEN_READONLY : SQLITE_OPEN_READWRITE;
   if (create && !read_only) flags |= SQLITE_OPEN_CREATE;
   if (sqlite3_open_v2(path.c_str(), &db_, flags | SQLITE_OPEN_FULLMUTEX, nullptr) != SQLITE_OK) {
     const std::string msg = db_ ? sqlite3_errmsg(db_) : "out of memory";
@@ -18,6 +40,7 @@ SqliteDb::SqliteDb(const std::string& path, bool create, bool read_only) : path_
                        : "check the path; a dataset folder holds manifest.sqlite");
   }
   sqlite3_busy_timeout(db_, 10000);
+  if (recover) Exec("PRAGMA query_only = ON;");
 }
 
 SqliteDb::~SqliteDb() { sqlite3_close(db_); }
@@ -25,7 +48,11 @@ SqliteDb::~SqliteDb() { sqlite3_close(db_); }
 void SqliteDb::Fail(const std::string& context) const {
   const int code = sqlite3_extended_errcode(db_) & 0xff;
   std::string fix = "check the database file";
-  if (code == SQLITE_FULL) {
+  if (sqlite3_extended_errcode(db_) == SQLITE_READONLY_ROLLBACK) {
+    fix =
+        "a process writing it was killed mid-transaction; give write access to its folder "
+        "once, so that the transaction can be rolled back";
+  } else if (code == SQLITE_FULL) {
     fix = "free space on the disk, then rerun with --resume";
   } else if (code == SQLITE_READONLY || code == SQLITE_PERM || code == SQLITE_CANTOPEN) {
     fix = "make the output folder writable";
