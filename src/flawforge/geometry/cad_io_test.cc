@@ -437,5 +437,29 @@ TEST_F(CadIoTest, RecipePartReadsStepWithItsKeys) {
             std::string::npos);
 }
 
+// A STEP file with one number changed that crashes Open CASCADE 7.6's reader
+// (a null handle dereferenced in StepGeom_Vector::Orientation; found by
+// tests/fuzz/cad_fuzz.cc): an error naming the file, and the process lives on
+// to read a good file. (The corpus file's first byte is the fuzzer's choice
+// of extension.)
+TEST_F(CadIoTest, AFileThatCrashesTheReaderIsAnError) {
+  const std::string fuzzed =
+      ReadFile(testing::SourceDir() / "tests/fuzz/corpus/cad/occt_segv_stepgeom_vector");
+  const fs::path bad = dir_ / "crashes.step";
+  WriteFileAtomic(bad, fuzzed.substr(1));
+  try {
+    (void)ReadCad(bad.string());
+    ADD_FAILURE() << "read a malformed file";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.where(), bad.string());
+    EXPECT_FALSE(e.fix().empty());
+    std::cout << e.Format() << "\n";
+  }
+  const std::string good_path = (dir_ / "after.step").string();
+  WriteStep(Plate(), good_path, "MM");
+  const TriangleMesh good = ReadCad(good_path);
+  EXPECT_EQ(good.region_names.size(), 10U);
+}
+
 }  // namespace
 }  // namespace flawforge::geometry
