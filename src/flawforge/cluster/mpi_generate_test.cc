@@ -212,9 +212,16 @@ TEST(MpiGenerate, FailureOnTheRanksIsOneClearErrorAndResumes) {
   const std::string recipe = WriteRecipe(dir, 128, 30);
   auto r = RunCli(Generate(recipe, dir / "clean", "2"), dir.path());
   ASSERT_EQ(r.exit_code, 0) << r.err;
+  // Each rank's disk "fills" after a sixth of the dataset's bytes: the rank
+  // that writes most writes at least a third of them, so the fault strikes,
+  // however unevenly a loaded machine hands out the samples.
+  uintmax_t bytes = 0;
+  for (const auto& f : fs::recursive_directory_iterator(dir / "clean")) {
+    if (f.is_regular_file()) bytes += f.file_size();
+  }
   const fs::path out = dir / "out";
   r = RunMpi(3, Generate(recipe, out, "1"), dir.path(),
-             {"FLAWFORGE_FAULT_ENOSPC_AFTER_BYTES=400000"});
+             {"FLAWFORGE_FAULT_ENOSPC_AFTER_BYTES=" + std::to_string(bytes / 6)});
   EXPECT_EQ(r.exit_code, 2) << r.err;
   EXPECT_EQ(Occurrences(r.err, "error: "), 1) << r.err;
   EXPECT_NE(r.err.find("No space left on device"), std::string::npos) << r.err;

@@ -20,6 +20,7 @@
 #include "flawforge/image/io.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
+#include "flawforge/util/log.h"
 #include "flawforge/util/rng.h"
 #include "flawforge/util/thread_pool.h"
 
@@ -158,8 +159,11 @@ std::vector<double> DepthEdgesFromRecipe(const std::string& recipe_text) {
     if (root["patches"] && root["patches"]["depth_bins_um"]) {
       inner = root["patches"]["depth_bins_um"].as<std::vector<double>>();
     }
-  } catch (const YAML::Exception&) {
-    // The manifest's recipe was valid when generated; fall back to defaults.
+  } catch (const YAML::Exception& e) {
+    // The manifest's recipe was valid when generated: a recipe that does
+    // not parse now is a damaged or hand-edited manifest.
+    FF_LOG(Warning) << "the dataset's recipe (in its manifest) does not parse (" << e.what()
+                    << "); depth bins are the patcher's defaults";
   }
   std::vector<double> edges = {0.0};
   for (const double e : inner) {

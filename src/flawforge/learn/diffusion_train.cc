@@ -436,8 +436,7 @@ GeneratorTrainResult TrainGenerator(const GeneratorTrainOptions& o) {
                   (out / "checkpoint.json").string(),
                   "resume with the same options (" + ck.value("fingerprint", json()).dump() + ")");
     }
-    // A checkpoint damaged on disk (a torn copy, a bad sector) is a user error.
-    try {
+    train_internal::ReadCheckpoint(out, [&] {
       torch::serialize::InputArchive ar, net_ar, ema_ar, critic_ar, opt_ar, copt_ar;
       ar.load_from((out / "checkpoint.pt").string());
       ar.read("net", net_ar);
@@ -452,18 +451,7 @@ GeneratorTrainResult TrainGenerator(const GeneratorTrainOptions& o) {
       critic_opt.load(copt_ar);
       step = ck.at("step").get<int64_t>();
       for (const json& e : ck.at("history")) result.history.push_back(LogFromJson(e));
-    } catch (const c10::Error& e) {
-      throw Error(
-          "--resume: the checkpoint is damaged (" + std::string(e.what_without_backtrace()) + ")",
-          (out / "checkpoint.pt").string(),
-          "restore the file, or delete checkpoint.json and checkpoint.pt and train "
-          "again without --resume");
-    } catch (const json::exception& e) {
-      throw Error("--resume: the checkpoint is damaged (" + std::string(e.what()) + ")",
-                  (out / "checkpoint.json").string(),
-                  "restore the file, or delete checkpoint.json and checkpoint.pt and train "
-                  "again without --resume");
-    }
+    });
     Info("resuming after step " + std::to_string(step) + " of " + std::to_string(total));
   }
   auto save_checkpoint = [&] {

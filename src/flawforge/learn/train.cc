@@ -32,11 +32,30 @@
 #include "flawforge/util/rng.h"
 
 namespace flawforge::learn {
+
+void train_internal::ReadCheckpoint(const std::filesystem::path& out,
+                                    const std::function<void()>& read) {
+  const std::string fix =
+      "restore the file, or delete checkpoint.json and checkpoint.pt and train again without "
+      "--resume";
+  try {
+    read();
+  } catch (const c10::Error& e) {
+    throw Error(
+        "--resume: the checkpoint is damaged (" + std::string(e.what_without_backtrace()) + ")",
+        (out / "checkpoint.pt").string(), fix);
+  } catch (const nlohmann::json::exception& e) {
+    throw Error("--resume: the checkpoint is damaged (" + std::string(e.what()) + ")",
+                (out / "checkpoint.json").string(), fix);
+  }
+}
+
 namespace {
 
 using nlohmann::json;
 using train_internal::EnsureDir;
 using train_internal::NumberOrNull;
+using train_internal::ReadCheckpoint;
 using train_internal::ReadJsonFile;
 using train_internal::RuleText;
 using train_internal::ScoreAll;
@@ -353,9 +372,7 @@ void LoadCheckpoint(const fs::path& out, const json& fingerprint, ClassifierNet&
                 (out / "checkpoint.json").string(),
                 "resume with the same options (" + ck.value("fingerprint", json()).dump() + ")");
   }
-  // A checkpoint cut short or damaged on disk (a torn copy, a bad sector; a
-  // kill cannot do it, the files are replaced atomically) is a user error.
-  try {
+  ReadCheckpoint(out, [&] {
     torch::serialize::InputArchive archive;
     archive.load_from((out / "checkpoint.pt").string());
     torch::serialize::InputArchive model_ar, best_ar, optim_ar;
@@ -370,18 +387,7 @@ void LoadCheckpoint(const fs::path& out, const json& fingerprint, ClassifierNet&
     progress->best_val_loss = ck.at("best_val_loss").get<double>();
     progress->stopped = ck.at("stopped").get<bool>();
     progress->epochs_done = ck.at("epoch").get<int>();
-  } catch (const c10::Error& e) {
-    throw Error(
-        "--resume: the checkpoint is damaged (" + std::string(e.what_without_backtrace()) + ")",
-        (out / "checkpoint.pt").string(),
-        "restore the file, or delete checkpoint.json and checkpoint.pt and train again "
-        "without --resume");
-  } catch (const json::exception& e) {
-    throw Error("--resume: the checkpoint is damaged (" + std::string(e.what()) + ")",
-                (out / "checkpoint.json").string(),
-                "restore the file, or delete checkpoint.json and checkpoint.pt and train again "
-                "without --resume");
-  }
+  });
   Info("resuming after epoch " + std::to_string(progress->epochs_done));
 }
 

@@ -7,6 +7,8 @@
 #pragma once
 
 #include <cmath>
+#include <filesystem>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <system_error>
@@ -26,6 +28,13 @@ class ClassifierNet;  // learn/models.h
 namespace flawforge::learn::train_internal {
 
 inline int ThreadsOrAll(int threads) { return threads > 0 ? threads : HardwareThreads(); }
+
+// Runs `read`, which loads OUT/checkpoint.pt and reads OUT/checkpoint.json
+// for --resume, and turns what a checkpoint cut short or damaged on disk (a
+// torn copy, a bad sector; a kill cannot do it, the files are replaced
+// atomically) makes libtorch or the JSON reader throw into a user error
+// naming the file (train.cc; the judge's and route 3's training share it).
+void ReadCheckpoint(const std::filesystem::path& out, const std::function<void()>& read);
 
 // libtorch's intra-op threads: `threads`, or all cores for 0 (evaluate.cc).
 void SetTorchThreads(int threads);
