@@ -61,6 +61,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "flawforge/geometry/child_read.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/log.h"
 
@@ -83,25 +84,10 @@ bool IsIges(const std::string& path) {
   return ext == ".iges" || ext == ".igs";
 }
 
-// What the reading says along the way. The reading runs in a child process
-// (ReadCad), where the log must not be used: another thread of the parent
-// may have held the log's mutex at the fork. The child keeps the lines and
-// sends them back with its result; the parent logs them.
-struct Notes {
-  bool in_child = false;
-  std::vector<std::pair<bool, std::string>> lines;  // (warning, text)
-};
-
-Notes& ReadingNotes() {
-  static Notes notes;
-  return notes;
-}
-
+// What the reading says along the way (in ReadCad's child process, the log
+// keeps the lines for the parent: geometry/child_read.h).
 void Note(bool warning, const std::string& text) {
-  Notes& notes = ReadingNotes();
-  if (notes.in_child) {
-    notes.lines.emplace_back(warning, text);
-  } else if (warning) {
+  if (warning) {
     FF_LOG(Warning) << text;
   } else {
     FF_LOG(Debug) << text;
@@ -445,242 +431,6 @@ TriangleMesh Tessellate(const std::string& path, const MeshReadOptions& options)
   return mesh;
 }
 
-// ----------------------------------------------------------------- the child
-//
-// Open CASCADE's readers crash on some malformed files (the fuzzer found a
-// null handle dereferenced inside StepGeom_Vector::Orientation for a STEP
-// file with one number changed). So each file is read and tessellated in a
-// child process: a crash there is an error naming the file here, and the
-// reader's process-wide state cannot leak from one file into the next. The
-// child sends back its notes and either the mesh or the flawforge::Error.
-
-void PutBytes(std::string& out, const void* data, size_t n) {
-  out.append(static_cast<const char*>(data), n);
-}
-
-void PutSize(std::string& out, uint64_t n) { PutBytes(out, &n, sizeof(n)); }
-
-void PutString(std::string& out, const std::string& s) {
-  PutSize(out, s.size());
-  out += s;
-}
-
-template <typename T>
-void PutVector(std::string& out, const std::vector<T>& v) {
-  static_assert(std::is_trivially_copyable_v<T>);
-  PutSize(out, v.size());
-  PutBytes(out, v.data(), v.size() * sizeof(T));
-}
-
-// Eigen's fixed-size vectors, coordinate by coordinate.
-template <int N>
-void PutPoints(std::string& out, const std::vector<Eigen::Matrix<float, N, 1>>& v) {
-  PutSize(out, v.size());
-  for (const auto& p : v) PutBytes(out, p.data(), N * sizeof(float));
-}
-
-// Reads what PutBytes wrote; a short message is the child's failure.
-class Reader {
- public:
-  explicit Reader(const std::string& bytes) : bytes_(bytes) {}
-  void Get(void* data, size_t n) {
-    if (n > bytes_.size() - at_) throw InternalError("the CAD reader's reply is cut short");
-    std::memcpy(data, bytes_.data() + at_, n);
-    at_ += n;
-  }
-  uint64_t Size() {
-    uint64_t n = 0;
-    Get(&n, sizeof(n));
-    return n;
-  }
-  std::string String() {
-    const uint64_t n = Size();
-    if (n > bytes_.size() - at_) throw InternalError("the CAD reader's reply is cut short");
-    std::string s = bytes_.substr(at_, n);
-    at_ += n;
-    return s;
-  }
-  template <int N>
-  std::vector<Eigen::Matrix<float, N, 1>> Points() {
-    const uint64_t n = Size();
-    if (n > (bytes_.size() - at_) / (N * sizeof(float))) {
-      throw InternalError("the CAD reader's reply is cut short");
-    }
-    std::vector<Eigen::Matrix<float, N, 1>> v(n);
-    for (auto& p : v) Get(p.data(), N * sizeof(float));
-    return v;
-  }
-  template <typename T>
-  std::vector<T> Vector() {
-    const uint64_t n = Size();
-    if (n > (bytes_.size() - at_) / sizeof(T)) {
-      throw InternalError("the CAD reader's reply is cut short");
-    }
-    std::vector<T> v(n);
-    Get(v.data(), n * sizeof(T));
-    return v;
-  }
-
- private:
-  const std::string& bytes_;
-  size_t at_ = 0;
-};
-
-[[noreturn]] void RunChild(int fd, const std::string& path, const MeshReadOptions& options) {
-  ReadingNotes().in_child = true;
-  std::string out;
-  try {
-    const TriangleMesh mesh = Tessellate(path, options);
-    out += '\x00';
-    PutPoints(out, mesh.positions);
-    PutPoints(out, mesh.normals);
-    PutPoints(out, mesh.uvs);
-    PutVector(out, mesh.triangles);
-    PutVector(out, mesh.region);
-    PutSize(out, mesh.region_names.size());
-    for (const std::string& name : mesh.region_names) PutString(out, name);
-  } catch (const Error& e) {
-    out.assign(1, '\x01');
-    PutString(out, e.what_text());
-    PutString(out, e.where());
-    PutString(out, e.fix());
-  } catch (const std::exception& e) {
-    out.assign(1, '\x02');
-    PutString(out, e.what());
-  }
-  const Notes& notes = ReadingNotes();
-  PutSize(out, notes.lines.size());
-  for (const auto& [warning, text] : notes.lines) {
-    out += warning ? '\x01' : '\x00';
-    PutString(out, text);
-  }
-  for (size_t at = 0; at < out.size();) {
-    const ssize_t n = ::write(fd, out.data() + at, out.size() - at);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) ::_exit(3);
-    at += static_cast<size_t>(n);
-  }
-  ::_exit(0);
-}
-
-// How long the child may take: a large assembly tessellates in minutes; a
-// child that sends nothing for this long is stuck, and is killed.
-constexpr int kChildSilenceLimitS = 1800;
-
-TriangleMesh TessellateInChild(const std::string& path, const MeshReadOptions& options) {
-  int fds[2];
-  if (::pipe(fds) != 0) {
-    throw Error(std::string("cannot start the CAD reader: ") + std::strerror(errno), path,
-                "free system resources (open files, processes) and try again");
-  }
-  const pid_t pid = ::fork();
-  if (pid < 0) {
-    const int err = errno;
-    ::close(fds[0]);
-    ::close(fds[1]);
-    throw Error(std::string("cannot start the CAD reader: ") + std::strerror(err), path,
-                "free memory or processes and try again");
-  }
-  if (pid == 0) {
-    ::close(fds[0]);
-    RunChild(fds[1], path, options);
-  }
-  ::close(fds[1]);
-  std::string reply;
-  bool stuck = false;
-  char buf[1 << 16];
-  for (;;) {
-    pollfd p{fds[0], POLLIN, 0};
-    const int ready = ::poll(&p, 1, kChildSilenceLimitS * 1000);
-    if (ready < 0 && errno == EINTR) continue;
-    if (ready <= 0) {
-      stuck = true;
-      break;
-    }
-    const ssize_t n = ::read(fds[0], buf, sizeof(buf));
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) break;
-    reply.append(buf, static_cast<size_t>(n));
-  }
-  ::close(fds[0]);
-  if (stuck) ::kill(pid, SIGKILL);
-  int status = 0;
-  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
-  }
-  if (stuck) {
-    throw Error("the CAD reader sent nothing for " + std::to_string(kChildSilenceLimitS) +
-                    " s and was stopped",
-                path, "check the file in a CAD viewer; simplify or split a very large assembly");
-  }
-  if (WIFSIGNALED(status) || reply.empty()) {
-    const std::string how = WIFSIGNALED(status)
-                                ? std::string("crashed (") + strsignal(WTERMSIG(status)) + ")"
-                                : "ended without a result";
-    throw Error("Open CASCADE's reader " + how + " on this CAD file", path,
-                "the file is malformed, or holds an entity the reader mishandles: check it in a "
-                "CAD viewer and export it again (STEP AP214/AP242 or IGES 5.3), or export an STL");
-  }
-  Reader in(reply);
-  char kind = 0;
-  in.Get(&kind, 1);
-  TriangleMesh mesh;
-  std::string what, where, fix;
-  if (kind == 0) {
-    mesh.positions = in.Points<3>();
-    mesh.normals = in.Points<3>();
-    mesh.uvs = in.Points<2>();
-    mesh.triangles = in.Vector<Triangle>();
-    mesh.region = in.Vector<int32_t>();
-    const uint64_t regions = in.Size();
-    for (uint64_t i = 0; i < regions; ++i) mesh.region_names.push_back(in.String());
-  } else if (kind == 1) {
-    what = in.String();
-    where = in.String();
-    fix = in.String();
-  } else {
-    what = in.String();
-  }
-  const uint64_t lines = in.Size();
-  for (uint64_t i = 0; i < lines; ++i) {
-    char warning = 0;
-    in.Get(&warning, 1);
-    const std::string text = in.String();
-    if (warning != 0) {
-      FF_LOG(Warning) << text;
-    } else {
-      FF_LOG(Debug) << text;
-    }
-  }
-  if (kind == 1) throw Error(what, where, fix);
-  if (kind != 0) throw InternalError("the CAD reader failed: " + what);
-  return mesh;
-}
-
-// Meshes read in this process, by file (path, size, time) and reading
-// options: a scene builds its part once per sample, and a CAD file is read
-// and tessellated once.
-struct CacheKey {
-  std::string path;
-  uintmax_t bytes = 0;
-  int64_t mtime_ns = 0;
-  double chord = 0, angle = 0, max_extent = 0;
-  auto Tie() const { return std::tie(path, bytes, mtime_ns, chord, angle, max_extent); }
-  bool operator<(const CacheKey& o) const { return Tie() < o.Tie(); }
-};
-
-std::mutex& CacheMutex() {
-  static std::mutex m;
-  return m;
-}
-
-std::map<CacheKey, std::shared_ptr<const TriangleMesh>>& Cache() {
-  static std::map<CacheKey, std::shared_ptr<const TriangleMesh>> cache;
-  return cache;
-}
-
-// Files kept at once; a run reads one or a few.
-constexpr size_t kCachedFiles = 8;
-
 }  // namespace
 
 bool IsCadPath(const std::string& path) {
@@ -700,29 +450,18 @@ TriangleMesh ReadCad(const std::string& path, const MeshReadOptions& options) {
     throw Error("CAD file not found", path,
                 "check the path (relative paths are from the working directory)");
   }
-  CacheKey key;
-  key.path = std::filesystem::absolute(path, ec).lexically_normal().string();
-  key.bytes = std::filesystem::file_size(path, ec);
-  key.mtime_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
-                     std::filesystem::last_write_time(path, ec).time_since_epoch())
-                     .count();
-  key.chord = options.chord_deflection_mm;
-  key.angle = options.angular_deflection_deg;
-  key.max_extent = options.check.max_extent_mm;
-  std::shared_ptr<const TriangleMesh> cached;
-  {
-    // One reader at a time (and the others then take its mesh).
-    const std::lock_guard<std::mutex> lock(CacheMutex());
-    auto& cache = Cache();
-    if (const auto it = cache.find(key); it != cache.end()) {
-      cached = it->second;
-    } else {
-      cached = std::make_shared<const TriangleMesh>(TessellateInChild(path, options));
-      if (cache.size() >= kCachedFiles) cache.clear();
-      cache.emplace(key, cached);
-    }
-  }
-  TriangleMesh mesh = *cached;
+  // Open CASCADE 7.6's STEP reader crashes on some malformed files (the
+  // cad fuzz target found a null handle dereferenced in
+  // StepGeom_Vector::Orientation), so it runs in a child process.
+  const std::string key = "cad|" + FileIdentity(path) + "|" +
+                          std::to_string(options.chord_deflection_mm) + "|" +
+                          std::to_string(options.angular_deflection_deg) + "|" +
+                          std::to_string(options.check.max_extent_mm);
+  TriangleMesh mesh = ReadInChildProcess(
+      path, "Open CASCADE's reader",
+      "the file is malformed, or holds an entity the reader mishandles: check it in a CAD "
+      "viewer and export it again (STEP AP214/AP242 or IGES 5.3), or export an STL",
+      key, [&] { return Tessellate(path, options); });
   Validate(mesh, path, options.check);
   FF_LOG(Debug) << "read " << path << ": " << mesh.num_vertices() << " vertices, "
                 << mesh.num_triangles() << " triangles, " << mesh.region_names.size() << " regions";

@@ -14,6 +14,7 @@
 #include <string>
 
 #include "flawforge/geometry/cad_io.h"
+#include "flawforge/geometry/child_read.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
 #include "flawforge/util/log.h"
@@ -125,16 +126,10 @@ void MeshReadOptions::Check() const {
   check.Check();
 }
 
-TriangleMesh ReadMesh(const std::string& path, const MeshReadOptions& options) {
-  if (IsCadPath(path)) return ReadCad(path, options);
-  options.Check();
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(path, ec)) {
-    throw Error("mesh file not found", path,
-                "check the path (relative paths are from the "
-                "working directory)");
-  }
-  CheckPlyHeader(path);
+namespace {
+
+// ReadMesh in this process, through Assimp.
+TriangleMesh ImportMesh(const std::string& path, const MeshReadOptions& options) {
   Assimp::Importer importer;
   importer.SetPropertyBool(AI_CONFIG_PP_FD_REMOVE, true);
   importer.SetPropertyInteger(AI_CONFIG_PP_SBP_REMOVE,
@@ -166,6 +161,34 @@ TriangleMesh ReadMesh(const std::string& path, const MeshReadOptions& options) {
   FF_LOG(Debug) << "read " << path << ": " << mesh.num_vertices() << " vertices, "
                 << mesh.num_triangles() << " triangles";
   return mesh;
+}
+
+}  // namespace
+
+TriangleMesh ReadMesh(const std::string& path, const MeshReadOptions& options) {
+  if (IsCadPath(path)) return ReadCad(path, options);
+  options.Check();
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) {
+    throw Error("mesh file not found", path,
+                "check the path (relative paths are from the "
+                "working directory)");
+  }
+  CheckPlyHeader(path);
+  // Assimp's importers can corrupt the heap or fail an assertion on a
+  // malformed file (tests/fuzz/mesh_fuzz.cc found both), so they run in a
+  // child process.
+  const std::string key =
+      "mesh|" + FileIdentity(path) + "|" + std::to_string(static_cast<int>(options.units)) + "|" +
+      std::to_string(options.crease_angle_deg) + "|" + std::to_string(options.check.max_extent_mm) +
+      "|" + std::to_string(options.check.min_extent_mm) + "|" +
+      std::to_string(options.check.max_triangles) + "|" +
+      std::to_string(static_cast<int>(options.check.allow_non_manifold));
+  return ReadInChildProcess(
+      path, "Assimp's importer",
+      "the file is malformed: check it in a mesh viewer and export it again (STL, OBJ, PLY or "
+      "glTF)",
+      key, [&] { return ImportMesh(path, options); });
 }
 
 void WriteMesh(const std::string& path, const TriangleMesh& mesh) {

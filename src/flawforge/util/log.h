@@ -3,6 +3,8 @@
 
 #include <sstream>
 #include <string>
+#include <utility>
+#include <vector>
 
 namespace flawforge {
 
@@ -14,6 +16,13 @@ void SetLogLevel(LogLevel level);
 LogLevel GetLogLevel();
 // Writes one line "[level] message" to stderr, atomically with respect to other log lines.
 void LogLine(LogLevel level, const std::string& message);
+
+// In a child process forked to run a third-party reader (geometry/
+// child_read.h): from now on, lines are kept in memory instead of printed,
+// without the log's mutex (another thread of the parent may have held it at
+// the fork). TakeCapturedLog hands them over, to send to the parent.
+void CaptureLogInThisProcess();
+std::vector<std::pair<LogLevel, std::string>> TakeCapturedLog();
 
 namespace internal {
 class LogMessage {
