@@ -23,6 +23,7 @@ void AddTrainCommand(CLI::App& app);
 void AddEvaluateCommand(CLI::App& app);
 void AddTstrCommand(CLI::App& app);
 void AddPretrainCommand(CLI::App& app);
+void AddPodCommand(CLI::App& app);
 void AddMetricsCommand(CLI::App& app);
 void AddFitTexturesCommand(CLI::App& app);
 void AddTextureMaterialCommand(CLI::App& app);

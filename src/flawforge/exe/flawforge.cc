@@ -40,6 +40,7 @@ int main(int argc, char** argv) {
   flawforge::exe::AddEvaluateCommand(app);
   flawforge::exe::AddTstrCommand(app);
   flawforge::exe::AddPretrainCommand(app);
+  flawforge::exe::AddPodCommand(app);
   flawforge::exe::AddMetricsCommand(app);
   flawforge::exe::AddFitTexturesCommand(app);
   flawforge::exe::AddTextureMaterialCommand(app);

@@ -1,6 +1,8 @@
 // `flawforge train`, `evaluate`, `tstr` and `pretrain`: the judge's classifier (paper §5)
-// and its self-supervised backbone.
+// and its self-supervised backbone; `pod`: its probability of detection.
+#include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <memory>
 #include <string>
 #include <vector>
@@ -8,6 +10,7 @@
 #include "flawforge/exe/commands.h"
 #include "flawforge/learn/pretrain.h"
 #include "flawforge/learn/train.h"
+#include "flawforge/pipeline/pod.h"
 #include "flawforge/util/error.h"
 
 namespace flawforge::exe {
@@ -264,6 +267,70 @@ void AddPretrainCommand(CLI::App& app) {
         last.image_accuracy);
     std::printf("backbone in %s (backbone.json, weights.pt); use it with train --backbone %s\n",
                 o->output_dir.c_str(), o->output_dir.c_str());
+  });
+}
+
+void AddPodCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "pod",
+      "Probability of detection (MIL-HDBK-1823A hit/miss): defects of a recipe scored by a "
+      "trained model; a50, a90 and a90/95 per defect type in pod.json and report.html");
+  auto o = std::make_shared<pipeline::PodRunOptions>();
+  auto model = std::make_shared<std::string>();
+  auto tiles = std::make_shared<std::string>();
+  auto link = std::make_shared<std::string>("logit");
+  auto threads = std::make_shared<int>(0);
+  auto seed = std::make_shared<int64_t>(-1);
+  auto count = std::make_shared<int64_t>(0);
+  cmd->add_option("model", *model, "Model folder written by flawforge train")->required();
+  cmd->add_option("--recipe", o->recipe_path, "Recipe whose defects are inspected")->required();
+  cmd->add_option("-o,--output", o->output_dir, "Output folder (pod.json, report.html, samples/)")
+      ->required();
+  cmd->add_option("--sweep", o->sweep,
+                  "depth_um=START:STOP:COUNT: COUNT depths from START to STOP um given to every "
+                  "defect of the recipe (default: the recipe's own distributions)");
+  cmd->add_option("--per-value", o->per_level, "Samples per sweep value");
+  cmd->add_option("--count", *count, "Samples without --sweep (default: the recipe's count)");
+  cmd->add_option("--seed", *seed, "Override of the recipe's seed");
+  cmd->add_option("--size", o->size, "Defect size: depth (max depth, um) or area (mm2)");
+  cmd->add_option("--link", *link,
+                  "logit (log-logistic POD, the handbook's default) or probit (log-normal)");
+  cmd->add_option("--confidence", o->fit.confidence, "Confidence of the a90 bound (0.95: a90/95)");
+  cmd->add_option("--bound", o->fit.bound,
+                  "lr_bootstrap (likelihood ratio, bootstrap-calibrated) or lr (chi-square)");
+  cmd->add_option("--bootstrap", o->fit.bootstrap_samples, "Bootstrap data sets (lr_bootstrap)");
+  cmd->add_option("--tiles", *tiles,
+                  "Scoring tiles SIZE[:STRIDE] or none; default: as the model was trained");
+  cmd->add_option("--threads", *threads, "Threads (default: all cores)");
+  cmd->callback([=] {
+    o->fit.link = metrics::ParsePodLink(*link);
+    if (*seed >= 0) o->seed = static_cast<uint64_t>(*seed);
+    if (*count > 0) o->count = *count;
+    o->model_name = std::filesystem::path(*model).filename().string();
+    const double threshold = learn::ModelThreshold(*model);
+    const pipeline::PodRunResult r =
+        pipeline::RunPod(*o, threshold, [&](const std::vector<std::string>& paths) {
+          std::vector<learn::Item> items;
+          for (const auto& p : paths) {
+            learn::Item it;
+            it.path = p;
+            it.name = std::filesystem::path(p).filename().string();
+            items.push_back(std::move(it));
+          }
+          return learn::ScoreImages(*model, items, *tiles, *threads);
+        });
+    std::printf("%lld sample(s) scored at threshold %.4f; %lld defect-free, %lld flagged\n",
+                static_cast<long long>(r.samples), r.threshold,
+                static_cast<long long>(r.defect_free), static_cast<long long>(r.false_calls));
+    for (const auto& t : r.types) {
+      const auto& f = t.fit;
+      std::printf("  %-14s %4lld points  %-14s a50 %.4g  a90 %.4g  a90/95 %.4g\n", t.type.c_str(),
+                  static_cast<long long>(f.points), metrics::PodStatusName(f.status), f.a50, f.a90,
+                  f.a90_95);
+    }
+    std::printf("wrote %s/pod.json and %s/report.html\n", o->output_dir.c_str(),
+                o->output_dir.c_str());
+    PrintWarnings(r.warnings);
   });
 }
 

@@ -397,6 +397,21 @@ std::vector<double> ScoreImages(const std::string& model_dir, const std::vector<
                         nullptr);
 }
 
+double ModelThreshold(const std::string& model_dir) {
+  const fs::path json_path = fs::path(model_dir) / "model.json";
+  std::error_code ec;
+  if (!fs::exists(json_path, ec)) {
+    throw Error("the folder holds no trained model (model.json and weights.pt)", model_dir,
+                "give a folder written by flawforge train (-o)");
+  }
+  const json meta = ReadJsonFile(json_path);
+  if (!meta.contains("threshold") || !meta["threshold"].is_number()) {
+    throw Error("model.json has no threshold", json_path.string(),
+                "the model folder was not written by flawforge train, or is damaged");
+  }
+  return meta["threshold"].get<double>();
+}
+
 std::vector<std::vector<float>> ExtractFeatures(const std::string& model_dir,
                                                 const std::vector<std::string>& image_paths,
                                                 int threads) {

@@ -201,6 +201,11 @@ EvaluateResult Evaluate(const EvaluateOptions& o);
 std::vector<double> ScoreImages(const std::string& model_dir, const std::vector<Item>& images,
                                 const std::string& tiles, int threads);
 
+// The operating threshold stored with the model in `model_dir` (chosen on
+// its validation set at training time). Throws flawforge::Error when the
+// folder holds no trained model.
+double ModelThreshold(const std::string& model_dir);
+
 // Parses "max_f1", "target_tpr:0.9", "target_fpr:0.05" or "fixed:0.5"; throws flawforge::Error.
 metrics::ThresholdRule ParseThresholdRule(const std::string& text);
 

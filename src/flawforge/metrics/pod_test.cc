@@ -95,10 +95,11 @@ TEST(Pod, A90_95CoversTheTrueA90) {
   }
   const double coverage = static_cast<double>(covered) / repeats;
   RecordProperty("coverage", std::to_string(coverage));
-  std::printf("a90/95 coverage of the true a90: lr_bootstrap %d of %d (%.1f %%, %d bounded), "
-              "lr %d of %d (%.1f %%)\n",
-              covered, repeats, 100.0 * coverage, bounded, covered_lr, repeats,
-              100.0 * covered_lr / repeats);
+  std::printf(
+      "a90/95 coverage of the true a90: lr_bootstrap %d of %d (%.1f %%, %d bounded), "
+      "lr %d of %d (%.1f %%)\n",
+      covered, repeats, 100.0 * coverage, bounded, covered_lr, repeats,
+      100.0 * covered_lr / repeats);
   EXPECT_GE(coverage, 0.93);
   EXPECT_LE(coverage, 0.99);
   EXPECT_GE(bounded, 190);
