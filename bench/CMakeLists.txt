@@ -72,3 +72,7 @@ target_link_libraries(diffusion_bench PRIVATE flawforge::learn)
 add_executable(sample_bench sample_bench.cc)
 ff_target_defaults(sample_bench)
 target_link_libraries(sample_bench PRIVATE flawforge::lib)
+
+add_executable(pod_bench pod_bench.cc)
+ff_target_defaults(pod_bench)
+target_link_libraries(pod_bench PRIVATE flawforge::lib)
