@@ -190,8 +190,8 @@ TEST(Pod, WeakEvidenceLeavesA90_95UnboundedAndSaysSo) {
 }
 
 TEST(Pod, NonPositiveSizeIsAnError) {
-  std::vector<HitMiss> data;
-  for (int i = 0; i < 20; ++i) data.push_back({static_cast<double>(i), i % 3 == 0});
+  std::vector<HitMiss> data(20);
+  for (int i = 0; i < 20; ++i) data[static_cast<size_t>(i)] = {static_cast<double>(i), i % 3 == 0};
   try {
     FitPod(data);
     FAIL() << "expected an error";

@@ -68,6 +68,7 @@ double SizeOf(const dataset::DefectRecord& d, const std::string& size) {
 
 std::vector<double> PodSweep::Values() const {
   std::vector<double> v;
+  v.reserve(static_cast<size_t>(std::max(count, 0)));
   for (int i = 0; i < count; ++i) {
     v.push_back(count == 1 ? start : start + (stop - start) * i / (count - 1));
   }
@@ -197,6 +198,7 @@ PodRunResult RunPod(const PodRunOptions& o, double threshold, const PodScorer& s
   }
   result.samples = static_cast<int64_t>(made.size());
   std::vector<std::string> paths;
+  paths.reserve(made.size());
   for (const auto& m : made) paths.push_back(m.path);
   const std::vector<double> scores = score(paths);
   FF_CHECK(scores.size() == made.size());
