@@ -24,6 +24,7 @@ ff_module(routes_surface   routes/surface   DEPS photo)
 ff_module(routes_baselines routes/baselines DEPS photo)
 ff_module(routes_optical   routes/optical   DEPS ps dataset)
 ff_module(pipeline         pipeline         DEPS dataset report ps)
+ff_module(design           design           DEPS pipeline)
 ff_module(fit              fit              DEPS pipeline routes_surface render)
 ff_module(review           review           DEPS pipeline EXTERNAL PkgConfig::HTTPLIB)
 # cluster/ is the only module that includes <mpi.h>: it compiles with MPI's

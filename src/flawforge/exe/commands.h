@@ -27,6 +27,7 @@ void AddMetricsCommand(CLI::App& app);
 void AddFitTexturesCommand(CLI::App& app);
 void AddTextureMaterialCommand(CLI::App& app);
 void AddCompareOpticsCommand(CLI::App& app);
+void AddDesignOpticsCommand(CLI::App& app);
 void AddFitBrdfCommand(CLI::App& app);
 void AddFitMaterialCommand(CLI::App& app);
 void AddFitDefectsCommand(CLI::App& app);

@@ -44,6 +44,7 @@ int main(int argc, char** argv) {
   flawforge::exe::AddFitTexturesCommand(app);
   flawforge::exe::AddTextureMaterialCommand(app);
   flawforge::exe::AddCompareOpticsCommand(app);
+  flawforge::exe::AddDesignOpticsCommand(app);
   flawforge::exe::AddFitBrdfCommand(app);
   flawforge::exe::AddFitMaterialCommand(app);
   flawforge::exe::AddFitDefectsCommand(app);

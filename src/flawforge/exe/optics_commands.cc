@@ -6,10 +6,13 @@
 //       a material file from a folder of PBR maps (fit/texture_folder.h)
 //   flawforge compare-optics SCENE.yaml --photo IMG --brdf M.yaml --textures T -o DIR
 //       BRDF only / texture only / both against a photo (fit/compare_optics.h)
+//   flawforge design-optics SCENE.yaml --space SPACE.yaml -o DIR
+//       the rig that shows the scene's defects best (design/optics_design.h)
 #include <cstdio>
 #include <memory>
 #include <string>
 
+#include "flawforge/design/optics_design.h"
 #include "flawforge/exe/commands.h"
 #include "flawforge/fit/compare_optics.h"
 #include "flawforge/fit/texture_fit.h"
@@ -111,6 +114,32 @@ void AddCompareOpticsCommand(CLI::App& app) {
       std::printf("%-8s SSIM %.4f  L1 %.5f\n", v.name.c_str(), v.mean_ssim, v.mean_l1);
     }
     std::printf("best: %s; wrote %s/compare.html\n", r.best.c_str(), req->output_dir.c_str());
+  });
+}
+
+void AddDesignOpticsCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand("design-optics",
+                                 "Sweep or optimise a rig's lights, camera and sensor for the "
+                                 "visibility of a scene's defects");
+  auto opts = std::make_shared<design::DesignOpticsOptions>();
+  cmd->add_option("scene", opts->scene_path, "Scene recipe (its rig is the baseline)")->required();
+  cmd->add_option("--space", opts->space_path, "Design space: the parameters to vary (YAML)")
+      ->required();
+  cmd->add_option("-o,--output", opts->output_dir, "Output folder (new or empty)")->required();
+  cmd->add_option("--threads", opts->threads, "Worker threads (0: all cores)");
+  cmd->callback([opts] {
+    const design::DesignOpticsResult r = design::RunDesignOptics(*opts);
+    const design::RigScore& best = r.rows[r.best].score;
+    const design::RigScore& base = r.rows[0].score;
+    std::printf(
+        "%zu rig(s) scored; best: rig %zu, mean CNR %.3g (baseline %.3g), %.0f %% visible "
+        "(baseline %.0f %%)\n",
+        r.rows.size() - 1, r.best, best.mean_cnr, base.mean_cnr, 100.0 * best.visible_fraction,
+        100.0 * base.visible_fraction);
+    std::printf("time: render %.1f s, processing %.1f s, scoring %.1f s\n", r.timings.render_s,
+                r.timings.processing_s, r.timings.scoring_s);
+    std::printf("wrote %s, %s, %s\n", r.designs_csv.c_str(), r.best_yaml.c_str(),
+                r.report_html.c_str());
   });
 }
 
