@@ -16,6 +16,7 @@ void CnrOptions::Check() const {
                   "use 1 <= min_ring_px <= max_ring_px");
   FF_CHECK_OPTION(min_ring_pixels >= 4, "min_ring_pixels", "use at least 4 (a plane is fitted)");
   FF_CHECK_OPTION(min_defect_pixels >= 1, "min_defect_pixels", "use at least 1");
+  FF_CHECK_OPTION(min_noise_variance >= 0.0, "min_noise_variance", "use 0 or more");
 }
 
 cv::Mat IntactRing(const cv::Mat& defect, const cv::Mat& allowed, const CnrOptions& options) {
@@ -70,7 +71,8 @@ double DefectCnr(const std::vector<cv::Mat>& channels, const cv::Mat& defect, co
       b(static_cast<Eigen::Index>(i)) = c.at<float>(r_pts[i]);
     }
     const Eigen::Vector3d plane = qr.solve(b);
-    noise += (a * plane - b).squaredNorm() / static_cast<double>(a.rows() - 3);
+    noise += std::max(options.min_noise_variance,
+                      (a * plane - b).squaredNorm() / static_cast<double>(a.rows() - 3));
     double s = 0.0;
     for (const cv::Point& p : d_pts) {
       const double r = c.at<float>(p) - (plane[0] + plane[1] * (p.x - cx) + plane[2] * (p.y - cy));

@@ -38,6 +38,9 @@ struct CnrOptions {
   // Fewest ring pixels, and fewest defect pixels, for a score.
   int min_ring_pixels = 20;
   int min_defect_pixels = 3;
+  // Floor of σ² per channel: a ring that quantisation left flat still has
+  // that much noise (the sensor's LSB² / 12 for raw captures; 0: none).
+  double min_noise_variance = 0.0;
   // Throws flawforge::Error naming the bad field.
   void Check() const;
 };

@@ -360,10 +360,22 @@ RigScore RigEvaluator::Evaluate(const render::SceneOptions& rig_scene, RigImages
     // (raw: one map per capture; otherwise one map).
     t0 = Clock::now();
     std::vector<std::vector<cv::Mat>> maps;
+    // Per map, the intact surface its rings may use.
+    std::vector<cv::Mat> allowed_of;
     cv::Mat allowed = view.intact;
     cv::Mat shown;
+    CnrOptions cnr = space.cnr;
     if (space.processing == "raw") {
-      for (const cv::Mat& d : digital) maps.push_back({Luminance(d)});
+      for (const cv::Mat& d : digital) {
+        maps.push_back({Luminance(d)});
+        // A clipped pixel says nothing of the noise: the rings leave them
+        // out, and a flat ring still has the quantisation's noise.
+        allowed_of.push_back(sensor.enabled ? allowed & (maps.back()[0] < 0.999f) : allowed);
+      }
+      if (sensor.enabled) {
+        const double lsb = 1.0 / (std::ldexp(1.0, sensor.bit_depth) - 1.0);
+        cnr.min_noise_variance = lsb * lsb / 12.0;
+      }
     } else {
       ps::Capture capture;
       capture.images = digital;
@@ -406,6 +418,7 @@ RigScore RigEvaluator::Evaluate(const render::SceneOptions& rig_scene, RigImages
         if (images && s == 0) shown = GreyRamp(maps.back()[0], solved.valid);
       }
     }
+    if (allowed_of.empty()) allowed_of.push_back(allowed);
     st.timings.processing_s += Seconds(t0);
 
     t0 = Clock::now();
@@ -415,15 +428,17 @@ RigScore RigEvaluator::Evaluate(const render::SceneOptions& rig_scene, RigImages
         ++score.unscored;
         continue;
       }
-      const cv::Mat ring = IntactRing(mask, allowed, space.cnr);
       DefectScore d;
       d.sample = s;
       d.defect = static_cast<int>(i);
       d.type = built.defects[i].type;
       d.depth_um = built.defects[i].max_depth_um;
       d.cnr = -1.0;
+      cv::Mat ring;
       for (size_t m = 0; m < maps.size(); ++m) {
-        const double c = DefectCnr(maps[m], mask, ring, space.cnr);
+        const cv::Mat& allowed_here = allowed_of[std::min(m, allowed_of.size() - 1)];
+        if (ring.empty() || allowed_of.size() > 1) ring = IntactRing(mask, allowed_here, cnr);
+        const double c = DefectCnr(maps[m], mask, ring, cnr);
         if (c > d.cnr) {
           d.cnr = c;
           if (space.processing == "raw") d.best_capture = static_cast<int>(m);
@@ -459,6 +474,7 @@ RigScore RigEvaluator::Evaluate(const render::SceneOptions& rig_scene, RigImages
     }
   }
   Summarise(space.cnr_threshold, &score);
+  ++st.timings.rigs_rendered;
   return score;
 }
 

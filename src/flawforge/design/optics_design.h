@@ -158,6 +158,8 @@ struct DesignTimings {
   double render_s = 0.0;
   double processing_s = 0.0;
   double scoring_s = 0.0;
+  // Rigs rendered (each over every sample).
+  int rigs_rendered = 0;
 };
 
 // Renders rigs of one scene over the space's samples, building each sample's

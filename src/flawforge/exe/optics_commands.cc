@@ -136,8 +136,9 @@ void AddDesignOpticsCommand(CLI::App& app) {
         "(baseline %.0f %%)\n",
         r.rows.size() - 1, r.best, best.mean_cnr, base.mean_cnr, 100.0 * best.visible_fraction,
         100.0 * base.visible_fraction);
-    std::printf("time: render %.1f s, processing %.1f s, scoring %.1f s\n", r.timings.render_s,
-                r.timings.processing_s, r.timings.scoring_s);
+    std::printf("%d rig(s) rendered; time: render %.2f s, processing %.2f s, scoring %.2f s\n",
+                r.timings.rigs_rendered, r.timings.render_s, r.timings.processing_s,
+                r.timings.scoring_s);
     std::printf("wrote %s, %s, %s\n", r.designs_csv.c_str(), r.best_yaml.c_str(),
                 r.report_html.c_str());
   });
