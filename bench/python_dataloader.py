@@ -35,7 +35,7 @@ class PngFolder(torch.utils.data.Dataset):
 
     def __getitem__(self, k):
         with Image.open(self.files[k]) as im:
-            a = np.asarray(im.convert("RGB"))
+            a = np.array(im.convert("RGB"))
         return torch.from_numpy(a).permute(2, 0, 1).float().div_(255.0)
 
 

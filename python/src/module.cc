@@ -238,15 +238,16 @@ class PyRecipe {
     return out;
   }
 
-  py::dict Sample(int64_t index) const {
+  py::dict Sample(int64_t index, bool linear) const {
     CheckIndex(index);
     dataset::Sample sample;
     dataset::SampleRecord record;
     cv::Mat written, union_mask;
     {
       py::gil_scoped_release release;
-      // As generate: one thread per sample, OpenCV's pool left out.
-      cv::setNumThreads(1);
+      // As generate: one thread per sample, OpenCV's pool left out (set
+      // once: setting it again rebuilds OpenCV's pool, about 8 ms a call).
+      if (cv::getNumThreads() != 1) cv::setNumThreads(1);
       sample = plan_->generator->Generate(index);
       FF_CHECK_MSG(sample.index == index, "generator returned the wrong index");
       record = pipeline::DescribeSample(*plan_, sample);
@@ -256,7 +257,7 @@ class PyRecipe {
     py::dict d;
     d["index"] = index;
     d["image"] = ImageToPython(written);
-    d["linear"] = ImageToPython(sample.image);
+    if (linear) d["linear"] = ImageToPython(sample.image);
     d["mask"] = Share(union_mask);
     py::list masks;
     for (const cv::Mat& m : sample.masks) masks.append(Share(m));
@@ -574,7 +575,7 @@ PYBIND11_MODULE(_core, m) {
       .def("validate", &PyRecipe::Validate)
       .def("split_of", &PyRecipe::SplitOf, py::arg("index"))
       .def("indices", &PyRecipe::Indices, py::arg("split") = py::none())
-      .def("sample", &PyRecipe::Sample, py::arg("index"))
+      .def("sample", &PyRecipe::Sample, py::arg("index"), py::kw_only(), py::arg("linear") = false)
       .def("generate", &PyRecipe::Generate, py::arg("out_dir"), py::kw_only(),
            py::arg("count") = py::none(), py::arg("seed") = py::none(), py::arg("threads") = 0,
            py::arg("shard") = std::pair<int, int>(0, 1), py::arg("resume") = false,

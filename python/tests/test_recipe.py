@@ -31,11 +31,12 @@ def test_overrides_and_a_recipe_file(tmp_path, surface_recipe_text):
 
 def test_sample_is_deterministic_and_consistent(surface_recipe_text):
     r = flawforge.Recipe(surface_recipe_text)
-    a, b = r.sample(2), r.sample(2)
+    a, b = r.sample(2, linear=True), r.sample(2)
     assert np.array_equal(a["image"], b["image"])
     assert a["record"] == b["record"]
     assert a["image"].shape == (96, 128, 3) and a["image"].dtype == np.uint8
     assert a["linear"].dtype == np.float32 and a["linear"].shape == (96, 128, 3)
+    assert "linear" not in b
     assert a["split"] == r.split_of(2)
     # One mask per defect record; the union mask is their union.
     assert len(a["masks"]) == len(a["record"]["defects"])
