@@ -160,14 +160,20 @@ TEST(Cli, KillNineThenResume) {
   const pid_t pid =
       Spawn({"generate", recipe, "-o", (dir / "out").string(), "--count", "30", "--threads", "2"},
             dir.path());
-  for (int i = 0; i < 2000; ++i) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  // Killed once four images are on disk: with two workers at least two
+  // samples are committed then. (Counting files, not opening the journal:
+  // an open waits out the writer's lock, up to SQLite's busy timeout, and
+  // on a loaded machine the run could finish meanwhile.)
+  const fs::path images = dir / "out" / "samples" / "00000";
+  for (int i = 0; i < 4000; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
     std::error_code ec;
-    if (!fs::exists(dataset::JournalPath(dir / "out"), ec)) continue;
-    try {
-      if (dataset::Journal::Open(dir / "out")->Committed().size() >= 3) break;
-    } catch (const Error&) {
+    int written = 0;
+    for (auto it = fs::directory_iterator(images, ec); !ec && it != fs::end(it); it.increment(ec)) {
+      const std::string name = it->path().filename().string();
+      if (name.size() > 10 && name.compare(name.size() - 10, 10, "_image.png") == 0) ++written;
     }
+    if (written >= 4) break;
   }
   kill(pid, SIGKILL);
   int status = 0;
