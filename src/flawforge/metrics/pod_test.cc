@@ -179,14 +179,14 @@ TEST(Pod, WeakEvidenceLeavesA90_95UnboundedAndSaysSo) {
   for (int i = 1; i <= 24; ++i) data.push_back({static_cast<double>(i), (i % 2 == 0) != (i > 20)});
   data.push_back({30.0, true});
   const PodFit fit = FitPod(data);
-  if (fit.ok()) {
-    EXPECT_FALSE(fit.a90_bounded);
-    EXPECT_TRUE(std::isnan(fit.a90_95));
-    EXPECT_NE(fit.message.find("not bounded"), std::string::npos) << fit.message;
-    EXPECT_TRUE(ToJson(fit)["a90_95"].is_null());
-  } else {
-    EXPECT_EQ(fit.status, PodStatus::kDecreasing);
-  }
+  // This data set fits an increasing curve (the last hits outweigh the
+  // alternation), whose a90 the evidence cannot bound.
+  ASSERT_TRUE(fit.ok()) << fit.message;
+  EXPECT_GT(fit.sigma, 0.0);
+  EXPECT_FALSE(fit.a90_bounded);
+  EXPECT_TRUE(std::isnan(fit.a90_95));
+  EXPECT_NE(fit.message.find("not bounded"), std::string::npos) << fit.message;
+  EXPECT_TRUE(ToJson(fit)["a90_95"].is_null());
 }
 
 TEST(Pod, NonPositiveSizeIsAnError) {
