@@ -90,6 +90,23 @@ std::vector<std::string> Generate(const std::string& recipe, const fs::path& out
   return {"generate", recipe, "-o", out.string(), "--threads", threads};
 }
 
+// Samples committed in `out`'s journal once there are at least `n`, or what
+// there are after 120 s.
+size_t WaitForCommitted(const fs::path& out, size_t n) {
+  size_t committed = 0;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  while (committed < n && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    std::error_code ec;
+    if (!fs::exists(dataset::JournalPath(out), ec)) continue;
+    try {
+      committed = dataset::Journal::Open(out)->Committed().size();
+    } catch (const Error&) {
+    }
+  }
+  return committed;
+}
+
 TEST(MpiGenerate, ThreeRanksWriteTheBytesOfOneProcess) {
   ScratchDir dir;
   const std::string recipe = WriteRecipe(dir, 128, 30);
@@ -135,17 +152,7 @@ TEST(MpiGenerate, KilledJobResumesUnderAnyRankCount) {
   for (const int resume_ranks : {2, 0}) {
     const fs::path out = dir / ("out" + std::to_string(resume_ranks));
     const pid_t pid = SpawnMpi(3, Generate(recipe, out, "1"), dir.path());
-    size_t committed = 0;
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
-    while (committed < 4 && std::chrono::steady_clock::now() < deadline) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
-      std::error_code ec;
-      if (!fs::exists(dataset::JournalPath(out), ec)) continue;
-      try {
-        committed = dataset::Journal::Open(out)->Committed().size();
-      } catch (const Error&) {
-      }
-    }
+    const size_t committed = WaitForCommitted(out, 4);
     kill(-pid, SIGKILL);
     ASSERT_EQ(testing::WaitForExitWithin(pid, 30), 128 + SIGKILL);
     // The ranks are in mpirun's group and were killed with it; give the
@@ -175,17 +182,7 @@ TEST(MpiGenerate, RanksStopWhenMpirunIsKilled) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const fs::path out = dir / "out";
   const pid_t pid = SpawnMpi(3, Generate(recipe, out, "1"), dir.path());
-  size_t committed = 0;
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
-  while (committed < 2 && std::chrono::steady_clock::now() < deadline) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    std::error_code ec;
-    if (!fs::exists(dataset::JournalPath(out), ec)) continue;
-    try {
-      committed = dataset::Journal::Open(out)->Committed().size();
-    } catch (const Error&) {
-    }
-  }
+  const size_t committed = WaitForCommitted(out, 2);
   kill(pid, SIGKILL);
   ASSERT_EQ(testing::WaitForExitWithin(pid, 30), 128 + SIGKILL);
   ASSERT_GE(committed, 2U) << "no samples committed within 120 s";

@@ -7,6 +7,7 @@
 
 #include "flawforge/util/error.h"
 #include "flawforge/util/rng.h"
+#include "flawforge/util/strings.h"
 
 namespace flawforge::metrics {
 namespace {
@@ -217,12 +218,6 @@ PodFit Flagged(PodFit fit, PodStatus status, std::string message) {
   fit.status = status;
   fit.message = std::move(message);
   return fit;
-}
-
-std::string Fmt(const char* format, double a, double b) {
-  char buf[256];
-  std::snprintf(buf, sizeof(buf), format, a, b);
-  return buf;
 }
 
 bool Separated(const Points& p) {

@@ -19,6 +19,7 @@
 #include "flawforge/report/report.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
+#include "flawforge/util/strings.h"
 #include "flawforge/version.h"
 
 namespace flawforge::pipeline {
@@ -29,15 +30,6 @@ using dataset::SampleRecord;
 using report::HtmlEscape;
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-template <typename... Args>
-std::string Fmt(const char* format, Args... args) {
-  const int n = std::snprintf(nullptr, 0, format, args...);
-  std::string out(static_cast<size_t>(std::max(n, 0)) + 1, '\0');
-  std::snprintf(out.data(), out.size(), format, args...);
-  out.pop_back();
-  return out;
-}
 
 std::string Lower(std::string s) {
   std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });

@@ -8,18 +8,10 @@
 
 #include "flawforge/report/report.h"
 #include "flawforge/util/error.h"
+#include "flawforge/util/strings.h"
 
 namespace flawforge::report {
 namespace {
-
-template <typename... Args>
-std::string Fmt(const char* format, Args... args) {
-  const int n = std::snprintf(nullptr, 0, format, args...);
-  std::string out(static_cast<size_t>(std::max(n, 0)) + 1, '\0');
-  std::snprintf(out.data(), out.size(), format, args...);
-  out.pop_back();
-  return out;
-}
 
 // The value as binned: itself or its log10; NaN when it is left out.
 double Binned(double v, bool log_x) {

@@ -7,19 +7,11 @@
 
 #include "flawforge/report/report.h"
 #include "flawforge/util/file.h"
+#include "flawforge/util/strings.h"
 #include "flawforge/version.h"
 
 namespace flawforge::report {
 namespace {
-
-template <typename... Args>
-std::string Fmt(const char* format, Args... args) {
-  const int n = std::snprintf(nullptr, 0, format, args...);
-  std::string out(static_cast<size_t>(std::max(n, 0)) + 1, '\0');
-  std::snprintf(out.data(), out.size(), format, args...);
-  out.pop_back();
-  return out;
-}
 
 std::string Value(double v) { return std::isfinite(v) ? Fmt("%.4g", v) : "—"; }
 

@@ -10,6 +10,7 @@
 #include "flawforge/image/io.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
+#include "flawforge/util/strings.h"
 #include "flawforge/version.h"
 
 namespace flawforge::report {
@@ -72,15 +73,6 @@ std::string Base64Text(const std::string& data) {
 }
 
 // printf into a std::string.
-template <typename... Args>
-std::string Fmt(const char* format, Args... args) {
-  const int n = std::snprintf(nullptr, 0, format, args...);
-  std::string out(static_cast<size_t>(std::max(n, 0)) + 1, '\0');
-  std::snprintf(out.data(), out.size(), format, args...);
-  out.pop_back();
-  return out;
-}
-
 std::string Percent(double v) { return std::isfinite(v) ? Fmt("%.1f %%", 100.0 * v) : "—"; }
 std::string Number(double v, int digits = 3) {
   return std::isfinite(v) ? Fmt("%.*f", digits, v) : "—";
