@@ -95,7 +95,27 @@ class Reader {
 
 enum Kind : char { kMesh = 0, kUserError = 1, kOtherError = 2 };
 
+}  // namespace
+}  // namespace flawforge::geometry
+
+// Present only in a sanitizer build (weak: null otherwise). The name is the
+// sanitizer runtime's, so it is reserved by design.
+// NOLINTNEXTLINE(bugprone-reserved-identifier)
+extern "C" void __sanitizer_set_death_callback(void (*callback)()) __attribute__((weak));
+
+namespace flawforge::geometry {
+namespace {
+
+// A crash in the child is the parent's to report: the handlers the child
+// inherited (a fuzzer's crash handler, a sanitizer's death callback) would
+// report it as the parent's own and write its input out as a finding.
+void DieQuietlyOnCrash() {
+  for (const int sig : {SIGSEGV, SIGBUS, SIGILL, SIGFPE, SIGABRT}) std::signal(sig, SIG_DFL);
+  if (__sanitizer_set_death_callback != nullptr) __sanitizer_set_death_callback(nullptr);
+}
+
 [[noreturn]] void RunChild(int fd, const std::function<TriangleMesh()>& read) {
+  DieQuietlyOnCrash();
   CaptureLogInThisProcess();
   std::string out;
   try {

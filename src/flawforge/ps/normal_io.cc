@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "flawforge/image/io.h"
+#include "flawforge/ps/mat_check.h"
 #include "flawforge/util/error.h"
 
 namespace flawforge::ps {
@@ -109,6 +110,8 @@ cv::Mat ReadNormalsMat(const std::string& path) {
   if (!std::filesystem::is_regular_file(path, ec)) {
     throw Error("normal file does not exist", path, "check the --gt path");
   }
+  // Before matio sees the file: it allocates whatever sizes the file claims.
+  CheckMatFile(path);
   MatioComplaints complaints;
   MatFile file(Mat_Open(path.c_str(), MAT_ACC_RDONLY));
   if (!file) {

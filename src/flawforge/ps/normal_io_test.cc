@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <matio.h>
 
+#include <cstring>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -18,8 +19,9 @@ using flawforge::testing::ScratchDir;
 
 // Writes an H x W x 3 double array named `name` to a compressed MAT v5 file.
 void WriteMat(const std::string& path, const std::string& name, const cv::Mat& normal,
-              bool three_d = true) {
-  mat_t* mat = Mat_CreateVer(path.c_str(), nullptr, MAT_FT_MAT5);
+              bool three_d = true, mat_ft format = MAT_FT_MAT5,
+              matio_compression compression = MAT_COMPRESSION_ZLIB) {
+  mat_t* mat = Mat_CreateVer(path.c_str(), nullptr, format);
   ASSERT_NE(mat, nullptr);
   const int h = normal.rows, w = normal.cols;
   std::vector<double> data(static_cast<size_t>(h) * w * 3);
@@ -36,7 +38,7 @@ void WriteMat(const std::string& path, const std::string& name, const cv::Mat& n
   matvar_t* var = Mat_VarCreate(name.c_str(), MAT_C_DOUBLE, MAT_T_DOUBLE, three_d ? 3 : 2, dims,
                                 data.data(), 0);
   ASSERT_NE(var, nullptr);
-  ASSERT_EQ(Mat_VarWrite(mat, var, MAT_COMPRESSION_ZLIB), 0);
+  ASSERT_EQ(Mat_VarWrite(mat, var, compression), 0);
   Mat_VarFree(var);
   Mat_Close(mat);
 }
@@ -117,6 +119,60 @@ TEST(NormalIo, MatV5CompressedRoundTrip) {
   EXPECT_THROW(ReadNormals((dir / "junk.mat").string()), Error);
   EXPECT_THROW(ReadNormals((dir / "missing.mat").string()), Error);
   EXPECT_THROW(ReadNormals((dir / "n.bmp").string()), Error);
+}
+
+TEST(NormalIo, MatUncompressedAndV73RoundTrip) {
+  ScratchDir dir;
+  cv::Mat mask;
+  const cv::Mat n = Sphere(&mask);
+  WriteMat((dir / "plain.mat").string(), "Normal_gt", n, true, MAT_FT_MAT5, MAT_COMPRESSION_NONE);
+  EXPECT_LT(cv::norm(ReadNormals((dir / "plain.mat").string()), n, cv::NORM_INF), 1e-6);
+  WriteMat((dir / "v73.mat").string(), "Normal_gt", n, true, MAT_FT_MAT73);
+  EXPECT_LT(cv::norm(ReadNormals((dir / "v73.mat").string()), n, cv::NORM_INF), 1e-6);
+}
+
+// A size the file cannot back is refused before matio allocates it (matio
+// would malloc what the file claims: tests/fuzz found 2.8 GB from 200 bytes).
+TEST(NormalIo, MatSizesTheFileCannotHoldAreRefused) {
+  ScratchDir dir;
+  cv::Mat mask;
+  const cv::Mat n = Sphere(&mask);
+  WriteMat((dir / "plain.mat").string(), "Normal_gt", n, true, MAT_FT_MAT5, MAT_COMPRESSION_NONE);
+  const std::string mat = ReadFile(dir / "plain.mat");
+  // Layout: header (128), miMATRIX tag (8), flags (16), dimensions tag at
+  // 152 with H, W, 3 at 160, then the name's tag at 176 (9 bytes: not small).
+  ASSERT_EQ(mat[152], 5);  // miINT32
+  ASSERT_EQ(mat[176], 1);  // miINT8
+  const auto put = [](std::string s, size_t at, uint32_t v) {
+    std::memcpy(&s[at], &v, 4);
+    return s;
+  };
+  const std::pair<const char*, std::string> cases[] = {
+      {"dims.mat", put(mat, 160, 0x7fffffffu)},      // 2^31 rows
+      {"name.mat", put(mat, 180, 0xa0000000u)},      // a 2.7 GB name
+      {"outer.mat", put(mat, 132, 0xf0000000u)},     // a 4 GB variable
+      {"cut.mat", mat.substr(0, mat.size() - 100)},  // its last bytes lost
+  };
+  for (const auto& [name, bytes] : cases) {
+    WriteFileAtomic(dir / name, bytes);
+    try {
+      const cv::Mat m = ReadNormals((dir / name).string());
+      ADD_FAILURE() << name << " read as " << m.rows << " x " << m.cols;
+    } catch (const Error& e) {
+      EXPECT_NE(e.what_text().find("damaged or cut short"), std::string::npos) << e.Format();
+      EXPECT_NE(e.where().find(name), std::string::npos) << e.Format();
+    }
+  }
+  // A MAT v4 file (no endian mark) cannot hold H x W x 3 and is refused as such.
+  std::string v4 = mat;
+  v4[126] = 'x';
+  WriteFileAtomic(dir / "v4.mat", v4);
+  try {
+    ReadNormals((dir / "v4.mat").string());
+    ADD_FAILURE() << "v4.mat read";
+  } catch (const Error& e) {
+    EXPECT_NE(e.what_text().find("v4"), std::string::npos) << e.Format();
+  }
 }
 
 TEST(NormalIo, AngularErrorOfAKnownRotation) {
