@@ -40,7 +40,7 @@ optical:
   # A machined metal finish. Lambertian photometric stereo is biased on glossy
   # metal; `ps: {solver: material}` below fits this material's own BSDF instead
   # (rendered with `flawforge render` and solved with `ps --gt`, with the sensor
-  # noise below, this view gives a mean normal error of 0.67° (median 0.13°) with
+  # noise below, this view gives a mean normal error of 0.44° (median 0.13°) with
   # the material solver, 36° lambertian and 46° robust).
   material: {type: principled, base_color: [0.78, 0.77, 0.75], metallic: 1.0, roughness: 0.35}
   # Telecentric, looking along +y at the pressure side (the blade's -y face),

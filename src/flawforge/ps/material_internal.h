@@ -30,6 +30,8 @@ constexpr float kFineStepDeg = 1.0f;
 constexpr int kFineRadius = 3;
 // Local maxima of the coarse scores searched on the fine grid.
 constexpr int kPeaks = 4;
+// Peaks scoring within this fraction of the best are all refined (FitPixel).
+constexpr float kPeakTie = 0.02f;
 // Forward-difference step of the refinement's derivatives, radians.
 constexpr float kDiffStep = 1e-3f;
 // The refinement stops when the normal moves less than this, radians.
@@ -205,6 +207,14 @@ constexpr double kWarmRatio = 1.5;
 // ... and only from a neighbour whose observations (square roots) are this
 // similar in direction (cosine): noise leaves 0.9998, a changing normal less.
 constexpr double kWarmSimilarity = 0.999;
+// Every kWarmRecheck-th pixel of a warm chain also gets the full lookup; when
+// that fits better by kWarmRecheckBetter and its normal differs (cosine
+// below kWarmSameNormal: 2 degrees), the chain was in a wrong basin: the
+// lookup's fit is kept and the chain's pixels are solved again with the
+// lookup, backwards, until one agrees with what the chain gave it.
+constexpr int kWarmRecheck = 16;
+constexpr double kWarmRecheckBetter = 0.8;
+constexpr double kWarmSameNormal = 0.99939;
 
 // RMS misfit of `fit` in the square-root space, relative to the mean square
 // root of the kept observations.

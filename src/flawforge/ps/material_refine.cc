@@ -134,19 +134,29 @@ PixelFit FitPixel(const Context& ctx, const Vec3f& v, const float* y, const bool
   CoarseScores(ctx.coarse, y, keep, all_kept, m, corr);
   int peaks[kPeaks];
   const int num_peaks = CoarsePeaks(ctx.coarse, corr, corr + ctx.coarse.cells, peaks);
-  PixelFit fit;
-  int best = -1;
-  float best_score = -std::numeric_limits<float>::infinity();
+  // Each peak's best fine normal, and its score.
+  int fine[kPeaks];
+  float scores[kPeaks];
+  float top = -std::numeric_limits<float>::infinity();
   for (int p = 0; p < num_peaks; ++p) {
-    float score = 0.0f;
-    const int kf = BestFineNear(ctx, peaks[p], y, keep, all_kept, &score);
-    if (kf >= 0 && score > best_score) best_score = score, best = kf;
+    fine[p] = BestFineNear(ctx, peaks[p], y, keep, all_kept, &scores[p]);
+    if (fine[p] >= 0) top = std::max(top, scores[p]);
   }
-  if (best < 0) return fit;
-  fit.normal = ctx.fine.normals[best];
-  // The tables assume their own view; the refinement uses this pixel's.
-  Refine(*ctx.model, v, y, keep, m, ctx.options->material_iterations, &fit);
-  return fit;
+  // Those that score within kPeakTie of the best are refined and the fit
+  // with the least cost is kept: the score alone can pick the wrong one of
+  // two near-equal peaks (seen on a metal blade's intact surface under a
+  // ring at 60 degrees: 1.2340 against 1.2336, the first refining 35 degrees
+  // off with 9 times the cost).
+  PixelFit best;
+  for (int p = 0; p < num_peaks; ++p) {
+    if (fine[p] < 0 || scores[p] < top - kPeakTie * std::abs(top)) continue;
+    PixelFit fit;
+    fit.normal = ctx.fine.normals[fine[p]];
+    // The tables assume their own view; the refinement uses this pixel's.
+    Refine(*ctx.model, v, y, keep, m, ctx.options->material_iterations, &fit);
+    if (fit.ok && (!best.ok || fit.cost < best.cost)) best = fit;
+  }
+  return best;
 }
 
 PixelFit RefineFrom(const Context& ctx, const Vec3f& v, const float* y, const bool* keep,

@@ -55,15 +55,11 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
   float y[kMaxLights], sqrt_y[kMaxLights], pred[kMaxLights];
   bool keep[kMaxLights];
   Rgb rgb[kMaxLights];
-  // The last pixel of this row that was solved, if it was the one just left.
-  bool prev_ok = false;
-  Vec3f prev_normal = Vec3f::UnitZ();
-  double prev_rel = 0.0;
-  float prev_sqrt_y[kMaxLights] = {};
-  for (int x = 0; x < w; ++x) {
-    const bool have_prev = prev_ok;
-    prev_ok = false;
-    if (mask != nullptr && mask[x] == 0) continue;
+  Vec3f view = Vec3f::UnitZ();
+  // Reads pixel x's observations into y, sqrt_y (all kept) and its view;
+  // false where it has none to solve (masked out, no signal, no view).
+  const auto load = [&](int x) {
+    if (mask != nullptr && mask[x] == 0) return false;
     float ymax = 0.0f;
     for (int i = 0; i < m; ++i) {
       const float* lc = &ctx.luma_coeff[static_cast<size_t>(i) * nc];
@@ -74,37 +70,29 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
       ymax = std::max(ymax, v);
       keep[i] = true;
     }
-    if (!(ymax > ctx.signal_floor)) continue;
-    Vec3f view = Vec3f::UnitZ();
+    if (!(ymax > ctx.signal_floor)) return false;
+    view = Vec3f::UnitZ();
     if (views != nullptr) {
       view = Vec3f(views[x][0], views[x][1], views[x][2]);
       const float len = view.norm();
-      if (!(len > 0.0f)) continue;
+      if (!(len > 0.0f)) return false;
       view /= len;
     }
+    return true;
+  };
+  // The fit of the loaded pixel: refined from *start when that fits within
+  // `accept` (then *warm is set), else the full lookup; then cast shadows.
+  // Returns the fit, `keep` and `kept` its observations.
+  int kept = m;
+  const auto fit_pixel = [&](const Vec3f* start, double accept, bool* warm) {
     PixelFit fit;
-    bool warm = false;
-    // Only from a neighbour that looks like this pixel: where the appearance
-    // changes fast (a steep edge, a highlight's rim) a neighbour's basin can
-    // be the wrong one, and a wrong start accepted there runs along the row.
-    bool similar = false;
-    if (have_prev && prev_rel <= kWarmNeighbourFit && opt.material_warm_start) {
-      double dot = 0.0, aa = 0.0, bb = 0.0;
-      for (int i = 0; i < m; ++i) {
-        dot += static_cast<double>(sqrt_y[i]) * prev_sqrt_y[i];
-        aa += static_cast<double>(sqrt_y[i]) * sqrt_y[i];
-        bb += static_cast<double>(prev_sqrt_y[i]) * prev_sqrt_y[i];
-      }
-      similar = dot >= kWarmSimilarity * std::sqrt(aa * bb);
+    *warm = false;
+    if (start != nullptr) {
+      fit = RefineFrom(ctx, view, sqrt_y, keep, *start);
+      *warm = fit.ok && RelativeResidual(fit, sqrt_y, keep, m) <= accept;
     }
-    std::copy(sqrt_y, sqrt_y + m, prev_sqrt_y);
-    if (similar) {
-      fit = RefineFrom(ctx, view, sqrt_y, keep, prev_normal);
-      const double rel = RelativeResidual(fit, sqrt_y, keep, m);
-      warm = fit.ok && rel <= std::max(kWarmAccept, kWarmRatio * prev_rel);
-    }
-    if (!warm) fit = FitPixel(ctx, view, sqrt_y, keep, true, corr.data());
-    int kept = m;
+    if (!*warm) fit = FitPixel(ctx, view, sqrt_y, keep, true, corr.data());
+    kept = m;
     if (fit.ok && opt.material_shadow_ratio > 0.0) {
       const float ratio = static_cast<float>(opt.material_shadow_ratio);
       double rel = RelativeResidual(fit, sqrt_y, keep, m);
@@ -165,8 +153,10 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
         kept = best_kept;
       }
     }
-    if (!fit.ok) continue;
-
+    return fit;
+  };
+  // Writes the loaded pixel's outputs from `fit` (ok), with its kept observations.
+  const auto write = [&](int x, const PixelFit& fit) {
     // Per-channel scale given the normal, and the residual over the kept observations.
     if (ac == 3) {
       ctx.model->Predict(fit.normal, view, pred, rgb);
@@ -197,14 +187,90 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
         albedo[c] = pp > 0.0 ? static_cast<float>(ip / pp) : 0.0f;
       }
     }
-    prev_ok = true;
-    prev_normal = fit.normal;
-    prev_rel = RelativeResidual(fit, sqrt_y, keep, m);
     for (int k = 0; k < 3; ++k) out_n[3 * x + k] = fit.normal[k];
     for (int c = 0; c < ac; ++c) out_a[ac * x + c] = albedo[c];
     out_res[x] = residual;
     out_conf[x] = std::max(0.0f, 1.0f - residual);
     out_valid[x] = 255;
+  };
+
+  // The last pixel of this row that was solved, if it was the one just left.
+  bool prev_ok = false;
+  Vec3f prev_normal = Vec3f::UnitZ();
+  double prev_rel = 0.0;
+  float prev_sqrt_y[kMaxLights] = {};
+  // Pixels solved warm in a row since the last full lookup.
+  int chain = 0;
+  for (int x = 0; x < w; ++x) {
+    const bool have_prev = prev_ok;
+    prev_ok = false;
+    if (!load(x)) {
+      chain = 0;
+      continue;
+    }
+    // Only from a neighbour that looks like this pixel: where the appearance
+    // changes fast (a steep edge, a highlight's rim) a neighbour's basin can
+    // be the wrong one, and a wrong start accepted there runs along the row.
+    bool similar = false;
+    if (have_prev && prev_rel <= kWarmNeighbourFit && opt.material_warm_start) {
+      double dot = 0.0, aa = 0.0, bb = 0.0;
+      for (int i = 0; i < m; ++i) {
+        dot += static_cast<double>(sqrt_y[i]) * prev_sqrt_y[i];
+        aa += static_cast<double>(sqrt_y[i]) * sqrt_y[i];
+        bb += static_cast<double>(prev_sqrt_y[i]) * prev_sqrt_y[i];
+      }
+      similar = dot >= kWarmSimilarity * std::sqrt(aa * bb);
+    }
+    std::copy(sqrt_y, sqrt_y + m, prev_sqrt_y);
+    bool warm = false;
+    PixelFit fit = fit_pixel(similar ? &prev_normal : nullptr,
+                             std::max(kWarmAccept, kWarmRatio * prev_rel), &warm);
+    if (!fit.ok) {
+      chain = 0;
+      continue;
+    }
+    double rel = RelativeResidual(fit, sqrt_y, keep, m);
+    chain = warm ? chain + 1 : 0;
+    bool redo_chain = false;
+    if (chain >= kWarmRecheck) {
+      // A warm chain can sit in a wrong basin that fits almost as well as the
+      // right one (seen: 35 degrees off along a row right of a dent on
+      // metal): every kWarmRecheck pixels the full lookup checks it.
+      bool warm_keep[kMaxLights];
+      std::copy(keep, keep + m, warm_keep);
+      const int warm_kept = kept;
+      std::fill(keep, keep + m, true);
+      bool unused = false;
+      const PixelFit cold = fit_pixel(nullptr, 0.0, &unused);
+      const double cold_rel = cold.ok ? RelativeResidual(cold, sqrt_y, keep, m) : 0.0;
+      if (cold.ok && cold_rel < kWarmRecheckBetter * rel &&
+          cold.normal.dot(fit.normal) < kWarmSameNormal) {
+        fit = cold;
+        rel = cold_rel;
+        redo_chain = true;
+      } else {
+        std::copy(warm_keep, warm_keep + m, keep);
+        kept = warm_kept;
+      }
+      chain = 0;
+    }
+    write(x, fit);
+    prev_ok = true;
+    prev_normal = fit.normal;
+    prev_rel = rel;
+    if (redo_chain) {
+      // The chain before this pixel was wrong from some pixel on: solve it
+      // again with the full lookup, backwards, until it agrees.
+      for (int back = x - 1; back >= 0 && out_valid[back] != 0; --back) {
+        if (!load(back)) break;
+        bool unused = false;
+        const PixelFit redo = fit_pixel(nullptr, 0.0, &unused);
+        if (!redo.ok) break;
+        const Vec3f was(out_n[3 * back], out_n[3 * back + 1], out_n[3 * back + 2]);
+        if (redo.normal.dot(was) >= kWarmSameNormal) break;
+        write(back, redo);
+      }
+    }
   }
 }
 

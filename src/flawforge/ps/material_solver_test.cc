@@ -6,6 +6,8 @@
 #include <cstdio>
 #include <cstring>
 #include <memory>
+#include <numbers>
+#include <vector>
 
 #include "flawforge/geometry/defects3d.h"
 #include "flawforge/geometry/parts.h"
@@ -17,6 +19,7 @@
 #include "flawforge/render/embree.h"
 #include "flawforge/render/integrator.h"
 #include "flawforge/render/light.h"
+#include "flawforge/render/scene.h"
 #include "flawforge/testing/test_util.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
@@ -183,6 +186,64 @@ TEST(MaterialSolver, MetalPlateDefectsWithinTwoDegrees) {
   for (int c = 0; c < 3; ++c) EXPECT_NEAR(scale[c], 1.0, 0.01) << c;
   EXPECT_LT(cv::mean(res.residual, s.intact)[0], 0.01);
   EXPECT_GT(cv::mean(res.confidence, s.intact)[0], 0.99);
+}
+
+// The intact pressure side of examples/blade_scene.yaml's blade (machined
+// metal, telecentric) under an 8-light ring at 60 degrees, noise-free. Its
+// lookups meet two peaks of near-equal score (1.2340 and 1.2336), the
+// better-scoring one refining 35 degrees off: before every near-tie was
+// refined, the lookup alone gave a median error of 21 degrees, and warm
+// starts carried the wrong basin along rows right of a dent.
+TEST(MaterialSolver, NearTiedPeaksOnAMetalBladeTakeTheBetterFit) {
+  const recipe::Dict scene_yaml = recipe::Dict::Parse(R"(
+part: {type: blade, naca: "2412", chord_mm: 16, span_mm: 24, twist_root_deg: 0,
+       twist_tip_deg: 8, fillet_radius_mm: 2, platform_margin_mm: 4}
+material: {type: principled, base_color: [0.78, 0.77, 0.75], metallic: 1.0, roughness: 0.35}
+camera: {type: orthographic, field_of_view_mm: 18, position_mm: [4, -100, 12],
+         look_at_mm: [4, 0, 12], up: [0, 0, 1]}
+lights:
+  - {type: ring, count: 8, elevation_deg: 60, irradiance: 1.0}
+render: {width: 128, height: 128, spp: 1, bounces: 0}
+)",
+                                                      "blade.yaml");
+  const render::SceneOptions so = render::ParseSceneSection(scene_yaml, 1, false);
+  const render::BuiltScene built = render::BuildScene(so, 0);
+  ThreadPool pool(2);
+  const render::AovImages aov = render::RenderAov(*built.scene, *built.camera, pool);
+  const render::RenderedImages rendered =
+      render::RenderDirect(*built.scene, *built.camera, built.lights, so.material,
+                           render::MakeIntegratorOptions(so), pool);
+  Capture capture;
+  capture.mask = aov.mask;
+  const Eigen::Matrix3f to_camera = built.camera->camera_from_world().rotation().cast<float>();
+  for (size_t k = 0; k < rendered.images.size(); ++k) {
+    capture.images.push_back(rendered.images[k]);
+    const Eigen::Vector3f d = (to_camera * built.lights[k].direction).normalized();
+    capture.light_directions.emplace_back(d.x(), d.y(), d.z());
+    const Eigen::Array3f& power = built.lights[k].power;
+    capture.light_intensities.emplace_back(power[0], power[1], power[2]);
+  }
+  // Compared where the surface faces the camera within 40 degrees: the
+  // leading edge turns away to grazing, where the lights' lobes miss the lens.
+  std::vector<cv::Mat> n;
+  cv::split(aov.normal_camera, n);
+  const cv::Mat facing = (n[2] > std::cos(40.0 * std::numbers::pi / 180.0)) & aov.mask;
+  const int seen = cv::countNonZero(facing);
+  ASSERT_GT(seen, 8000);
+  for (const bool warm : {false, true}) {
+    SolverOptions o = MaterialOptions(so.material);
+    o.material_warm_start = warm;
+    const SolverResult res = Solve(capture, o);
+    const cv::Mat err = AngularErrorMap(res.normal, aov.normal_camera, facing);
+    const cv::Mat off = (err > 2.0f) & facing;
+    const AngularErrorStats e = AngularError(res.normal, aov.normal_camera, facing);
+    std::printf("blade, warm start %d: median %.3f deg, %d of %d pixels off by > 2 deg\n", warm,
+                e.median_deg, cv::countNonZero(off), seen);
+    EXPECT_LT(e.median_deg, 0.2) << "warm start " << warm;
+    // What stays off: a column along the leading edge's turn, and with the
+    // lookup alone a patch at the top (about 2 % together).
+    EXPECT_LT(cv::countNonZero(off), seen * 3 / 100) << "warm start " << warm;
+  }
 }
 
 TEST(MaterialSolver, ExposureOnlyChangesTheScale) {
