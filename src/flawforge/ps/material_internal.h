@@ -207,11 +207,14 @@ constexpr double kWarmRatio = 1.5;
 // ... and only from a neighbour whose observations (square roots) are this
 // similar in direction (cosine): noise leaves 0.9998, a changing normal less.
 constexpr double kWarmSimilarity = 0.999;
-// Every kWarmRecheck-th pixel of a warm chain also gets the full lookup; when
-// that fits better by kWarmRecheckBetter and its normal differs (cosine
-// below kWarmSameNormal: 2 degrees), the chain was in a wrong basin: the
-// lookup's fit is kept and the chain's pixels are solved again with the
-// lookup, backwards, until one agrees with what the chain gave it.
+// The kWarmFirstCheck-th and every kWarmRecheck-th pixel of a warm chain also
+// get the full lookup; when that fits better by kWarmRecheckBetter and its
+// normal differs (cosine below kWarmSameNormal: 2 degrees), the chain was in
+// a wrong basin: the lookup's fit is kept and the chain's pixels are solved
+// again with the lookup, backwards, until one agrees with what the chain gave
+// it. The early check catches a chain started from a pixel that fits badly
+// (a crease on a dent's rim), whose misfit the acceptance ratio carries on.
+constexpr int kWarmFirstCheck = 2;
 constexpr int kWarmRecheck = 16;
 constexpr double kWarmRecheckBetter = 0.8;
 constexpr double kWarmSameNormal = 0.99939;

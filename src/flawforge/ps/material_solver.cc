@@ -232,10 +232,10 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
     double rel = RelativeResidual(fit, sqrt_y, keep, m);
     chain = warm ? chain + 1 : 0;
     bool redo_chain = false;
-    if (chain >= kWarmRecheck) {
+    if (chain == kWarmFirstCheck || (chain > 0 && chain % kWarmRecheck == 0)) {
       // A warm chain can sit in a wrong basin that fits almost as well as the
       // right one (seen: 35 degrees off along a row right of a dent on
-      // metal): every kWarmRecheck pixels the full lookup checks it.
+      // metal): the full lookup checks it (kWarmFirstCheck, kWarmRecheck).
       bool warm_keep[kMaxLights];
       std::copy(keep, keep + m, warm_keep);
       const int warm_kept = kept;
@@ -248,11 +248,11 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
         fit = cold;
         rel = cold_rel;
         redo_chain = true;
+        chain = 0;
       } else {
         std::copy(warm_keep, warm_keep + m, keep);
         kept = warm_kept;
       }
-      chain = 0;
     }
     write(x, fit);
     prev_ok = true;

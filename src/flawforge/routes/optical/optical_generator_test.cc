@@ -162,6 +162,63 @@ TEST(OpticalGeneratorTest, MaterialSolverFitsTheScenesMetal) {
   EXPECT_LT(dent_tilt, 7.0);
 }
 
+// examples/blade_pod.yaml's sample 260: a 25 µm dent on the machined-metal
+// blade under a ring at 60 degrees. Its solved normals once carried a wrong
+// basin from a crease pixel of the dent's rim 15 px along the row (a warm
+// chain started from a pixel that fits badly), and before near-tied lookups
+// were refined, 35 degrees off along the row to the blade's edge: false
+// defects right of every dent. The rows through the dent, right of its rim,
+// must agree with the row just above the dent.
+TEST(OpticalGeneratorTest, BladeRowsRightOfADentKeepTheirNormals) {
+  const std::string section =
+      R"(part: {type: blade, naca: "2412", chord_mm: 16, span_mm: 24, twist_root_deg: 0,
+       twist_tip_deg: 8, fillet_radius_mm: 2, platform_margin_mm: 4}
+defects:
+  - type: dent
+    region: pressure_side
+    count: {choice: [0, 1]}
+    depth_um: {uniform: [2, 60]}
+    radius_mm: {uniform: [0.3, 1.0]}
+refine: {max_edge_um: 25, margin_mm: 0.1}
+material: {type: principled, base_color: [0.78, 0.77, 0.75], metallic: 1.0, roughness: 0.35}
+camera: {type: orthographic, field_of_view_mm: 18, position_mm: [4, -100, 12],
+         look_at_mm: [4, 0, 12], up: [0, 0, 1]}
+lights:
+  - {type: ring, count: 8, elevation_deg: 60, irradiance: 1.0}
+render: {width: 256, height: 256, spp: 8, bounces: 0}
+sensor: {enabled: true, exposure: 1.0, gain: 1.0, full_well_electrons: 10000,
+         read_noise_electrons: 2, bit_depth: 16}
+ps: {solver: material}
+)";
+  const recipe::Dict root = recipe::Dict::Parse("optical:\n" + Indented(section), "recipe.yaml");
+  dataset::GeneratorContext ctx;
+  ctx.seed = 4242;
+  const auto generator = dataset::MakeGenerator("optical", root.Child("optical"), ctx);
+  root.ReportUnused();
+  const dataset::Sample s = generator->Generate(260);
+  ASSERT_EQ(s.masks.size(), 1u);
+  const cv::Rect box = cv::boundingRect(s.masks[0]);
+  ASSERT_GT(box.width, 10);
+  const auto normal = [&](int y, int x) {
+    const cv::Vec3f e = s.image.at<cv::Vec3f>(y, x);  // BGR = (z, y, x), (n + 1) / 2
+    cv::Vec3d n(2.0 * e[2] - 1, 2.0 * e[1] - 1, 2.0 * e[0] - 1);
+    return n / cv::norm(n);
+  };
+  const int above = box.y - 4;
+  int off = 0, compared = 0;
+  for (int y = box.y; y < box.y + box.height; ++y) {
+    for (int x = box.x + box.width + 3; x < 240; ++x) {
+      const double angle = std::acos(std::min(1.0, normal(y, x).dot(normal(above, x))));
+      off += angle > 5.0 * CV_PI / 180.0 ? 1 : 0;
+      ++compared;
+    }
+  }
+  ASSERT_GT(compared, 1000);
+  // A few crease pixels of the rim stay (3 when written); the chain was 15 px.
+  EXPECT_LE(off, 8) << "of " << compared << " pixels right of the dent at " << box.x << ", "
+                    << box.y;
+}
+
 TEST(OpticalGeneratorTest, DeterministicPerIndex) {
   const Built b = Build();
   const dataset::Sample a = b.generator->Generate(0), again = b.generator->Generate(0);
