@@ -307,6 +307,7 @@ void AddPodCommand(CLI::App& app) {
     if (*seed >= 0) o->seed = static_cast<uint64_t>(*seed);
     if (*count > 0) o->count = *count;
     o->model_name = std::filesystem::path(*model).filename().string();
+    o->threads = *threads;
     const double threshold = learn::ModelThreshold(*model);
     const pipeline::PodRunResult r =
         pipeline::RunPod(*o, threshold, [&](const std::vector<std::string>& paths) {

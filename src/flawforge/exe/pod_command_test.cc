@@ -105,6 +105,19 @@ TEST_F(PodCommand, SweepWritesPodJsonAndReport) {
              Dir());
   ASSERT_EQ(again.exit_code, 0) << again.err;
   EXPECT_EQ(ReadFile(out / "pod.json"), ReadFile(Dir() / "sweep2" / "pod.json"));
+  // The samples are made on the pool: the same files on any number of
+  // threads (the scores repeat for one thread count, as the model's do).
+  const auto threaded =
+      RunCli({"pod", (Dir() / "model").string(), "--recipe", (Dir() / "pit.yaml").string(), "-o",
+              (Dir() / "sweep3").string(), "--sweep", "depth_um=5:100:4", "--per-value", "2",
+              "--threads", "2", "--bootstrap", "50"},
+             Dir());
+  ASSERT_EQ(threaded.exit_code, 0) << threaded.err;
+  for (int i = 0; i < 8; ++i) {
+    const std::string name = "00000" + std::to_string(i) + ".png";
+    EXPECT_EQ(ReadFile(out / "samples" / name), ReadFile(Dir() / "sweep3" / "samples" / name))
+        << name;
+  }
 }
 
 TEST_F(PodCommand, RecipeDistributionsAndAreaSize) {

@@ -5,14 +5,18 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <exception>
 #include <filesystem>
 #include <nlohmann/json.hpp>
+#include <utility>
+#include <vector>
 
 #include "flawforge/image/io.h"
 #include "flawforge/pipeline/generate.h"
 #include "flawforge/report/pod_report.h"
 #include "flawforge/util/error.h"
 #include "flawforge/util/file.h"
+#include "flawforge/util/thread_pool.h"
 
 namespace flawforge::pipeline {
 namespace {
@@ -161,17 +165,29 @@ PodRunResult RunPod(const PodRunOptions& o, double threshold, const PodScorer& s
     std::string type;
     double size = 0.0;
   };
-  std::vector<Made> made;
-  PodRunResult result;
-  result.threshold = threshold;
-  int64_t several = 0;
-  int64_t index = 0;
+  // Every sample's plan (one per sweep value) and index, made on the pool:
+  // sample i's image and record depend only on i, so the files are the same
+  // on any number of threads.
+  std::vector<Plan> plans;
+  std::vector<std::pair<const Plan*, int64_t>> tasks;
   for (auto& [value, rec] : levels) {
     rec.count = per_plan;
     rec.seed = base.seed;  // a swept recipe is parsed again from its text
-    const Plan plan = BuildPlan(rec);
-    for (int64_t k = 0; k < per_plan; ++k, ++index) {
-      const dataset::Sample sample = plan.generator->Generate(index);
+    plans.push_back(BuildPlan(rec));
+  }
+  for (const Plan& plan : plans) {
+    for (int64_t k = 0; k < per_plan; ++k) {
+      tasks.emplace_back(&plan, static_cast<int64_t>(tasks.size()));
+    }
+  }
+  std::vector<Made> made(tasks.size());
+  std::vector<char> several_defects(tasks.size(), 0);
+  std::vector<std::exception_ptr> failed(tasks.size());
+  ThreadPool pool(o.threads);
+  ParallelFor(pool, 0, static_cast<int64_t>(tasks.size()), [&](int64_t i) {
+    try {
+      const auto& [plan, index] = tasks[static_cast<size_t>(i)];
+      const dataset::Sample sample = plan->generator->Generate(index);
       Made m;
       m.index = index;
       char name[32];
@@ -192,10 +208,19 @@ PodRunResult RunPod(const PodRunOptions& o, double threshold, const PodScorer& s
           m.size = s;
         }
       }
-      several += sample.defects.size() > 1 ? 1 : 0;
-      made.push_back(std::move(m));
+      several_defects[static_cast<size_t>(i)] = sample.defects.size() > 1 ? 1 : 0;
+      made[static_cast<size_t>(i)] = std::move(m);
+    } catch (...) {
+      failed[static_cast<size_t>(i)] = std::current_exception();
     }
+  });
+  // The first failing sample's error, whichever thread met it first.
+  for (const std::exception_ptr& e : failed) {
+    if (e) std::rethrow_exception(e);
   }
+  PodRunResult result;
+  result.threshold = threshold;
+  const int64_t several = std::count(several_defects.begin(), several_defects.end(), 1);
   result.samples = static_cast<int64_t>(made.size());
   std::vector<std::string> paths;
   paths.reserve(made.size());

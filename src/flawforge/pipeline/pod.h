@@ -56,6 +56,8 @@ struct PodRunOptions {
   metrics::PodOptions fit;
   // Shown in the report and pod.json.
   std::string model_name;
+  // Threads making the samples (<= 0: all cores); the output does not depend on it.
+  int threads = 0;
   // Throws flawforge::Error naming the bad field.
   void Check() const;
 };
