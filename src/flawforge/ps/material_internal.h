@@ -215,6 +215,10 @@ constexpr double kWarmSimilarity = 0.999;
 // it. The early check catches a chain started from a pixel that fits badly
 // (a crease on a dent's rim), whose misfit the acceptance ratio carries on.
 constexpr int kWarmFirstCheck = 2;
+// ... unless the chain's fit misfits by less than this (relative RMS): a
+// wrong basin that fits that well cannot be told from the right one by its
+// fit, and noise-free captures, where every chain fits so, pay nothing.
+constexpr double kWarmCheckMinMisfit = 0.005;
 constexpr int kWarmRecheck = 16;
 constexpr double kWarmRecheckBetter = 0.8;
 constexpr double kWarmSameNormal = 0.99939;

@@ -232,7 +232,8 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
     double rel = RelativeResidual(fit, sqrt_y, keep, m);
     chain = warm ? chain + 1 : 0;
     bool redo_chain = false;
-    if (chain == kWarmFirstCheck || (chain > 0 && chain % kWarmRecheck == 0)) {
+    if ((chain == kWarmFirstCheck || (chain > 0 && chain % kWarmRecheck == 0)) &&
+        rel > kWarmCheckMinMisfit) {
       // A warm chain can sit in a wrong basin that fits almost as well as the
       // right one (seen: 35 degrees off along a row right of a dent on
       // metal): the full lookup checks it (kWarmFirstCheck, kWarmRecheck).
