@@ -55,10 +55,11 @@ struct Built {
   std::unique_ptr<dataset::Generator> generator;
 };
 
-Built Build() {
-  Built b{recipe::Dict::Parse("optical:\n" + Indented(kSection), "recipe.yaml"), nullptr};
+// The generator of an `optical:` section (every key read) with the recipe's seed.
+Built Build(const std::string& section = kSection, uint64_t seed = 5) {
+  Built b{recipe::Dict::Parse("optical:\n" + Indented(section), "recipe.yaml"), nullptr};
   dataset::GeneratorContext ctx;
-  ctx.seed = 5;
+  ctx.seed = seed;
   b.generator = dataset::MakeGenerator("optical", b.root.Child("optical"), ctx);
   b.root.ReportUnused();
   return b;
@@ -128,11 +129,8 @@ TEST(OpticalGeneratorTest, MaterialSolverFitsTheScenesMetal) {
   // 4.8°), not the tens of degrees the Lambertian solvers give on metal.
   std::string section = kSection;
   section.replace(section.find("solver: robust"), 14, "solver: material");
-  const recipe::Dict root = recipe::Dict::Parse("optical:\n" + Indented(section), "recipe.yaml");
-  dataset::GeneratorContext ctx;
-  ctx.seed = 5;
-  const auto generator = dataset::MakeGenerator("optical", root.Child("optical"), ctx);
-  root.ReportUnused();
+  const Built built = Build(section);
+  const auto& generator = built.generator;
   const dataset::Sample s = generator->Generate(0);
   EXPECT_EQ(s.params["solver"], "material");
   ASSERT_EQ(s.masks.size(), 1u);
@@ -190,11 +188,8 @@ sensor: {enabled: true, exposure: 1.0, gain: 1.0, full_well_electrons: 10000,
          read_noise_electrons: 2, bit_depth: 16}
 ps: {solver: material}
 )";
-  const recipe::Dict root = recipe::Dict::Parse("optical:\n" + Indented(section), "recipe.yaml");
-  dataset::GeneratorContext ctx;
-  ctx.seed = 4242;
-  const auto generator = dataset::MakeGenerator("optical", root.Child("optical"), ctx);
-  root.ReportUnused();
+  const Built built = Build(section, 4242);
+  const auto& generator = built.generator;
   const dataset::Sample s = generator->Generate(260);
   ASSERT_EQ(s.masks.size(), 1u);
   const cv::Rect box = cv::boundingRect(s.masks[0]);
@@ -291,11 +286,8 @@ TEST(OpticalGeneratorTest, HeightAndCurvatureLayers) {
   section.replace(section.find(glossy), glossy.size(),
                   "material: {type: lambert, albedo: [0.8, 0.8, 0.8]}");
   section.replace(section.find("solver: robust"), 14, "solver: lambertian");
-  const recipe::Dict root = recipe::Dict::Parse("optical:\n" + Indented(section), "recipe.yaml");
-  dataset::GeneratorContext ctx;
-  ctx.seed = 5;
-  const auto generator = dataset::MakeGenerator("optical", root.Child("optical"), ctx);
-  root.ReportUnused();
+  const Built built = Build(section);
+  const auto& generator = built.generator;
   const dataset::Sample s = generator->Generate(0);
   ASSERT_EQ(s.layers.size(), 3u);
   EXPECT_EQ(s.layers[0].name, "height");
@@ -326,11 +318,8 @@ TEST(OpticalGeneratorTest, HeightAndCurvatureLayers) {
 TEST(OpticalGeneratorTest, OutputsChooseTheLayers) {
   const std::string section =
       std::string(kSection) + "outputs: {height: false, curvature: false, captures: true}\n";
-  const recipe::Dict root = recipe::Dict::Parse("optical:\n" + Indented(section), "recipe.yaml");
-  dataset::GeneratorContext ctx;
-  ctx.seed = 5;
-  const auto generator = dataset::MakeGenerator("optical", root.Child("optical"), ctx);
-  root.ReportUnused();
+  const Built built = Build(section);
+  const auto& generator = built.generator;
   const dataset::Sample s = generator->Generate(0);
   ASSERT_EQ(s.layers.size(), 8u);
   EXPECT_EQ(s.layers[0].name, "capture_00");
@@ -341,14 +330,7 @@ TEST(OpticalGeneratorTest, OutputsChooseTheLayers) {
   // A lit plate: the captures are not black.
   EXPECT_GT(cv::mean(s.layers[3].image)[0], 0.01);
 
-  const recipe::Dict bad = recipe::Dict::Parse(
-      "optical:\n" + Indented(std::string(kSection) + "outputs: {heigth: true}\n"), "r.yaml");
-  EXPECT_THROW(
-      {
-        auto g = dataset::MakeGenerator("optical", bad.Child("optical"), ctx);
-        bad.ReportUnused();
-      },
-      Error);
+  EXPECT_THROW(Build(std::string(kSection) + "outputs: {heigth: true}\n"), Error);
 }
 
 TEST(OpticalGeneratorTest, LayersGoThroughEveryWriterWithTheirPatches) {
