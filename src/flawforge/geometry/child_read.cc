@@ -1,5 +1,6 @@
 #include "flawforge/geometry/child_read.h"
 
+#include <fcntl.h>
 #include <poll.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -7,9 +8,11 @@
 #include <cerrno>
 #include <chrono>
 #include <csignal>
+#include <cstdio>
 #include <cstring>
 #include <exception>
 #include <filesystem>
+#include <iostream>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -116,6 +119,14 @@ void DieQuietlyOnCrash() {
 
 [[noreturn]] void RunChild(int fd, const std::function<TriangleMesh()>& read) {
   DieQuietlyOnCrash();
+  // The readers' own prints must not reach the command's output (which may
+  // be JSON for a pipe): the child's stdout goes nowhere; its reply and log
+  // lines go back through `fd`.
+  const int devnull = ::open("/dev/null", O_WRONLY);
+  if (devnull >= 0) {
+    ::dup2(devnull, STDOUT_FILENO);
+    ::close(devnull);
+  }
   CaptureLogInThisProcess();
   std::string out;
   try {
@@ -166,6 +177,10 @@ TriangleMesh ReadHere(const std::string& path, const std::string& reader, const 
     throw Error("cannot start " + reader + ": " + std::strerror(errno), path,
                 "free system resources (open files, processes) and try again");
   }
+  // What the parent has buffered must not be written twice (by the child's
+  // copy of the buffer).
+  std::fflush(nullptr);
+  std::cout.flush();
   const pid_t pid = ::fork();
   if (pid < 0) {
     const int err = errno;
