@@ -169,25 +169,21 @@ PodRunResult RunPod(const PodRunOptions& o, double threshold, const PodScorer& s
   // sample i's image and record depend only on i, so the files are the same
   // on any number of threads.
   std::vector<Plan> plans;
-  std::vector<std::pair<const Plan*, int64_t>> tasks;
   for (auto& [value, rec] : levels) {
     rec.count = per_plan;
     rec.seed = base.seed;  // a swept recipe is parsed again from its text
     plans.push_back(BuildPlan(rec));
   }
-  for (const Plan& plan : plans) {
-    for (int64_t k = 0; k < per_plan; ++k) {
-      tasks.emplace_back(&plan, static_cast<int64_t>(tasks.size()));
-    }
-  }
-  std::vector<Made> made(tasks.size());
-  std::vector<char> several_defects(tasks.size(), 0);
-  std::vector<std::exception_ptr> failed(tasks.size());
+  // Sample i is sample i of plan i / per_plan: indices run on across sweep values.
+  const auto total = static_cast<size_t>(per_plan) * plans.size();
+  std::vector<Made> made(total);
+  std::vector<char> several_defects(total, 0);
+  std::vector<std::exception_ptr> failed(total);
   ThreadPool pool(o.threads);
-  ParallelFor(pool, 0, static_cast<int64_t>(tasks.size()), [&](int64_t i) {
+  ParallelFor(pool, 0, static_cast<int64_t>(total), [&](int64_t index) {
     try {
-      const auto& [plan, index] = tasks[static_cast<size_t>(i)];
-      const dataset::Sample sample = plan->generator->Generate(index);
+      const Plan& plan = plans[static_cast<size_t>(index / per_plan)];
+      const dataset::Sample sample = plan.generator->Generate(index);
       Made m;
       m.index = index;
       char name[32];
@@ -208,10 +204,10 @@ PodRunResult RunPod(const PodRunOptions& o, double threshold, const PodScorer& s
           m.size = s;
         }
       }
-      several_defects[static_cast<size_t>(i)] = sample.defects.size() > 1 ? 1 : 0;
-      made[static_cast<size_t>(i)] = std::move(m);
+      several_defects[static_cast<size_t>(index)] = sample.defects.size() > 1 ? 1 : 0;
+      made[static_cast<size_t>(index)] = std::move(m);
     } catch (...) {
-      failed[static_cast<size_t>(i)] = std::current_exception();
+      failed[static_cast<size_t>(index)] = std::current_exception();
     }
   });
   // The first failing sample's error, whichever thread met it first.

@@ -81,17 +81,19 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
     return true;
   };
   // The fit of the loaded pixel: refined from *start when that fits within
-  // `accept` (then *warm is set), else the full lookup; then cast shadows.
+  // `accept` (then *warm, if given, is set), else the full lookup; then cast
+  // shadows.
   // Returns the fit, `keep` and `kept` its observations.
   int kept = m;
   const auto fit_pixel = [&](const Vec3f* start, double accept, bool* warm) {
     PixelFit fit;
-    *warm = false;
+    bool accepted = false;
     if (start != nullptr) {
       fit = RefineFrom(ctx, view, sqrt_y, keep, *start);
-      *warm = fit.ok && RelativeResidual(fit, sqrt_y, keep, m) <= accept;
+      accepted = fit.ok && RelativeResidual(fit, sqrt_y, keep, m) <= accept;
     }
-    if (!*warm) fit = FitPixel(ctx, view, sqrt_y, keep, true, corr.data());
+    if (warm != nullptr) *warm = accepted;
+    if (!accepted) fit = FitPixel(ctx, view, sqrt_y, keep, true, corr.data());
     kept = m;
     if (fit.ok && opt.material_shadow_ratio > 0.0) {
       const float ratio = static_cast<float>(opt.material_shadow_ratio);
@@ -241,8 +243,7 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
       std::copy(keep, keep + m, warm_keep);
       const int warm_kept = kept;
       std::fill(keep, keep + m, true);
-      bool unused = false;
-      const PixelFit cold = fit_pixel(nullptr, 0.0, &unused);
+      const PixelFit cold = fit_pixel(nullptr, 0.0, nullptr);
       const double cold_rel = cold.ok ? RelativeResidual(cold, sqrt_y, keep, m) : 0.0;
       if (cold.ok && cold_rel < kWarmRecheckBetter * rel &&
           cold.normal.dot(fit.normal) < kWarmSameNormal) {
@@ -264,8 +265,7 @@ void SolveRow(const Context& ctx, int r, SolverResult& res, std::vector<float>& 
       // again with the full lookup, backwards, until it agrees.
       for (int back = x - 1; back >= 0 && out_valid[back] != 0; --back) {
         if (!load(back)) break;
-        bool unused = false;
-        const PixelFit redo = fit_pixel(nullptr, 0.0, &unused);
+        const PixelFit redo = fit_pixel(nullptr, 0.0, nullptr);
         if (!redo.ok) break;
         const Vec3f was(out_n[3 * back], out_n[3 * back + 1], out_n[3 * back + 2]);
         if (redo.normal.dot(was) >= kWarmSameNormal) break;
